@@ -1,0 +1,39 @@
+"""ament_python / pip package of the adhesion sensor (observer side) and simulator (plant side)."""
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = "adhesion_sensor"
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(include=["adhesion_sensor", "adhesion_sensor.*", "adhesion_sim",
+                                    "adhesion_sim.*"]),
+    package_data={"adhesion_sim": ["scenarios/*.yaml"]},
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
+        (f"share/{PACKAGE}", ["package.xml"]),
+        (f"share/{PACKAGE}/config", glob("config/*.yaml")),
+        (f"share/{PACKAGE}/launch", glob("launch/*.launch.py")),
+    ],
+    install_requires=["numpy", "rosbags", "PyYAML"],
+    extras_require={"plots": ["matplotlib"]},
+    python_requires=">=3.10",
+    zip_safe=True,
+    maintainer="adhesion_sensor maintainers",
+    maintainer_email="maintainers@adhesion-sensor.org",
+    description="Cascaded sliding-mode observer of wheel-rail adhesion, with a plant simulator.",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+            "adhesion_observer = adhesion_sensor.observer_node:main",
+            "plant_node = adhesion_sim.plant_node:main",
+            "adhesion-replay = adhesion_sensor.replay:main",
+            "adhesion-demo = adhesion_sensor.demo:main",
+            "adhesion-make-bags = adhesion_sim.make_bags:main",
+            "adhesion-record = adhesion_sim.recorder:main",
+        ],
+    },
+)
