@@ -1,0 +1,334 @@
+"""Declarative YAML scenarios: vehicle, axles, torque profiles, rail schedule, sensors.
+
+A scenario file is plain data (see README "Scenario format"); ``load_scenario`` validates it and
+raises ``ScenarioError`` naming the file, the field and what is allowed.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from adhesion_sim.adhesion_curves import MODELS, conditions
+from adhesion_sim.vehicle import Vehicle
+
+SCENARIO_DIR = Path(__file__).parent / "scenarios"
+TORQUE_TYPES = ("constant", "ramp", "steps", "piecewise_linear")
+
+
+class ScenarioError(ValueError):
+    """A scenario file that does not describe a valid scenario."""
+
+    def __init__(self, source: str, field_name: str, message: str):
+        super().__init__(f"{source}: field '{field_name}': {message}")
+        self.source, self.field, self.detail = source, field_name, message
+
+
+@dataclass(frozen=True)
+class TorqueProfile:
+    """Motor torque T_m(t) [N m] as a piecewise-linear function of scenario time [s]."""
+
+    times: tuple[float, ...]
+    values: tuple[float, ...]
+
+    def __call__(self, t: float) -> float:
+        return float(np.interp(t, self.times, self.values))
+
+
+@dataclass(frozen=True)
+class RailChange:
+    """A change of rail condition at a time [s] (under the leading affected axle) or position [m]."""
+
+    condition: str
+    at_time: float | None = None
+    at_position: float | None = None
+    axles: tuple[str, ...] | None = None
+
+
+@dataclass(frozen=True)
+class SensorModel:
+    """Measurement model: encoder quantisation, torque noise, a transport delay."""
+
+    encoder_counts: int = 0               # counts per motor revolution; 0 = ideal angle
+    torque_noise_rms: float = 0.0         # [N m], white Gaussian
+    torque_noise_relative: float = 0.0    # RMS as a fraction of |T_m|
+    delay: float = 0.0                    # [s] measured values lag the plant by this much
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Everything needed to run one simulation."""
+
+    name: str
+    duration: float
+    joints: tuple[str, ...]
+    vehicle: Vehicle = field(default_factory=Vehicle)
+    torque: tuple[TorqueProfile, ...] = ()
+    adhesion_model: str = "exponential"
+    rail_initial: str = "dry"
+    blend_length: float = 0.5
+    rail_changes: tuple[RailChange, ...] = ()
+    sensors: SensorModel = field(default_factory=SensorModel)
+    publish_rate: float = 1000.0
+    integration_step: float = 50e-6
+    initial_speed: float = 10.0
+    description: str = ""
+    source: str = "<scenario>"
+
+    @property
+    def n_axles(self) -> int:
+        return len(self.joints)
+
+
+def default_joint_names(n_axles: int) -> tuple[str, ...]:
+    """REP-144 style joint names of the axles' motor shafts: axle_1_motor_joint, ..."""
+    return tuple(f"axle_{i + 1}_motor_joint" for i in range(n_axles))
+
+
+def list_scenarios() -> list[str]:
+    """Names of the shipped scenarios."""
+    return sorted(p.stem for p in SCENARIO_DIR.glob("*.yaml"))
+
+
+def resolve_scenario_path(name_or_path: str | Path) -> Path:
+    """A shipped scenario name (``case1_dry_to_wet``) or a path to a YAML file."""
+    path = Path(name_or_path)
+    if path.suffix in (".yaml", ".yml") or path.exists():
+        return path
+    shipped = SCENARIO_DIR / f"{name_or_path}.yaml"
+    if shipped.exists():
+        return shipped
+    raise ScenarioError(str(name_or_path), "(file)",
+                        f"no such file or shipped scenario; shipped: {', '.join(list_scenarios())}")
+
+
+def load_scenario(name_or_path: str | Path, **overrides) -> Scenario:
+    """Load and validate a scenario; ``overrides`` replace top-level fields (e.g. publish_rate)."""
+    path = resolve_scenario_path(name_or_path)
+    source = str(path)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except FileNotFoundError as exc:
+        raise ScenarioError(source, "(file)", "file not found") from exc
+    except yaml.YAMLError as exc:
+        raise ScenarioError(source, "(file)", f"not valid YAML: {exc}") from exc
+    if not isinstance(data, dict):
+        raise ScenarioError(source, "(file)", "must be a mapping of scenario fields")
+    data = {**data, **{k: v for k, v in overrides.items() if v is not None}}
+    return parse_scenario(data, source, default_name=path.stem)
+
+
+_TOP_FIELDS = {"name", "description", "duration", "axles", "n_axles", "vehicle", "torque",
+               "torque_per_axle", "adhesion_model", "rail", "sensors", "publish_rate",
+               "integration_step", "initial_speed"}
+
+
+def parse_scenario(data: dict, source: str = "<scenario>", default_name: str = "scenario"
+                   ) -> Scenario:
+    """Validate a scenario given as a dict (the parsed YAML)."""
+    unknown = sorted(set(data) - _TOP_FIELDS)
+    if unknown:
+        raise ScenarioError(source, unknown[0],
+                            f"unknown field; allowed: {', '.join(sorted(_TOP_FIELDS))}")
+
+    def number(key, value, low=None, low_open=False, high=None):
+        if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                or not math.isfinite(value):
+            raise ScenarioError(source, key, f"must be a finite number, got {value!r}")
+        if low is not None and (value <= low if low_open else value < low):
+            raise ScenarioError(source, key, f"must be {'>' if low_open else '>='} {low}, "
+                                f"got {value}")
+        if high is not None and value > high:
+            raise ScenarioError(source, key, f"must be <= {high}, got {value}")
+        return float(value)
+
+    if "duration" not in data:
+        raise ScenarioError(source, "duration", "required: scenario length in seconds (> 0)")
+    duration = number("duration", data["duration"], 0.0, low_open=True)
+    joints = _parse_axles(data, source)
+    vehicle = _parse_vehicle(data.get("vehicle", {}), source)
+    model = data.get("adhesion_model", "exponential")
+    if model not in MODELS:
+        raise ScenarioError(source, "adhesion_model", f"got {model!r}; allowed: "
+                            f"{', '.join(MODELS)}")
+    rail = data.get("rail", {})
+    if not isinstance(rail, dict):
+        raise ScenarioError(source, "rail", "must be a mapping with initial, blend_length, "
+                            "changes")
+    allowed_conditions = conditions(model)
+    rail_initial = rail.get("initial", "dry")
+    if rail_initial not in allowed_conditions:
+        raise ScenarioError(source, "rail.initial", f"got {rail_initial!r}; allowed for "
+                            f"{model}: {', '.join(allowed_conditions)}")
+    blend = number("rail.blend_length", rail.get("blend_length", 0.5), 0.0, low_open=True)
+    changes = tuple(_parse_change(i, c, source, allowed_conditions, joints)
+                    for i, c in enumerate(rail.get("changes", []) or []))
+    default_profile = _parse_torque(data.get("torque", {"type": "constant", "value": 0.0}),
+                                    "torque", source)
+    per_axle = data.get("torque_per_axle", {}) or {}
+    if not isinstance(per_axle, dict):
+        raise ScenarioError(source, "torque_per_axle", "must map joint names to profiles")
+    for name in per_axle:
+        if name not in joints:
+            raise ScenarioError(source, f"torque_per_axle.{name}",
+                                f"unknown joint; joints: {', '.join(joints)}")
+    torque = tuple(_parse_torque(per_axle[j], f"torque_per_axle.{j}", source)
+                   if j in per_axle else default_profile for j in joints)
+    sensors = _parse_sensors(data.get("sensors", {}) or {}, source, number)
+    rate = number("publish_rate", data.get("publish_rate", 1000.0), 1.0, high=100_000.0)
+    step = number("integration_step", data.get("integration_step", 50e-6), 0.0,
+                  low_open=True, high=1e-3)
+    if step > 1.0 / rate + 1e-15:
+        raise ScenarioError(source, "integration_step",
+                            f"must not exceed the publish period 1/publish_rate = {1 / rate} s")
+    return Scenario(
+        name=str(data.get("name", default_name)), duration=duration, joints=joints,
+        vehicle=vehicle, torque=torque, adhesion_model=model, rail_initial=rail_initial,
+        blend_length=blend, rail_changes=changes, sensors=sensors, publish_rate=rate,
+        integration_step=step,
+        initial_speed=number("initial_speed", data.get("initial_speed", 10.0), 0.0),
+        description=str(data.get("description", "")), source=source)
+
+
+def _parse_axles(data: dict, source: str) -> tuple[str, ...]:
+    if "axles" in data:
+        axles = data["axles"]
+        if not isinstance(axles, list) or not axles or not all(
+                isinstance(a, str) and a for a in axles):
+            raise ScenarioError(source, "axles", "must be a non-empty list of joint names")
+        if len(set(axles)) != len(axles):
+            raise ScenarioError(source, "axles", "joint names must be unique")
+        return tuple(axles)
+    n = data.get("n_axles", 1)
+    if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= 16:
+        raise ScenarioError(source, "n_axles", f"must be an integer 1..16, got {n!r}")
+    return default_joint_names(n)
+
+
+def _parse_vehicle(raw, source: str) -> Vehicle:
+    if not isinstance(raw, dict):
+        raise ScenarioError(source, "vehicle", "must be a mapping of vehicle parameters")
+    allowed = [f.name for f in fields(Vehicle)]
+    for key in raw:
+        if key not in allowed:
+            raise ScenarioError(source, f"vehicle.{key}", f"unknown; allowed: "
+                                f"{', '.join(allowed)}")
+    try:
+        return Vehicle(**raw)
+    except ValueError as exc:
+        name = str(exc).split()[0]
+        raise ScenarioError(source, name, str(exc)) from exc
+
+
+def _parse_torque(raw, key: str, source: str) -> TorqueProfile:
+    if not isinstance(raw, dict) or raw.get("type") not in TORQUE_TYPES:
+        got = raw.get("type") if isinstance(raw, dict) else raw
+        raise ScenarioError(source, f"{key}.type", f"got {got!r}; allowed: "
+                            f"{', '.join(TORQUE_TYPES)}")
+
+    def num(name, default=None):
+        value = raw.get(name, default)
+        if value is None or isinstance(value, bool) or not isinstance(value, (int, float)) \
+                or not math.isfinite(value):
+            raise ScenarioError(source, f"{key}.{name}", f"must be a finite number, got "
+                                f"{value!r}")
+        return float(value)
+
+    kind = raw["type"]
+    if kind == "constant":
+        value = num("value")
+        return TorqueProfile((0.0, 1.0), (value, value))
+    if kind == "ramp":
+        start, rate, t0 = num("start", 0.0), num("rate"), num("t0", 0.0)
+        limit = raw.get("max")
+        t_end = t0 + 1e6
+        end_value = start + rate * 1e6
+        if limit is not None:
+            limit = num("max")
+            if rate == 0 or (limit - start) / rate <= 0:
+                raise ScenarioError(source, f"{key}.max", "must be reached by the ramp")
+            t_end, end_value = t0 + (limit - start) / rate, limit
+        return TorqueProfile((t0, t_end), (start, end_value))
+    points_key = "steps" if kind == "steps" else "points"
+    points = raw.get(points_key)
+    if not isinstance(points, list) or not points or not all(
+            isinstance(p, (list, tuple)) and len(p) == 2 for p in points):
+        raise ScenarioError(source, f"{key}.{points_key}", "must be a list of [time, value] pairs")
+    try:
+        times = [float(p[0]) for p in points]
+        values = [float(p[1]) for p in points]
+    except (TypeError, ValueError) as exc:
+        raise ScenarioError(source, f"{key}.{points_key}", "times and values must be numbers"
+                            ) from exc
+    if not all(math.isfinite(x) for x in times + values):
+        raise ScenarioError(source, f"{key}.{points_key}", "times and values must be finite")
+    if any(b <= a for a, b in zip(times, times[1:])):
+        raise ScenarioError(source, f"{key}.{points_key}", "times must increase strictly")
+    if kind == "piecewise_linear":
+        return TorqueProfile(tuple(times), tuple(values))
+    initial = num("initial", 0.0)
+    step_t, step_v, level = [], [], initial
+    for t, v in zip(times, values):
+        step_t += [t - 1e-9, t]
+        step_v += [level, v]
+        level = v
+    return TorqueProfile(tuple([min(times) - 1.0] + step_t), tuple([initial] + step_v))
+
+
+def _parse_change(i: int, raw, source: str, allowed: tuple[str, ...], joints) -> RailChange:
+    key = f"rail.changes[{i}]"
+    if not isinstance(raw, dict):
+        raise ScenarioError(source, key, "must be a mapping with condition and at_time or "
+                            "at_position")
+    if raw.get("condition") not in allowed:
+        raise ScenarioError(source, f"{key}.condition", f"got {raw.get('condition')!r}; "
+                            f"allowed: {', '.join(allowed)}")
+    has_time, has_pos = "at_time" in raw, "at_position" in raw
+    if has_time == has_pos:
+        raise ScenarioError(source, key, "give exactly one of at_time [s] or at_position [m]")
+    when_key = "at_time" if has_time else "at_position"
+    when = raw[when_key]
+    if isinstance(when, bool) or not isinstance(when, (int, float)) or not math.isfinite(when) \
+            or when < 0:
+        raise ScenarioError(source, f"{key}.{when_key}", f"must be a number >= 0, got {when!r}")
+    axles = raw.get("axles")
+    if axles is not None:
+        if not isinstance(axles, list) or not axles or any(a not in joints for a in axles):
+            raise ScenarioError(source, f"{key}.axles", f"must list joints among: "
+                                f"{', '.join(joints)}")
+        axles = tuple(axles)
+    unknown = set(raw) - {"condition", "at_time", "at_position", "axles"}
+    if unknown:
+        raise ScenarioError(source, f"{key}.{sorted(unknown)[0]}", "unknown; allowed: "
+                            "condition, at_time, at_position, axles")
+    return RailChange(raw["condition"], float(when) if has_time else None,
+                      None if has_time else float(when), axles)
+
+
+def _parse_sensors(raw, source: str, number) -> SensorModel:
+    if not isinstance(raw, dict):
+        raise ScenarioError(source, "sensors", "must be a mapping")
+    allowed = [f.name for f in fields(SensorModel)]
+    for key in raw:
+        if key not in allowed:
+            raise ScenarioError(source, f"sensors.{key}", f"unknown; allowed: "
+                                f"{', '.join(allowed)}")
+    counts = raw.get("encoder_counts", 0)
+    if isinstance(counts, bool) or not isinstance(counts, int) or counts < 0:
+        raise ScenarioError(source, "sensors.encoder_counts",
+                            f"must be an integer >= 0 (0 = ideal), got {counts!r}")
+    seed = raw.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ScenarioError(source, "sensors.seed", f"must be an integer >= 0, got {seed!r}")
+    return SensorModel(
+        encoder_counts=counts,
+        torque_noise_rms=number("sensors.torque_noise_rms", raw.get("torque_noise_rms", 0.0),
+                                0.0),
+        torque_noise_relative=number("sensors.torque_noise_relative",
+                                     raw.get("torque_noise_relative", 0.0), 0.0, high=1.0),
+        delay=number("sensors.delay", raw.get("delay", 0.0), 0.0, high=1.0), seed=seed)
