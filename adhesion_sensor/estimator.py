@@ -1,0 +1,119 @@
+"""The adhesion sensor's numeric core: cascaded SMO plus peak flag over a set of axles.
+
+``AdhesionEstimator`` is what the observer node and the replay tool both run; it owns no ROS
+types. ``EstimatorConfig.from_parameters`` turns a flat parameter mapping (the node's ROS
+parameters, or a ROS 2 parameter YAML file) into a validated configuration.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields, replace
+
+import numpy as np
+
+from adhesion_sensor.gains import AxleParameters, SmoGains, check_gains, design_gains
+from adhesion_sensor.observer import CascadedSMO, Estimate
+from adhesion_sensor.peak import PeakFlag, PeakFlagConfig
+
+GAIN_NAMES = tuple(f.name for f in fields(SmoGains))
+FLAG_NAMES = tuple(f.name for f in fields(PeakFlagConfig))
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    """Validated configuration of the estimator (physical parameters, bounds, gains, flag)."""
+
+    axle: AxleParameters
+    max_load_torque: float
+    max_load_torque_rate: float
+    bandwidth: float = 0.0                  # [rad/s] observer bandwidth; 0 = default rule
+    gain_overrides: dict = field(default_factory=dict)
+    flag: PeakFlagConfig = field(default_factory=PeakFlagConfig)
+
+    @classmethod
+    def from_parameters(cls, values: dict) -> EstimatorConfig:
+        """Build from flat parameters: motor_inertia, gear_ratio, wheel_radius, axle_load,
+        gravity, max_load_torque, max_load_torque_rate, observer_bandwidth, gains.<name>,
+        peak.<name>. Unknown names raise ValueError naming them."""
+        known = {"motor_inertia", "gear_ratio", "wheel_radius", "axle_load", "gravity",
+                 "max_load_torque", "max_load_torque_rate", "observer_bandwidth"}
+        known |= {f"gains.{n}" for n in GAIN_NAMES} | {f"peak.{n}" for n in FLAG_NAMES}
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise ValueError(f"unknown estimator parameter {unknown[0]!r}")
+        missing = [n for n in ("motor_inertia", "gear_ratio", "wheel_radius", "axle_load")
+                   if n not in values]
+        if missing:
+            raise ValueError(f"missing physical parameter(s): {', '.join(missing)}")
+        axle = AxleParameters(values["motor_inertia"], values["gear_ratio"],
+                              values["wheel_radius"], values["axle_load"],
+                              values.get("gravity", 9.81))
+
+        def optional(name: str) -> float:
+            value = values.get(name, 0.0)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                    or not math.isfinite(value) or value < 0:
+                raise ValueError(f"{name} must be a finite number >= 0 (0 = default), got "
+                                 f"{value!r}")
+            return float(value)
+
+        gains = {n[6:]: optional(n) for n in values if n.startswith("gains.")}
+        gains = {k: v for k, v in gains.items() if v > 0}
+        flag = PeakFlagConfig(**{n[5:]: float(values[n]) for n in values
+                                 if n.startswith("peak.")})
+        return cls(axle=axle,
+                   max_load_torque=optional("max_load_torque") or
+                   axle.default_max_load_torque(),
+                   max_load_torque_rate=optional("max_load_torque_rate") or
+                   axle.default_max_load_torque_rate(),
+                   bandwidth=optional("observer_bandwidth"), gain_overrides=gains, flag=flag)
+
+    def gains(self, sample_period: float) -> SmoGains:
+        """Default design for this sample period [s], with the user's overrides applied."""
+        designed = design_gains(self.axle, sample_period, self.max_load_torque,
+                                self.max_load_torque_rate, self.bandwidth or None)
+        return replace(designed, **self.gain_overrides)
+
+    def gain_warnings(self, sample_period: float) -> list[str]:
+        """Conditions (21), (27), (40), (46), (51) and the discrete rule that the gains break."""
+        if not self.gain_overrides:
+            return []
+        return check_gains(self.gains(sample_period), self.axle, sample_period,
+                           self.max_load_torque, self.max_load_torque_rate)
+
+
+@dataclass
+class AxleOutput:
+    """Estimate of every axle plus the peak flag and validity."""
+
+    estimate: Estimate
+    peak: np.ndarray
+    valid: np.ndarray
+
+
+class AdhesionEstimator:
+    """Cascaded SMO and peak flag for ``n_axles`` axles sampled at about ``sample_period``."""
+
+    def __init__(self, config: EstimatorConfig, n_axles: int, sample_period: float):
+        self.config = config
+        self.sample_period = sample_period
+        self.observer = CascadedSMO(config.axle, config.gains(sample_period), n_axles)
+        self.flag = PeakFlag(config.flag, n_axles,
+                             config.axle.wheel_radius / config.axle.gear_ratio)
+        self.n = n_axles
+
+    def reset(self, mask: np.ndarray | None = None) -> None:
+        """Restart the masked axles (all by default) from their next sample."""
+        mask = np.ones(self.n, bool) if mask is None else np.asarray(mask, bool)
+        self.observer.reset(mask)
+        self.flag.reset(mask)
+
+    def step(self, theta: np.ndarray, torque: np.ndarray, dt: np.ndarray,
+             active: np.ndarray | None = None) -> AxleOutput:
+        """One sample of every active axle: motor angle [rad], motor torque [N m], dt [s]."""
+        act = np.ones(self.n, bool) if active is None else np.asarray(active, bool)
+        est = self.observer.step(theta, torque, dt, act)
+        peak = self.flag.update(est.mu_dot, est.motor_accel, est.torque_rate,
+                                np.broadcast_to(dt, (self.n,)), act & est.converged)
+        return AxleOutput(est, peak & est.converged, est.converged.copy())

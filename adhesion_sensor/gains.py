@@ -1,0 +1,159 @@
+"""Physical parameters of an observed axle and the default gain design of the cascaded SMO.
+
+Rule (README "Gain design"):
+
+1. The relay approximation sgn(e) ~ e / (|e| + delta) (paper, after eq. (53)) is linear with
+   slope k / delta inside its boundary layer. Each stage's slope l_i = k_i / delta_i is placed so
+   that the error dynamics in the layer are a Butterworth filter of bandwidth w = omega_o (the
+   least lag, 1.41/w and 2/w, for the noise gain w^2 and w^3 of the two outputs):
+     load-torque observer (14)-(16):  s^2 + l1 s + l1 l2 = s^2 + 1.41 w s + w^2
+                                      -> l1 = 1.41 w, l2 = 0.71 w
+     derivative observer (30)-(32):   s^3 + l3 s^2 + l3 l4 s + l3 l4 l5 = (s + w)(s^2 + w s + w^2)
+                                      -> l3 = 2 w, l4 = w, l5 = w / 2
+2. The relay heights k_i satisfy the existence conditions with a margin rho (default 3):
+     (27) k2 >= |T_L|max / J_m          -> k2 = rho T_Lmax / J_m
+     (21) k1 >= |e2|, |e2| <= k2 / l2   -> k1 = rho k2 / l2
+     (46) kappa2 >= |E3|max / J_m       -> kappa2 = rho T_Lmax / J_m
+     (40) kappa1 >= |E2|, <= kappa2/l4  -> kappa1 = rho kappa2 / l4
+     (51) kappa3 >= |dT_L/dt|max        -> kappa3 = rho dT_Lmax
+   and delta_i = k_i / l_i. With rho = 3 the errors stay within half a boundary layer at the
+   bounds, so the observer behaves as its linear design across the whole load range.
+3. Discrete time: the sampled stage with the largest slope, l3 = 3 w, must not overshoot in one
+   sample (l3 h < 1, no chatter); the default bandwidth is omega_o = min(50 rad/s, 0.2 / h).
+4. The equivalent control (29), (53) is the low-frequency part of the switching term
+   (Utkin's equivalence principle): it is read through a first-order filter at omega_o.
+5. Lag compensation (our addition, not in the paper): in steady state the filtered load-torque
+   estimate lags a ramp by its DC group delay tau = 1.41/w + 1/w; the cascade adds
+   tau * dT_L/dt from the derivative observer, so ramps are tracked without offset.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+SQRT2 = math.sqrt(2.0)
+DEFAULT_BANDWIDTH = 50.0       # [rad/s] omega_o when the sample rate allows
+DEFAULT_MARGIN = 3.0           # rho
+MAX_MU = 0.6                   # mu bound behind the default max_load_torque
+MAX_MU_RATE = 5.0              # [1/s] bound behind the default max_load_torque_rate
+
+
+@dataclass(frozen=True)
+class AxleParameters:
+    """The four physical parameters (plus g) the observer needs, REP-103 units."""
+
+    motor_inertia: float       # J_m [kg m^2] at the motor shaft (rotor + reflected wheelset)
+    gear_ratio: float          # R_g [-]
+    wheel_radius: float        # r [m]
+    axle_load: float           # W [kg]
+    gravity: float = 9.81      # g [m/s^2]
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                    or not math.isfinite(value) or value <= 0:
+                raise ValueError(f"{f.name} must be a finite number > 0, got {value!r}")
+
+    @property
+    def mu_per_load_torque(self) -> float:
+        """R_g / (W g r), paper eqs. (9)-(10) [1/(N m)]."""
+        return self.gear_ratio / (self.axle_load * self.gravity * self.wheel_radius)
+
+    def default_max_load_torque(self) -> float:
+        """|T_L| bound for mu = 0.6, beyond any rail [N m]."""
+        return MAX_MU / self.mu_per_load_torque
+
+    def default_max_load_torque_rate(self) -> float:
+        """|dT_L/dt| bound for |d(mu)/dt| = 5 /s, faster than a slip onset [N m/s]."""
+        return MAX_MU_RATE / self.mu_per_load_torque
+
+
+@dataclass(frozen=True)
+class SmoGains:
+    """Relay heights k, kappa and boundary layers delta of eqs. (16), (32); filter bandwidth."""
+
+    k1: float            # [rad/s]
+    k2: float            # [rad/s^2]
+    kappa1: float        # [rad/s]
+    kappa2: float        # [rad/s^2]
+    kappa3: float        # [N m/s]
+    delta1: float        # [rad]
+    delta2: float        # [rad/s]
+    delta3: float        # [rad]
+    delta4: float        # [rad/s]
+    delta5: float        # [N m]
+    filter_bandwidth: float  # [rad/s] equivalent-control filter
+    lag_compensation: float  # [s] tau of rule 5 (0 disables)
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if not math.isfinite(value) or value < 0 or (value == 0 and f.name !=
+                                                                   "lag_compensation"):
+                raise ValueError(f"gain {f.name} must be a finite number > 0, got {value!r}")
+
+
+def default_bandwidth(sample_period: float) -> float:
+    """omega_o [rad/s]: 50 rad/s, lowered to 0.2 / h at slow sample rates (rule 3)."""
+    return min(DEFAULT_BANDWIDTH, 0.2 / sample_period)
+
+
+def design_gains(params: AxleParameters, sample_period: float,
+                 max_load_torque: float | None = None,
+                 max_load_torque_rate: float | None = None,
+                 bandwidth: float | None = None, margin: float = DEFAULT_MARGIN) -> SmoGains:
+    """Default gains from the physical parameters and the sample period h [s] (module rule)."""
+    if not sample_period > 0:
+        raise ValueError(f"sample period must be > 0, got {sample_period}")
+    if margin <= 1.0:
+        raise ValueError(f"gain margin must be > 1, got {margin}")
+    t_max = max_load_torque or params.default_max_load_torque()
+    rate_max = max_load_torque_rate or params.default_max_load_torque_rate()
+    w = bandwidth or default_bandwidth(sample_period)
+    j = params.motor_inertia
+    l1, l2, l3, l4, l5 = SQRT2 * w, w / SQRT2, 2.0 * w, w, 0.5 * w
+    k2 = margin * t_max / j
+    k1 = margin * k2 / l2
+    kappa2 = margin * t_max / j
+    kappa1 = margin * kappa2 / l4
+    kappa3 = margin * rate_max
+    return SmoGains(k1=k1, k2=k2, kappa1=kappa1, kappa2=kappa2, kappa3=kappa3,
+                    delta1=k1 / l1, delta2=k2 / l2, delta3=kappa1 / l3, delta4=kappa2 / l4,
+                    delta5=kappa3 / l5, filter_bandwidth=w, lag_compensation=lag_of(l1, l2, w))
+
+
+def lag_of(l1: float, l2: float, filter_bandwidth: float) -> float:
+    """DC group delay [s] of the filtered load-torque estimate: l1 / (l1 l2) + 1 / w_f."""
+    return l1 / (l1 * l2) + 1.0 / filter_bandwidth
+
+
+def check_gains(gains: SmoGains, params: AxleParameters, sample_period: float,
+                max_load_torque: float, max_load_torque_rate: float) -> list[str]:
+    """Warnings, each naming the violated condition, for user-chosen gains."""
+    j = params.motor_inertia
+    g = gains
+    out = []
+    if g.k2 <= max_load_torque / j:
+        out.append(f"condition (27) k2 >= |T_L|max/J_m violated: k2={g.k2:.4g} <= "
+                   f"{max_load_torque / j:.4g}; the load-torque estimate saturates")
+    if g.k1 <= g.delta2:
+        out.append(f"condition (21) k1 >= |e2| violated: k1={g.k1:.4g} cannot reach the "
+                   f"speed errors of the boundary layer delta2={g.delta2:.4g}")
+    if g.kappa2 <= max_load_torque / j:
+        out.append(f"condition (46) kappa2 >= |E3|/J_m violated: kappa2={g.kappa2:.4g} <= "
+                   f"{max_load_torque / j:.4g}")
+    if g.kappa1 <= g.delta4:
+        out.append(f"condition (40) kappa1 >= |E2| violated: kappa1={g.kappa1:.4g} <= "
+                   f"delta4={g.delta4:.4g}")
+    if g.kappa3 <= max_load_torque_rate:
+        out.append(f"condition (51) kappa3 >= |dT_L/dt|max violated: kappa3={g.kappa3:.4g} "
+                   f"<= {max_load_torque_rate:.4g}")
+    for name, k, d in (("1", g.k1, g.delta1), ("2", g.k2, g.delta2), ("3", g.kappa1, g.delta3),
+                       ("4", g.kappa2, g.delta4), ("5", g.kappa3, g.delta5)):
+        if k / d * sample_period >= 1.0:
+            out.append(f"discrete-time rule violated: stage {name} slope k/delta = {k / d:.4g} "
+                       f"1/s times the sample period {sample_period:.3g} s is >= 1; the sampled "
+                       f"observer chatters or diverges (raise delta{name})")
+    return out

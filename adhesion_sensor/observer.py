@@ -1,0 +1,156 @@
+"""Cascaded sliding-mode observer of load torque, adhesion and their derivatives (paper §3).
+
+Pure numpy, vectorised over axles: one ``step`` advances every axle by its own sample
+interval. Explicit state (``ObserverState``) so the node, the replay tool and offline sweeps
+share one implementation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from adhesion_sensor.gains import AxleParameters, SmoGains
+
+
+def relay(error: np.ndarray, height: float, layer: float) -> np.ndarray:
+    """k sgn(e) with the paper's relay approximation sgn(e) ~ e / (|e| + delta)."""
+    return height * error / (np.abs(error) + layer)
+
+
+@dataclass
+class ObserverState:
+    """Observer state of every axle (arrays of length n_axles)."""
+
+    x1: np.ndarray          # theta estimate of the load-torque observer (14) [rad]
+    x2: np.ndarray          # omega estimate (14) [rad/s]
+    z1: np.ndarray          # theta estimate of the derivative observer (30) [rad]
+    z2: np.ndarray          # omega estimate (30) [rad/s]
+    z3: np.ndarray          # T_L estimate (30) [N m]
+    load_torque: np.ndarray      # filtered equivalent control of (29) [N m]
+    load_torque_dot: np.ndarray  # filtered equivalent control of (53) [N m/s]
+    wheel_accel: np.ndarray      # filtered motor acceleration (T_m - T_L)/J_m [rad/s^2]
+    accel_matched: np.ndarray    # the same, delayed to match d(mu)/dt's lag [rad/s^2]
+    torque_slow: np.ndarray      # T_m through a first-order lag of 3/w [N m]
+    age: np.ndarray         # time since (re)initialisation [s]
+    started: np.ndarray     # bool: initialised from a first sample
+    primed: np.ndarray      # bool: speed initialised from a second sample
+
+    @classmethod
+    def empty(cls, n: int) -> ObserverState:
+        z = np.zeros
+        return cls(z(n), z(n), z(n), z(n), z(n), z(n), z(n), z(n), z(n), z(n), z(n),
+                   np.zeros(n, bool), np.zeros(n, bool))
+
+
+@dataclass
+class Estimate:
+    """Per-axle output of one step."""
+
+    mu: np.ndarray               # eq. (9) [-]
+    mu_dot: np.ndarray           # eq. (10) [1/s]
+    load_torque: np.ndarray      # [N m]
+    load_torque_dot: np.ndarray  # [N m/s]
+    motor_speed: np.ndarray      # [rad/s]
+    motor_accel: np.ndarray      # filtered d(omega)/dt, delayed like mu_dot [rad/s^2]
+    torque_rate: np.ndarray      # |T_m - T_m delayed 3/w| / (3/w) in mu units [1/s]
+    residual: np.ndarray         # output error theta - z1 [rad]
+    converged: np.ndarray        # bool: settled after start-up
+
+
+class CascadedSMO:
+    """Load-torque observer (14)-(16), (24), (29) cascaded with the derivative observer
+    (30)-(32), (43), (48), (53); mu and d(mu)/dt by (9)-(10).
+
+    The first sample of an axle sets the angle estimates, the second its speed (finite
+    difference) and the load torque to T_m (no acceleration): from then on the observer runs.
+    """
+
+    def __init__(self, params: AxleParameters, gains: SmoGains, n_axles: int,
+                 settle_time: float | None = None):
+        self.params = params
+        self.gains = gains
+        self.n = n_axles
+        self.state = ObserverState.empty(n_axles)
+        self.settle_time = settle_time if settle_time is not None else 8.0 / gains.filter_bandwidth
+        self._inv_j = 1.0 / params.motor_inertia
+        self._mu_per_tl = params.mu_per_load_torque
+        self._last_theta = np.zeros(n_axles)
+
+    def reset(self, mask: np.ndarray | None = None) -> None:
+        """Forget the state of the masked axles (all by default); they restart at their next
+        sample."""
+        mask = np.ones(self.n, bool) if mask is None else np.asarray(mask, bool)
+        self.state.started[mask] = False
+        self.state.primed[mask] = False
+        self.state.age[mask] = 0.0
+
+    def step(self, theta: np.ndarray, torque: np.ndarray, dt: np.ndarray,
+             active: np.ndarray | None = None) -> Estimate:
+        """Advance the ``active`` axles (all by default) by dt [s] with the measured motor angle
+        theta [rad] and motor torque T_m [N m]; inactive axles keep their state."""
+        s, g = self.state, self.gains
+        act = np.ones(self.n, bool) if active is None else np.asarray(active, bool)
+        dt = np.broadcast_to(np.asarray(dt, float), (self.n,))
+        j, inv_j = self.params.motor_inertia, self._inv_j
+
+        fresh = act & ~s.started
+        if fresh.any():
+            s.x1[fresh] = s.z1[fresh] = theta[fresh]
+            s.x2[fresh] = s.z2[fresh] = 0.0
+            s.z3[fresh] = s.load_torque[fresh] = s.torque_slow[fresh] = torque[fresh]
+            s.load_torque_dot[fresh] = s.wheel_accel[fresh] = s.accel_matched[fresh] = 0.0
+            s.age[fresh] = 0.0
+            s.started[fresh] = True
+        second = act & s.started & ~s.primed & ~fresh
+        if second.any():
+            speed = (theta[second] - self._last_theta[second]) / dt[second]
+            s.x1[second] = s.z1[second] = theta[second]
+            s.x2[second] = s.z2[second] = speed
+            s.primed[second] = True
+        run = act & s.primed & ~second
+        self._last_theta = np.where(act, theta, self._last_theta)
+
+        # Load-torque observer: e1 (17), v1 (16), e2 by (24), v2 (16), T_L by (29).
+        e1 = theta - s.x1
+        v1 = relay(e1, g.k1, g.delta1)
+        v2 = relay(v1, g.k2, g.delta2)
+        load_raw = -j * v2
+        # Derivative observer: E1 (33), v3 (32), E2 by (43), v4, E3 by (48), v5, dT_L/dt (53).
+        big_e1 = theta - s.z1
+        v3 = relay(big_e1, g.kappa1, g.delta3)
+        v4 = relay(v3, g.kappa2, g.delta4)
+        big_e3 = -j * v4
+        v5 = relay(big_e3, g.kappa3, g.delta5)
+
+        h = np.where(run, dt, 0.0)
+        x2_old, z2_old, z3_old = s.x2, s.z2, s.z3
+        s.x1 = s.x1 + h * (x2_old + v1)                          # (14)
+        s.x2 = x2_old + h * (torque * inv_j + v2)                # (14)
+        s.z1 = s.z1 + h * (z2_old + v3)                          # (30)
+        s.z2 = z2_old + h * ((torque - z3_old) * inv_j + v4)     # (30)
+        s.z3 = z3_old + h * v5                                   # (31)
+
+        # Equivalent control through a first-order filter (exact discretisation per dt).
+        a = 1.0 - np.exp(-g.filter_bandwidth * h)
+        s.load_torque = s.load_torque + a * (load_raw - s.load_torque)
+        s.load_torque_dot = s.load_torque_dot + a * (v5 - s.load_torque_dot)
+        s.wheel_accel = s.wheel_accel + a * ((torque - s.load_torque) * inv_j - s.wheel_accel)
+        # d(mu)/dt lags about 3/w (derivative observer 2/w, filter 1/w); the acceleration
+        # 1/w, so one more first-order lag of 2/w aligns the two for the peak flag.
+        b = 1.0 - np.exp(-0.5 * g.filter_bandwidth * h)
+        s.accel_matched = s.accel_matched + b * (s.wheel_accel - s.accel_matched)
+        c = 1.0 - np.exp(-g.filter_bandwidth / 3.0 * h)
+        s.torque_slow = s.torque_slow + c * (torque - s.torque_slow)
+        s.age = s.age + h
+
+        load = s.load_torque + g.lag_compensation * s.load_torque_dot   # rule 5 of gains
+        return Estimate(
+            mu=self._mu_per_tl * load, mu_dot=self._mu_per_tl * s.load_torque_dot,
+            load_torque=load, load_torque_dot=s.load_torque_dot.copy(),
+            motor_speed=s.z2.copy(), motor_accel=s.accel_matched.copy(),
+            torque_rate=np.abs(torque - s.torque_slow) * self._mu_per_tl
+            * g.filter_bandwidth / 3.0,
+            residual=theta - s.z1, converged=s.primed & (s.age >= self.settle_time))
+
