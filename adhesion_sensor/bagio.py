@@ -1,0 +1,197 @@
+"""rosbag2 reading and writing with the pure-Python ``rosbags`` library (no rclpy).
+
+The custom message types are registered from the ``adhesion_msgs`` .msg files, found in the
+installed share directory (venv or ROS prefix) or, in a source tree, in ``msg_defs/msg``.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from collections.abc import Iterator
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+from rosbags.highlevel import AnyReader
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+JOINT_STATE = "sensor_msgs/msg/JointState"
+ESTIMATE = "adhesion_msgs/msg/AdhesionEstimate"
+PLANT_STATE = "adhesion_msgs/msg/PlantState"
+STORAGES = {"sqlite3": StoragePlugin.SQLITE3, "mcap": StoragePlugin.MCAP}
+
+#: Default topics (absolute, as recorded).
+JOINT_STATES_TOPIC = "/joint_states"
+TRUTH_TOPIC = "/plant/truth"
+ESTIMATE_TOPIC = "/adhesion/estimate"
+
+
+class BagError(RuntimeError):
+    """A bag that cannot be read as asked (missing, corrupt, topic absent)."""
+
+
+def _msg_dirs() -> list[Path]:
+    prefixes = [Path(sys.prefix)] + [Path(p) for p in
+                                     os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
+    dirs = [p / "share" / "adhesion_msgs" / "msg" for p in prefixes]
+    dirs.append(Path(__file__).resolve().parent.parent / "msg_defs" / "msg")
+    return dirs
+
+
+@lru_cache(maxsize=1)
+def typestore():
+    """The ROS 2 Jazzy typestore plus AdhesionEstimate and PlantState."""
+    store = get_typestore(Stores.ROS2_JAZZY)
+    for directory in _msg_dirs():
+        files = [directory / "AdhesionEstimate.msg", directory / "PlantState.msg"]
+        if all(f.exists() for f in files):
+            types = {}
+            for f in files:
+                types.update(get_types_from_msg(f.read_text(), f"adhesion_msgs/msg/{f.stem}"))
+            store.register(types)
+            return store
+    raise BagError("adhesion_msgs .msg files not found in: "
+                   + ", ".join(str(d) for d in _msg_dirs()))
+
+
+def to_ros_time(seconds: float):
+    """builtin_interfaces/Time for a time in seconds (rounded to the nanosecond)."""
+    ns = int(round(seconds * 1e9))
+    return typestore().types["builtin_interfaces/msg/Time"](sec=ns // 1_000_000_000,
+                                                            nanosec=ns % 1_000_000_000)
+
+
+def header(seconds: float, frame_id: str = ""):
+    """std_msgs/Header stamped at ``seconds``."""
+    return typestore().types["std_msgs/msg/Header"](stamp=to_ros_time(seconds),
+                                                   frame_id=frame_id)
+
+
+def stamp_seconds(stamp) -> float:
+    """Seconds of a builtin_interfaces/Time-like object."""
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+class BagWriter:
+    """Writes a rosbag2 directory; ``storage`` is 'sqlite3' or 'mcap'."""
+
+    def __init__(self, path: str | Path, storage: str = "sqlite3"):
+        if storage not in STORAGES:
+            raise ValueError(f"storage must be one of {', '.join(STORAGES)}, got {storage!r}")
+        self.path = Path(path)
+        self._writer = Writer(self.path, version=8, storage_plugin=STORAGES[storage])
+        self._connections: dict[str, object] = {}
+        self.store = typestore()
+
+    def __enter__(self) -> BagWriter:
+        self._writer.open()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._writer.close()
+
+    def write(self, topic: str, msgtype: str, message, log_time_ns: int) -> None:
+        """Serialise and write one message at log time ``log_time_ns``."""
+        if topic not in self._connections:
+            self._connections[topic] = self._writer.add_connection(topic, msgtype,
+                                                                   typestore=self.store)
+        self.write_raw(topic, self.store.serialize_cdr(message, msgtype), log_time_ns)
+
+    def write_raw(self, topic: str, data: bytes, log_time_ns: int) -> None:
+        """Write already serialised CDR bytes on a topic opened by ``write`` or ``open``."""
+        self._writer.write(self._connections[topic], log_time_ns, data)
+
+    def open(self, topic: str, msgtype: str) -> None:
+        """Declare a topic before writing raw bytes to it."""
+        if topic not in self._connections:
+            self._connections[topic] = self._writer.add_connection(topic, msgtype,
+                                                                   typestore=self.store)
+
+
+def joint_state_message(seconds: float, names, position, effort):
+    """sensor_msgs/JointState with position and effort, velocity empty."""
+    t = typestore().types
+    return t[JOINT_STATE](header=header(seconds), name=list(names),
+                          position=np.asarray(position, float),
+                          velocity=np.zeros(0), effort=np.asarray(effort, float))
+
+
+def plant_state_message(seconds: float, names, truth):
+    """adhesion_msgs/PlantState from a ``PlantTruth``-like object."""
+    t = typestore().types
+    return t[PLANT_STATE](
+        header=header(seconds), joint_names=list(names), mu=truth.mu, mu_dot=truth.mu_dot,
+        load_torque=truth.load_torque, load_torque_dot=truth.load_torque_dot,
+        motor_torque=truth.motor_torque, motor_angle=truth.motor_angle,
+        motor_speed=truth.motor_speed, wheel_speed=truth.wheel_speed,
+        creep_speed=truth.creep_speed, slope=truth.slope, mu_max=truth.mu_max,
+        rail_condition=list(truth.rail_condition), train_speed=float(truth.train_speed))
+
+
+def estimate_message(seconds: float, names, out):
+    """adhesion_msgs/AdhesionEstimate from an ``AxleOutput`` (selected axles)."""
+    t = typestore().types
+    e = out.estimate
+    return t[ESTIMATE](
+        header=header(seconds), joint_names=list(names), mu=e.mu, mu_dot=e.mu_dot,
+        load_torque=e.load_torque, load_torque_dot=e.load_torque_dot,
+        motor_speed=e.motor_speed, peak=np.asarray(out.peak, bool),
+        valid=np.asarray(out.valid, bool))
+
+
+@dataclass
+class BagMessage:
+    """One decoded message with its topic and log time."""
+
+    topic: str
+    log_time_ns: int
+    message: object
+
+
+def open_reader(path: str | Path) -> AnyReader:
+    """An opened AnyReader, or BagError naming the file and what is wrong."""
+    path = Path(path)
+    if not path.exists():
+        raise BagError(f"{path}: no such bag")
+    try:
+        reader = AnyReader([path], default_typestore=typestore())
+        reader.open()
+    except Exception as exc:  # rosbags raises several types for damaged files
+        raise BagError(f"{path}: cannot open bag ({type(exc).__name__}: {exc})") from exc
+    return reader
+
+
+def read_topics(path: str | Path, topics: list[str]) -> Iterator[BagMessage]:
+    """Decoded messages of ``topics`` in log-time order; BagError if a topic is absent or the
+    bag is corrupt (naming the file and listing the topics that exist)."""
+    reader = open_reader(path)
+    try:
+        available = {c.topic for c in reader.connections}
+        missing = [t for t in topics if t not in available]
+        if missing:
+            raise BagError(f"{path}: topic {missing[0]} not in bag; topics: "
+                           f"{', '.join(sorted(available)) or '(none)'}")
+        connections = [c for c in reader.connections if c.topic in topics]
+        try:
+            for connection, timestamp, raw in reader.messages(connections=connections):
+                yield BagMessage(connection.topic, timestamp,
+                                 reader.deserialize(raw, connection.msgtype))
+        except BagError:
+            raise
+        except Exception as exc:
+            raise BagError(f"{path}: corrupt or truncated bag ({type(exc).__name__}: {exc})"
+                           ) from exc
+    finally:
+        reader.close()
+
+
+def bag_topics(path: str | Path) -> dict[str, int]:
+    """Topic name -> message count."""
+    reader = open_reader(path)
+    try:
+        return {c.topic: c.msgcount for c in reader.connections}
+    finally:
+        reader.close()

@@ -1,0 +1,176 @@
+"""Validation of incoming joint samples, shared by the observer node and the replay tool.
+
+Every joint sample of every message ends as exactly one of: passed to the estimator, or a
+counted rejection with a reason (``REASONS``). Nothing is dropped silently.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import dataclass, field
+
+import numpy as np
+
+REASONS = {
+    "mismatched_arrays": "position/effort length differs from name length: message rejected",
+    "bad_stamp": "stamp not finite: message rejected",
+    "duplicate_stamp": "stamp equal to the previous one: message dropped",
+    "out_of_order": "stamp older than the previous one (less than the reset threshold): dropped",
+    "time_reset": "stamp jumped back past the reset threshold: every axle re-initialised",
+    "gap": "no sample of the joint for longer than the gap threshold: axle re-initialised",
+    "non_finite": "NaN/Inf position or effort: joint sample skipped, state kept",
+    "implausible_torque": "|effort| above max_abs_torque: joint sample skipped",
+    "unknown_joint": "joint not in the observed list: ignored",
+    "missing_joint": "observed joint absent from the message: axle not advanced",
+    "duplicate_joint": "joint name repeated in one message: message rejected",
+}
+
+
+@dataclass
+class GateConfig:
+    """Validation thresholds."""
+
+    gap_threshold: float = 0.1          # [s] longer silence of a joint re-initialises it
+    time_reset_threshold: float = 0.5   # [s] a jump back this far resets every axle
+    max_abs_torque: float = 1e6         # [N m] beyond this an effort is implausible
+    unwrap_period: float = 0.0          # [rad] 0 = angles are continuous; 2 pi for +-pi wrap
+
+    def __post_init__(self) -> None:
+        for name in ("gap_threshold", "time_reset_threshold", "max_abs_torque"):
+            value = getattr(self, name)
+            if not math.isfinite(value) or value <= 0:
+                raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+        if not math.isfinite(self.unwrap_period) or self.unwrap_period < 0:
+            raise ValueError(f"unwrap_period must be >= 0 (0 = off), got {self.unwrap_period!r}")
+
+
+@dataclass
+class GateResult:
+    """What to feed the estimator for one message."""
+
+    stamp: float
+    theta: np.ndarray
+    torque: np.ndarray
+    dt: np.ndarray
+    active: np.ndarray                 # axles advanced by this message
+    reset: np.ndarray                  # axles to re-initialise before the step
+    events: list[str] = field(default_factory=list)   # reasons counted for this message
+
+    @property
+    def any_active(self) -> bool:
+        return bool(self.active.any())
+
+
+class InputGate:
+    """Maps JointState-like samples onto the observed axles and validates them.
+
+    ``joints`` fixes the observed axles; empty means: the joints of the first valid message.
+    """
+
+    def __init__(self, joints: list[str] | tuple[str, ...], config: GateConfig,
+                 nominal_period: float):
+        self.config = config
+        self.joints: list[str] = list(joints)
+        self.nominal_period = nominal_period
+        self.counts: Counter = Counter()
+        self.axle_counts: dict[str, Counter] = {}
+        self.unknown_names: set[str] = set()
+        self.last_stamp = -math.inf
+        self.received = 0
+        self._init_axles()
+
+    def _init_axles(self) -> None:
+        n = len(self.joints)
+        self.index = {name: i for i, name in enumerate(self.joints)}
+        self.last_joint_stamp = np.full(n, -np.inf)
+        self.last_raw = np.zeros(n)
+        self.unwrapped = np.zeros(n)
+        self.axle_counts = {name: Counter() for name in self.joints}
+
+    @property
+    def locked(self) -> bool:
+        """True once the observed joints are known."""
+        return bool(self.joints)
+
+    def _count(self, reason: str, result: GateResult | None, joint: str | None = None,
+               n: int = 1) -> None:
+        self.counts[reason] += n
+        if joint is not None and joint in self.axle_counts:
+            self.axle_counts[joint][reason] += n
+        if result is not None:
+            result.events.append(reason)
+
+    def process(self, stamp: float, names, position, effort) -> GateResult | None:
+        """Validate one message (stamp [s], joint names, positions [rad], efforts [N m]).
+        Returns None when the whole message is rejected (counted)."""
+        self.received += 1
+        names = list(names)
+        position = np.asarray(position, float)
+        effort = np.asarray(effort, float)
+        if len(position) != len(names) or len(effort) != len(names):
+            self._count("mismatched_arrays", None)
+            return None
+        if len(set(names)) != len(names):
+            self._count("duplicate_joint", None)
+            return None
+        if not math.isfinite(stamp):
+            self._count("bad_stamp", None)
+            return None
+        if not self.locked:
+            self.joints = names
+            self._init_axles()
+        n = len(self.joints)
+        result = GateResult(stamp, np.zeros(n), np.zeros(n), np.full(n, self.nominal_period),
+                            np.zeros(n, bool), np.zeros(n, bool))
+        if stamp == self.last_stamp:
+            self._count("duplicate_stamp", result)
+            return None
+        if stamp < self.last_stamp:
+            if self.last_stamp - stamp < self.config.time_reset_threshold:
+                self._count("out_of_order", result)
+                return None
+            self._count("time_reset", result)
+            self.last_joint_stamp[:] = -np.inf
+            result.reset[:] = True
+        self.last_stamp = stamp
+        seen = np.zeros(n, bool)
+        for name, p, e in zip(names, position, effort):
+            i = self.index.get(name)
+            if i is None:
+                self.unknown_names.add(name)
+                self._count("unknown_joint", result)
+                continue
+            seen[i] = True
+            if not (math.isfinite(p) and math.isfinite(e)):
+                self._count("non_finite", result, name)
+                continue
+            if abs(e) > self.config.max_abs_torque:
+                self._count("implausible_torque", result, name)
+                continue
+            since = stamp - self.last_joint_stamp[i]
+            if np.isfinite(since) and since > self.config.gap_threshold:
+                self._count("gap", result, name)
+                result.reset[i] = True
+            first = not np.isfinite(self.last_joint_stamp[i]) or result.reset[i]
+            result.theta[i] = self._unwrap(i, p, first)
+            result.torque[i] = e
+            result.dt[i] = self.nominal_period if first else since
+            result.active[i] = True
+            self.last_joint_stamp[i] = stamp
+        for i in np.flatnonzero(~seen):
+            self._count("missing_joint", result, self.joints[i])
+        return result
+
+    def _unwrap(self, i: int, raw: float, first: bool) -> float:
+        period = self.config.unwrap_period
+        if period <= 0.0:
+            return raw
+        if first:
+            self.unwrapped[i] = raw
+        else:
+            step = raw - self.last_raw[i]
+            step -= period * round(step / period)
+            self.unwrapped[i] += step
+        self.last_raw[i] = raw
+        return float(self.unwrapped[i])

@@ -1,0 +1,161 @@
+"""The observer's parameters: one table for the node's declarations, the replay tool's ROS 2
+parameter YAML files and the README (namespace ``adhesion_observer``)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from pathlib import Path
+
+import yaml
+
+from adhesion_sensor.estimator import EstimatorConfig
+from adhesion_sensor.gains import SmoGains
+from adhesion_sensor.input_gate import GateConfig
+from adhesion_sensor.peak import PeakFlagConfig
+
+NODE_NAME = "adhesion_observer"
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One parameter: name, default, unit/description and allowed range."""
+
+    name: str
+    default: object
+    description: str
+    low: float | None = None
+    high: float | None = None
+    required: bool = False
+
+
+_FLAG_DOCS = {
+    "mu_rate_threshold": "[1/s] |d(mu)/dt| counted as evidence for the peak flag",
+    "creep_accel_threshold": "[m/s^2] |creep acceleration| counted as evidence",
+    "dwell": "[s] evidence needed before the flag rises or clears",
+    "steady_clear_time": "[s] steady operation that clears the flag",
+    "reference_time_constant": "[s] time constant of the train-acceleration reference",
+    "torque_rate_blanking": "[1/s] torque rate (mu units) above which clearing waits",
+}
+
+SPECS: tuple[ParamSpec, ...] = (
+    ParamSpec("joints", [], "axle motor joints to observe (empty: those of the first message)"),
+    ParamSpec("motor_inertia", 0.0, "[kg m^2] J_m at the motor shaft (rotor + reflected "
+              "wheelset)", 1e-6, 1e6, required=True),
+    ParamSpec("gear_ratio", 0.0, "[-] R_g, motor turns per wheel turn", 1e-3, 1e3,
+              required=True),
+    ParamSpec("wheel_radius", 0.0, "[m] r", 0.05, 5.0, required=True),
+    ParamSpec("axle_load", 0.0, "[kg] W, mass on the axle", 1.0, 1e6, required=True),
+    ParamSpec("gravity", 9.81, "[m/s^2] g", 9.7, 9.9),
+    ParamSpec("max_load_torque", 0.0, "[N m] |T_L| bound of conditions (27), (46); 0: mu = 0.6",
+              0.0, 1e9),
+    ParamSpec("max_load_torque_rate", 0.0, "[N m/s] |dT_L/dt| bound of condition (51); 0: "
+              "d(mu)/dt = 5 /s", 0.0, 1e12),
+    ParamSpec("observer_bandwidth", 0.0, "[rad/s] omega_o; 0: min(50, 0.2 / h)", 0.0, 1e5),
+    ParamSpec("expected_rate", 1000.0, "[Hz] nominal joint_states rate (sample period h of "
+              "the gain design)", 1.0, 100_000.0),
+    ParamSpec("gap_threshold", 0.1, "[s] silence of a joint that re-initialises it", 1e-4,
+              60.0),
+    ParamSpec("time_reset_threshold", 0.5, "[s] backwards stamp jump that resets all axles",
+              1e-4, 3600.0),
+    ParamSpec("max_abs_torque", 1e6, "[N m] larger efforts are rejected as implausible", 1.0,
+              1e9),
+    ParamSpec("unwrap_period", 0.0, "[rad] encoder wrap period to unwrap (2 pi for +-pi "
+              "angles); 0: off", 0.0, 1e9),
+) + tuple(ParamSpec(f"gains.{f.name}", 0.0, f"override of the designed {f.name} (0: designed)",
+                    0.0, 1e15) for f in fields(SmoGains)) + tuple(
+    ParamSpec(f"peak.{f.name}", f.default, _FLAG_DOCS[f.name], 0.0, 1e3)
+    for f in fields(PeakFlagConfig))
+
+SPEC_BY_NAME = {s.name: s for s in SPECS}
+
+
+@dataclass(frozen=True)
+class ObserverSettings:
+    """Everything the pipeline needs, validated."""
+
+    joints: list[str]
+    estimator: EstimatorConfig
+    gate: GateConfig
+    expected_rate: float
+
+    @property
+    def nominal_period(self) -> float:
+        return 1.0 / self.expected_rate
+
+
+def validate_value(name: str, value) -> object:
+    """The value, type-checked and range-checked; ValueError says why not."""
+    spec = SPEC_BY_NAME.get(name)
+    if spec is None:
+        raise ValueError(f"unknown parameter {name!r}")
+    if name == "joints":
+        if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) and v
+                                                           for v in value):
+            raise ValueError("joints must be a list of non-empty joint names")
+        if len(set(value)) != len(value):
+            raise ValueError("joints must not repeat a name")
+        return list(value)
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ValueError(f"{name} must be a finite number, got {value!r}")
+    value = float(value)
+    zero_ok = spec.default == 0.0 and not spec.required
+    if not (zero_ok and value == 0.0):
+        if spec.low is not None and value < spec.low:
+            raise ValueError(f"{name}={value} is below its range [{spec.low}, {spec.high}]"
+                             + (" (required: set it)" if spec.required and value == 0 else ""))
+        if spec.high is not None and value > spec.high:
+            raise ValueError(f"{name}={value} is above its range [{spec.low}, {spec.high}]")
+    return value
+
+
+def settings_from(values: dict) -> ObserverSettings:
+    """Validated settings from a flat mapping; missing names take their defaults."""
+    merged = {s.name: s.default for s in SPECS}
+    for name, value in values.items():
+        merged[name] = validate_value(name, value)
+    for spec in SPECS:
+        if spec.required and not merged[spec.name]:
+            raise ValueError(f"parameter {spec.name} is required: {spec.description}")
+    estimator_values = {k: v for k, v in merged.items()
+                        if k in ("motor_inertia", "gear_ratio", "wheel_radius", "axle_load",
+                                 "gravity", "max_load_torque", "max_load_torque_rate",
+                                 "observer_bandwidth") or k.startswith(("gains.", "peak."))}
+    gate = GateConfig(gap_threshold=merged["gap_threshold"],
+                      time_reset_threshold=merged["time_reset_threshold"],
+                      max_abs_torque=merged["max_abs_torque"],
+                      unwrap_period=merged["unwrap_period"])
+    return ObserverSettings(list(merged["joints"]),
+                            EstimatorConfig.from_parameters(estimator_values), gate,
+                            merged["expected_rate"])
+
+
+def flatten(tree: dict, prefix: str = "") -> dict:
+    """Nested YAML mappings to dotted parameter names."""
+    flat = {}
+    for key, value in tree.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict):
+            flat.update(flatten(value, f"{name}."))
+        else:
+            flat[name] = value
+    return flat
+
+
+def load_params_file(path: str | Path) -> dict:
+    """The ``adhesion_observer`` (or ``/**``) ros__parameters of a ROS 2 parameter YAML file, flat;
+    ValueError naming the file when it has none."""
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError) as exc:
+        raise ValueError(f"{path}: cannot read parameter file: {exc}") from exc
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: not a ROS 2 parameter file (expected a mapping)")
+    for key in (NODE_NAME, f"/{NODE_NAME}", "/**"):
+        section = data.get(key)
+        if isinstance(section, dict) and isinstance(section.get("ros__parameters"), dict):
+            params = flatten(section["ros__parameters"])
+            params.pop("use_sim_time", None)
+            return params
+    raise ValueError(f"{path}: no '{NODE_NAME}: ros__parameters:' section")

@@ -1,0 +1,291 @@
+"""Offline replay: a rosbag2 of joint_states through the same pipeline as the observer node.
+
+``adhesion-replay BAG --params-file PARAMS.yaml --out DIR [--topic /joint_states]`` writes
+DIR/estimates.csv, DIR/estimates/ (rosbag2 of AdhesionEstimate), DIR/report.json and
+DIR/report.png. Output is assembled in a temporary folder beside DIR and moved into place only
+when complete.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import shutil
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from adhesion_sensor.bagio import (
+    ESTIMATE, ESTIMATE_TOPIC, JOINT_STATES_TOPIC, TRUTH_TOPIC, BagError, BagWriter, bag_topics,
+    estimate_message, read_topics, stamp_seconds)
+from adhesion_sensor.input_gate import REASONS
+from adhesion_sensor.metrics import axle_metrics, score_mask
+from adhesion_sensor.parameters import ObserverSettings, load_params_file, settings_from
+from adhesion_sensor.pipeline import AdhesionPipeline, SensorOutput
+
+CSV_COLUMNS = ("stamp", "joint", "mu", "mu_dot", "load_torque", "load_torque_dot", "peak")
+
+
+@dataclass
+class Series:
+    """Time series of one joint for metrics and plots."""
+
+    stamp: list = field(default_factory=list)
+    mu: list = field(default_factory=list)
+    mu_dot: list = field(default_factory=list)
+    motor_speed: list = field(default_factory=list)
+    peak: list = field(default_factory=list)
+    theta: list = field(default_factory=list)
+
+
+@dataclass
+class ReplayResult:
+    """Everything one replay produced, in memory."""
+
+    outputs: list[SensorOutput]
+    series: dict[str, Series]
+    truth: dict[int, tuple]
+    pipeline: AdhesionPipeline
+    messages: int
+    seconds: float
+
+
+class Progress:
+    """A text progress bar on stderr (only when it is a terminal)."""
+
+    def __init__(self, total: int, enabled: bool):
+        self.total, self.enabled, self.shown = max(total, 1), enabled, -1
+
+    def update(self, done: int) -> None:
+        if not self.enabled:
+            return
+        pct = int(100 * done / self.total)
+        if pct != self.shown:
+            self.shown = pct
+            bar = "#" * (pct // 4)
+            sys.stderr.write(f"\r[{bar:<25}] {pct:3d}% {done}/{self.total} messages")
+            sys.stderr.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            sys.stderr.write("\n")
+
+
+def replay(bag: str | Path, settings: ObserverSettings, topic: str = JOINT_STATES_TOPIC,
+           truth_topic: str = TRUTH_TOPIC, keep_outputs: bool = True,
+           progress: bool = False) -> ReplayResult:
+    """Run the pipeline over every JointState of ``topic`` in ``bag`` (log-time order)."""
+    topics = bag_topics(bag)
+    if topic not in topics:
+        raise BagError(f"{bag}: topic {topic} not in bag; topics: "
+                       f"{', '.join(sorted(topics)) or '(none)'}")
+    wanted = [topic] + ([truth_topic] if truth_topic in topics else [])
+    pipeline = AdhesionPipeline(settings.estimator, settings.joints, settings.gate,
+                                settings.nominal_period)
+    outputs: list[SensorOutput] = []
+    series: dict[str, Series] = {}
+    truth: dict[int, tuple] = {}
+    bar = Progress(topics[topic], progress)
+    count = 0
+    t0 = time.perf_counter()
+    for item in read_topics(bag, wanted):
+        msg = item.message
+        stamp = stamp_seconds(msg.header.stamp)
+        if item.topic == truth_topic:
+            truth[int(round(stamp * 1e9))] = (list(msg.joint_names), msg.mu, msg.mu_dot,
+                                              msg.slope, list(msg.rail_condition),
+                                              msg.motor_speed, msg.motor_angle)
+            continue
+        count += 1
+        out = pipeline.process(stamp, msg.name, msg.position, msg.effort)
+        if count % 1000 == 0:
+            bar.update(count)
+        if out is None:
+            continue
+        if keep_outputs:
+            outputs.append(out)
+        positions = dict(zip(msg.name, msg.position))
+        e = out.output.estimate
+        for k, joint in enumerate(out.joints):
+            s = series.setdefault(joint, Series())
+            s.stamp.append(stamp)
+            s.mu.append(e.mu[k])
+            s.mu_dot.append(e.mu_dot[k])
+            s.motor_speed.append(e.motor_speed[k])
+            s.peak.append(bool(out.output.peak[k]))
+            s.theta.append(positions[joint])
+    bar.update(count)
+    bar.close()
+    return ReplayResult(outputs, series, truth, pipeline, count, time.perf_counter() - t0)
+
+
+def truth_series(result: ReplayResult, joint: str, stamps: np.ndarray) -> dict | None:
+    """Truth arrays of ``joint`` at ``stamps`` (None when the bag has no matching truth)."""
+    rows = []
+    for t in stamps:
+        row = result.truth.get(int(round(t * 1e9)))
+        if row is None or joint not in row[0]:
+            return None
+        rows.append((row, row[0].index(joint)))
+    return {
+        "mu": np.array([r[1][i] for r, i in rows]),
+        "mu_dot": np.array([r[2][i] for r, i in rows]),
+        "slope": np.array([r[3][i] for r, i in rows]),
+        "labels": [[r[4][i]] for r, i in rows],
+        "motor_speed": np.array([r[5][i] for r, i in rows]),
+        "motor_angle": np.array([r[6][i] for r, i in rows]),
+    }
+
+
+def build_report(result: ReplayResult, bag: str | Path, settings: ObserverSettings) -> dict:
+    """Summary, rejection counts and (with truth) per-axle error metrics."""
+    gate = result.pipeline.gate
+    report = {
+        "bag": str(bag),
+        "messages": result.messages,
+        "estimates_published": result.pipeline.published,
+        "joints": gate.joints,
+        "rejections": dict(gate.counts),
+        "rejection_reasons": {k: REASONS[k] for k in gate.counts},
+        "unknown_joints": sorted(gate.unknown_names),
+        "replay_seconds": round(result.seconds, 3),
+        "messages_per_second": round(result.messages / result.seconds, 1)
+        if result.seconds > 0 else None,
+        "gains": vars(result.pipeline.estimator.observer.gains)
+        if result.pipeline.estimator else None,
+        "gain_warnings": settings.estimator.gain_warnings(settings.nominal_period),
+        "metrics": {},
+    }
+    for joint, s in result.series.items():
+        t = np.array(s.stamp)
+        if t.size == 0:
+            continue
+        report.setdefault("duration", float(t[-1] - t[0]))
+        tr = truth_series(result, joint, t)
+        if tr is None:
+            continue
+        mask = score_mask(t, tr["labels"], 0)
+        report["metrics"][joint] = axle_metrics(
+            t, tr["mu"], tr["mu_dot"], tr["slope"], np.array(s.mu), np.array(s.mu_dot),
+            np.array(s.peak), mask).as_dict()
+    return report
+
+
+def write_csv(path: Path, outputs: list[SensorOutput]) -> None:
+    """estimates.csv: one row per estimated joint sample."""
+    with path.open("w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(CSV_COLUMNS)
+        for out in outputs:
+            e = out.output.estimate
+            for k, joint in enumerate(out.joints):
+                writer.writerow((f"{out.stamp:.9f}", joint, repr(float(e.mu[k])),
+                                 repr(float(e.mu_dot[k])), repr(float(e.load_torque[k])),
+                                 repr(float(e.load_torque_dot[k])), int(out.output.peak[k])))
+
+
+def write_estimate_bag(path: Path, outputs: list[SensorOutput], storage: str) -> None:
+    """DIR/estimates: AdhesionEstimate messages, log time = input stamp."""
+    with BagWriter(path, storage) as bag:
+        for out in outputs:
+            bag.write(ESTIMATE_TOPIC, ESTIMATE, estimate_message(out.stamp, out.joints,
+                                                                 out.output),
+                      int(round(out.stamp * 1e9)))
+
+
+def plot_report(path: Path, result: ReplayResult, title: str, max_axles: int = 6) -> None:
+    """Plots in the style of the paper's Figs. 4-11: mu, d(mu)/dt, theta, omega per axle."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    joints = list(result.series)[:max_axles]
+    fig, axes = plt.subplots(4, len(joints), figsize=(4.2 * len(joints) + 1, 10),
+                             squeeze=False, sharex="col")
+    for col, joint in enumerate(joints):
+        s = result.series[joint]
+        t = np.array(s.stamp)
+        tr = truth_series(result, joint, t)
+        ax = axes[:, col]
+        if tr is not None:
+            ax[0].plot(t, tr["mu"], "r-", lw=1.5, label="actual")
+            ax[1].plot(t, tr["mu_dot"], "r-", lw=1.5, label="actual")
+            ax[2].plot(t, tr["motor_angle"], "r-", lw=1.5, label="actual")
+            ax[3].plot(t, tr["motor_speed"], "r-", lw=1.5, label="actual")
+        ax[0].plot(t, s.mu, "k--", lw=1, label="observed")
+        ax[1].plot(t, s.mu_dot, "k--", lw=1, label="observed")
+        ax[2].plot(t, s.theta, "b:", lw=1, label="measured")
+        ax[3].plot(t, s.motor_speed, "k--", lw=1, label="observed")
+        peak = np.array(s.peak)
+        if peak.any():
+            ax[0].fill_between(t, 0, 1, where=peak, transform=ax[0].get_xaxis_transform(),
+                               color="orange", alpha=0.25, label="peak flag")
+        ax[0].set_title(joint, fontsize=9)
+        for a, label in zip(ax, ("mu [-]", "dmu/dt [1/s]", "theta [rad]", "omega [rad/s]")):
+            a.set_ylabel(label)
+            a.grid(alpha=0.3)
+        ax[0].legend(fontsize=7)
+        ax[-1].set_xlabel("stamp [s]")
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def run_replay(bag: str | Path, params_file: str | Path, out_dir: str | Path,
+               topic: str = JOINT_STATES_TOPIC, truth_topic: str = TRUTH_TOPIC,
+               storage: str = "sqlite3", plot: bool = True, progress: bool = False) -> dict:
+    """The whole tool: replay, then write every output atomically into ``out_dir``."""
+    settings = settings_from(load_params_file(params_file))
+    result = replay(bag, settings, topic, truth_topic, progress=progress)
+    out_dir = Path(out_dir)
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.partial.", dir=out_dir.parent))
+    try:
+        write_csv(staging / "estimates.csv", result.outputs)
+        write_estimate_bag(staging / "estimates", result.outputs, storage)
+        report = build_report(result, bag, settings)
+        (staging / "report.json").write_text(json.dumps(report, indent=2, default=float))
+        if plot:
+            plot_report(staging / "report.png", result, f"adhesion replay: {Path(bag).name}")
+        if out_dir.exists():
+            shutil.rmtree(out_dir)
+        staging.rename(out_dir)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    return report
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="adhesion-replay", description=__doc__.split("\n")[0])
+    parser.add_argument("bag", help="rosbag2 directory (sqlite3 or mcap)")
+    parser.add_argument("--params-file", required=True,
+                        help="ROS 2 parameter YAML with an adhesion_observer section")
+    parser.add_argument("--out", required=True, help="output directory")
+    parser.add_argument("--topic", default=JOINT_STATES_TOPIC, help="JointState topic")
+    parser.add_argument("--truth-topic", default=TRUTH_TOPIC, help="simulator truth topic")
+    parser.add_argument("--storage", default="sqlite3", choices=("sqlite3", "mcap"),
+                        help="storage of DIR/estimates")
+    parser.add_argument("--no-plot", action="store_true", help="skip report.png")
+    args = parser.parse_args(argv)
+    try:
+        report = run_replay(args.bag, args.params_file, args.out, args.topic, args.truth_topic,
+                            args.storage, not args.no_plot, progress=sys.stderr.isatty())
+    except (BagError, ValueError) as exc:
+        print(f"adhesion-replay: error: {exc}", file=sys.stderr)
+        return 2
+    print(f"{report['messages']} messages, {report['estimates_published']} estimates, "
+          f"rejections: {report['rejections'] or 'none'} -> {args.out}")
+    for joint, m in report["metrics"].items():
+        print(f"  {joint}: mu RMSE {m['mu_rmse']:.5f}, d(mu)/dt MAE {m['mu_dot_mae']:.5f} /s, "
+              f"flag rise delay {m['flag_rise_delay']}, false rises {m['false_rises']}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,39 @@
+"""Offline path: run a scenario straight from the physics into a rosbag2 (no DDS)."""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+from pathlib import Path
+
+from adhesion_sensor.bagio import (
+    JOINT_STATE, JOINT_STATES_TOPIC, PLANT_STATE, TRUTH_TOPIC, BagWriter, joint_state_message,
+    plant_state_message)
+from adhesion_sim.scenario import Scenario
+from adhesion_sim.simulation import Simulation
+
+
+def write_scenario_bag(scenario: Scenario, path: str | Path, storage: str = "sqlite3") -> int:
+    """Simulate ``scenario`` and write /joint_states and /plant/truth to a new bag directory at
+    ``path`` (stamps and log times = scenario time). The bag is written beside the target and
+    moved into place when complete. Returns the number of samples."""
+    path = Path(path)
+    if path.exists():
+        raise FileExistsError(f"{path}: already exists")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f".{path.name}.", dir=path.parent))
+    count = 0
+    try:
+        with BagWriter(staging / "bag", storage) as bag:
+            for sample in Simulation(scenario).run():
+                ns = int(round(sample.time * 1e9))
+                bag.write(JOINT_STATES_TOPIC, JOINT_STATE,
+                          joint_state_message(sample.time, scenario.joints, sample.motor_angle,
+                                              sample.motor_torque), ns)
+                bag.write(TRUTH_TOPIC, PLANT_STATE,
+                          plant_state_message(sample.time, scenario.joints, sample.truth), ns)
+                count += 1
+        (staging / "bag").rename(path)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    return count
