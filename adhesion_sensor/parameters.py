@@ -4,6 +4,8 @@ parameter YAML files and the README (namespace ``adhesion_observer``)."""
 from __future__ import annotations
 
 import math
+import os
+import sys
 from dataclasses import dataclass, fields
 from pathlib import Path
 
@@ -159,3 +161,15 @@ def load_params_file(path: str | Path) -> dict:
             params.pop("use_sim_time", None)
             return params
     raise ValueError(f"{path}: no '{NODE_NAME}: ros__parameters:' section")
+
+
+def config_path(name: str) -> Path:
+    """A file of this package's config/ folder: installed share (venv or ROS prefix) or the
+    source tree."""
+    prefixes = [Path(sys.prefix)] + [Path(p) for p in
+                                     os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
+    for prefix in prefixes:
+        candidate = prefix / "share" / "adhesion_sensor" / "config" / name
+        if candidate.exists():
+            return candidate
+    return Path(__file__).resolve().parent.parent / "config" / name

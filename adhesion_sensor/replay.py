@@ -97,9 +97,7 @@ def replay(bag: str | Path, settings: ObserverSettings, topic: str = JOINT_STATE
         msg = item.message
         stamp = stamp_seconds(msg.header.stamp)
         if item.topic == truth_topic:
-            truth[int(round(stamp * 1e9))] = (list(msg.joint_names), msg.mu, msg.mu_dot,
-                                              msg.slope, list(msg.rail_condition),
-                                              msg.motor_speed, msg.motor_angle)
+            truth[int(round(stamp * 1e9))] = _truth_row(msg)
             continue
         count += 1
         out = pipeline.process(stamp, msg.name, msg.position, msg.effort)
@@ -124,11 +122,16 @@ def replay(bag: str | Path, settings: ObserverSettings, topic: str = JOINT_STATE
     return ReplayResult(outputs, series, truth, pipeline, count, time.perf_counter() - t0)
 
 
-def truth_series(result: ReplayResult, joint: str, stamps: np.ndarray) -> dict | None:
+def _truth_row(msg) -> tuple:
+    return (list(msg.joint_names), msg.mu, msg.mu_dot, msg.slope, list(msg.rail_condition),
+            msg.motor_speed, msg.motor_angle)
+
+
+def truth_series(truth: dict, joint: str, stamps: np.ndarray) -> dict | None:
     """Truth arrays of ``joint`` at ``stamps`` (None when the bag has no matching truth)."""
     rows = []
     for t in stamps:
-        row = result.truth.get(int(round(t * 1e9)))
+        row = truth.get(int(round(t * 1e9)))
         if row is None or joint not in row[0]:
             return None
         rows.append((row, row[0].index(joint)))
@@ -142,14 +145,30 @@ def truth_series(result: ReplayResult, joint: str, stamps: np.ndarray) -> dict |
     }
 
 
+def build_metrics(series: dict[str, Series], truth: dict) -> dict:
+    """Per-axle error metrics of ``series`` against the simulator's truth (when present)."""
+    metrics = {}
+    for joint, s in series.items():
+        t = np.array(s.stamp)
+        tr = truth_series(truth, joint, t) if t.size else None
+        if tr is None:
+            continue
+        metrics[joint] = axle_metrics(
+            t, tr["mu"], tr["mu_dot"], tr["slope"], np.array(s.mu), np.array(s.mu_dot),
+            np.array(s.peak), score_mask(t, tr["labels"], 0)).as_dict()
+    return metrics
+
+
 def build_report(result: ReplayResult, bag: str | Path, settings: ObserverSettings) -> dict:
     """Summary, rejection counts and (with truth) per-axle error metrics."""
     gate = result.pipeline.gate
-    report = {
+    durations = [s.stamp[-1] - s.stamp[0] for s in result.series.values() if s.stamp]
+    return {
         "bag": str(bag),
         "messages": result.messages,
         "estimates_published": result.pipeline.published,
         "joints": gate.joints,
+        "duration": max(durations, default=0.0),
         "rejections": dict(gate.counts),
         "rejection_reasons": {k: REASONS[k] for k in gate.counts},
         "unknown_joints": sorted(gate.unknown_names),
@@ -159,21 +178,34 @@ def build_report(result: ReplayResult, bag: str | Path, settings: ObserverSettin
         "gains": vars(result.pipeline.estimator.observer.gains)
         if result.pipeline.estimator else None,
         "gain_warnings": settings.estimator.gain_warnings(settings.nominal_period),
-        "metrics": {},
+        "metrics": build_metrics(result.series, result.truth),
     }
-    for joint, s in result.series.items():
-        t = np.array(s.stamp)
-        if t.size == 0:
-            continue
-        report.setdefault("duration", float(t[-1] - t[0]))
-        tr = truth_series(result, joint, t)
-        if tr is None:
-            continue
-        mask = score_mask(t, tr["labels"], 0)
-        report["metrics"][joint] = axle_metrics(
-            t, tr["mu"], tr["mu_dot"], tr["slope"], np.array(s.mu), np.array(s.mu_dot),
-            np.array(s.peak), mask).as_dict()
-    return report
+
+
+def read_live_bag(bag: str | Path, estimate_topic: str = ESTIMATE_TOPIC,
+                  truth_topic: str = TRUTH_TOPIC, joint_topic: str = JOINT_STATES_TOPIC
+                  ) -> tuple[dict[str, Series], dict]:
+    """Series of the AdhesionEstimate messages recorded from a live node, plus the truth."""
+    series: dict[str, Series] = {}
+    truth: dict[int, tuple] = {}
+    angles: dict[int, dict] = {}
+    for item in read_topics(bag, [estimate_topic, truth_topic, joint_topic]):
+        msg = item.message
+        key = int(round(stamp_seconds(msg.header.stamp) * 1e9))
+        if item.topic == truth_topic:
+            truth[key] = _truth_row(msg)
+        elif item.topic == joint_topic:
+            angles[key] = dict(zip(msg.name, msg.position))
+        else:
+            for k, joint in enumerate(msg.joint_names):
+                s = series.setdefault(joint, Series())
+                s.stamp.append(key * 1e-9)
+                s.mu.append(msg.mu[k])
+                s.mu_dot.append(msg.mu_dot[k])
+                s.motor_speed.append(msg.motor_speed[k])
+                s.peak.append(bool(msg.peak[k]))
+                s.theta.append(angles.get(key, {}).get(joint, np.nan))
+    return series, truth
 
 
 def write_csv(path: Path, outputs: list[SensorOutput]) -> None:
@@ -198,19 +230,20 @@ def write_estimate_bag(path: Path, outputs: list[SensorOutput], storage: str) ->
                       int(round(out.stamp * 1e9)))
 
 
-def plot_report(path: Path, result: ReplayResult, title: str, max_axles: int = 6) -> None:
+def plot_report(path: Path, series: dict[str, Series], truth: dict, title: str,
+                max_axles: int = 6) -> None:
     """Plots in the style of the paper's Figs. 4-11: mu, d(mu)/dt, theta, omega per axle."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    joints = list(result.series)[:max_axles]
+    joints = list(series)[:max_axles]
     fig, axes = plt.subplots(4, len(joints), figsize=(4.2 * len(joints) + 1, 10),
                              squeeze=False, sharex="col")
     for col, joint in enumerate(joints):
-        s = result.series[joint]
+        s = series[joint]
         t = np.array(s.stamp)
-        tr = truth_series(result, joint, t)
+        tr = truth_series(truth, joint, t)
         ax = axes[:, col]
         if tr is not None:
             ax[0].plot(t, tr["mu"], "r-", lw=1.5, label="actual")
@@ -252,7 +285,8 @@ def run_replay(bag: str | Path, params_file: str | Path, out_dir: str | Path,
         report = build_report(result, bag, settings)
         (staging / "report.json").write_text(json.dumps(report, indent=2, default=float))
         if plot:
-            plot_report(staging / "report.png", result, f"adhesion replay: {Path(bag).name}")
+            plot_report(staging / "report.png", result.series, result.truth,
+                        f"adhesion replay: {Path(bag).name}")
         if out_dir.exists():
             shutil.rmtree(out_dir)
         staging.rename(out_dir)

@@ -1,0 +1,165 @@
+"""ROS 2 node ``adhesion_plant``: the wheel-rail simulator publishing what a drive measures.
+
+Publishes ``joint_states`` (sensor_msgs/JointState: position = motor encoder angle [rad],
+effort = motor torque [N m], velocity empty), ``plant/truth`` (adhesion_msgs/PlantState) and,
+as the time source, ``/clock``. Torque follows the scenario, or with
+``torque_source:=command`` the latest ``plant/torque_command`` (JointState, effort per joint).
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import numpy as np
+import rclpy
+from adhesion_msgs.msg import PlantState
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.qos_overriding_options import QoSOverridingOptions
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+
+from adhesion_sim.scenario import ScenarioError, load_scenario
+from adhesion_sim.simulation import Sample, Simulation
+
+
+def _time_msg(seconds: float):
+    from builtin_interfaces.msg import Time
+    ns = int(round(seconds * 1e9))
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+class PlantNode(Node):
+    """Steps the simulation at the publish rate, paced by ``speed_factor``."""
+
+    def __init__(self):
+        super().__init__("adhesion_plant")
+
+        def describe(text, low=None, high=None):
+            d = ParameterDescriptor(description=text)
+            if low is not None:
+                d.floating_point_range = [FloatingPointRange(from_value=low, to_value=high)]
+            return d
+
+        self.declare_parameter("scenario", "case1_dry_to_wet",
+                               describe("shipped scenario name or path to a scenario YAML"))
+        self.declare_parameter("publish_rate", 0.0, describe(
+            "[Hz] joint_states rate; 0 = the scenario's", 0.0, 100_000.0))
+        self.declare_parameter("speed_factor", 1.0, describe(
+            "simulated seconds per wall second; 0 = as fast as possible", 0.0, 1000.0))
+        self.declare_parameter("publish_clock", True, describe(
+            "publish /clock (scenario time) and stamp with it; false: wall-clock stamps"))
+        self.declare_parameter("torque_source", "scenario", describe(
+            "'scenario' (the scenario's torque profile) or 'command' (plant/torque_command)"))
+        self.declare_parameter("start_delay", 0.5, describe(
+            "[s] wall time to wait for subscribers before the first sample", 0.0, 60.0))
+        p = {name: self.get_parameter(name).value for name in
+             ("scenario", "publish_rate", "speed_factor", "publish_clock", "torque_source",
+              "start_delay")}
+        if p["torque_source"] not in ("scenario", "command"):
+            raise ValueError(f"torque_source must be 'scenario' or 'command', got "
+                             f"{p['torque_source']!r}")
+        rate = p["publish_rate"] or None
+        self.scenario = load_scenario(p["scenario"], publish_rate=rate)
+        self.params = p
+        self.sim = Simulation(self.scenario)
+        qos = QoSOverridingOptions.with_default_policies()
+        self.pub_joints = self.create_publisher(JointState, "joint_states",
+                                                qos_profile_sensor_data,
+                                                qos_overriding_options=qos)
+        self.pub_truth = self.create_publisher(PlantState, "plant/truth",
+                                               QoSProfile(depth=100,
+                                                          reliability=ReliabilityPolicy.RELIABLE),
+                                               qos_overriding_options=qos)
+        self.pub_clock = self.create_publisher(Clock, "/clock", 10) if p["publish_clock"] \
+            else None
+        self.command = None
+        if p["torque_source"] == "command":
+            self.command = np.zeros(self.scenario.n_axles)
+            self.create_subscription(JointState, "plant/torque_command", self._on_command,
+                                     10)
+        self.wall_offset = time.time()
+        self.get_logger().info(
+            f"scenario {self.scenario.name}: {self.scenario.n_axles} axle(s), "
+            f"{self.scenario.duration} s at {self.scenario.publish_rate} Hz, speed factor "
+            f"{p['speed_factor']}, torque from {p['torque_source']}")
+
+    def _on_command(self, msg: JointState) -> None:
+        if len(msg.effort) != len(msg.name):
+            self.get_logger().warning("torque command with mismatched name/effort ignored")
+            return
+        for name, value in zip(msg.name, msg.effort):
+            if name in self.scenario.joints and np.isfinite(value):
+                self.command[self.scenario.joints.index(name)] = value
+
+    def publish(self, sample: Sample) -> None:
+        """Publish one sample (and the clock)."""
+        stamp_s = sample.time if self.pub_clock else self.wall_offset + sample.time
+        stamp = _time_msg(stamp_s)
+        if self.pub_clock:
+            self.pub_clock.publish(Clock(clock=stamp))
+        js = JointState()
+        js.header.stamp = stamp
+        js.name = list(self.scenario.joints)
+        js.position = sample.motor_angle.tolist()
+        js.effort = sample.motor_torque.tolist()
+        self.pub_joints.publish(js)
+        t = sample.truth
+        truth = PlantState()
+        truth.header.stamp = stamp
+        truth.joint_names = list(self.scenario.joints)
+        for name in ("mu", "mu_dot", "load_torque", "load_torque_dot", "motor_torque",
+                     "motor_angle", "motor_speed", "wheel_speed", "creep_speed", "slope",
+                     "mu_max"):
+            setattr(truth, name, getattr(t, name).tolist())
+        truth.rail_condition = list(t.rail_condition)
+        truth.train_speed = float(t.train_speed)
+        self.pub_truth.publish(truth)
+
+    def run(self) -> float:
+        """Run the scenario to its end; returns the achieved real-time factor."""
+        time.sleep(self.params["start_delay"])
+        if self.pub_clock:
+            self.pub_clock.publish(Clock(clock=_time_msg(0.0)))
+        speed = self.params["speed_factor"]
+        start = time.perf_counter()
+        while not self.sim.done and rclpy.ok():
+            if self.command is not None:
+                rclpy.spin_once(self, timeout_sec=0.0)
+            sample = self.sim.step(self.command)
+            self.publish(sample)
+            if speed > 0:
+                ahead = sample.time / speed - (time.perf_counter() - start)
+                if ahead > 0:
+                    time.sleep(ahead)
+        elapsed = time.perf_counter() - start
+        factor = self.scenario.duration / elapsed if elapsed > 0 else float("inf")
+        self.get_logger().info(f"scenario done: {self.sim.index} samples in {elapsed:.2f} s "
+                               f"wall ({factor:.2f}x real time)")
+        return factor
+
+
+def main(argv: list[str] | None = None) -> int:
+    rclpy.init(args=argv)
+    try:
+        node = PlantNode()
+    except (ScenarioError, ValueError) as exc:
+        print(f"adhesion_plant: error: {exc}", file=sys.stderr)
+        rclpy.try_shutdown()
+        return 2
+    try:
+        node.run()
+        time.sleep(0.2)  # let the last messages leave
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
