@@ -6,8 +6,6 @@ installed share directory (venv or ROS prefix) or, in a source tree, in ``msg_de
 
 from __future__ import annotations
 
-import os
-import sys
 from collections.abc import Iterator
 from dataclasses import dataclass
 from functools import lru_cache
@@ -17,6 +15,8 @@ import numpy as np
 from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+from adhesion_sensor.paths import SOURCE_ROOT, share_candidates
 
 JOINT_STATE = "sensor_msgs/msg/JointState"
 ESTIMATE = "adhesion_msgs/msg/AdhesionEstimate"
@@ -34,11 +34,7 @@ class BagError(RuntimeError):
 
 
 def _msg_dirs() -> list[Path]:
-    prefixes = [Path(sys.prefix)] + [Path(p) for p in
-                                     os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
-    dirs = [p / "share" / "adhesion_msgs" / "msg" for p in prefixes]
-    dirs.append(Path(__file__).resolve().parent.parent / "msg_defs" / "msg")
-    return dirs
+    return [*share_candidates("adhesion_msgs", "msg"), SOURCE_ROOT / "msg_defs" / "msg"]
 
 
 @lru_cache(maxsize=1)
@@ -59,7 +55,7 @@ def typestore():
 
 def to_ros_time(seconds: float):
     """builtin_interfaces/Time for a time in seconds (rounded to the nanosecond)."""
-    ns = int(round(seconds * 1e9))
+    ns = round(seconds * 1e9)
     return typestore().types["builtin_interfaces/msg/Time"](sec=ns // 1_000_000_000,
                                                             nanosec=ns % 1_000_000_000)
 

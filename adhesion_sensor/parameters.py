@@ -4,8 +4,6 @@ parameter YAML files and the README (namespace ``adhesion_observer``)."""
 from __future__ import annotations
 
 import math
-import os
-import sys
 from dataclasses import dataclass, fields
 from pathlib import Path
 
@@ -14,6 +12,7 @@ import yaml
 from adhesion_sensor.estimator import EstimatorConfig
 from adhesion_sensor.gains import SmoGains
 from adhesion_sensor.input_gate import GateConfig
+from adhesion_sensor.paths import SOURCE_ROOT, share_candidates
 from adhesion_sensor.peak import PeakFlagConfig
 
 NODE_NAME = "adhesion_observer"
@@ -64,10 +63,11 @@ SPECS: tuple[ParamSpec, ...] = (
               1e9),
     ParamSpec("unwrap_period", 0.0, "[rad] encoder wrap period to unwrap (2 pi for +-pi "
               "angles); 0: off", 0.0, 1e9),
-) + tuple(ParamSpec(f"gains.{f.name}", 0.0, f"override of the designed {f.name} (0: designed)",
-                    0.0, 1e15) for f in fields(SmoGains)) + tuple(
-    ParamSpec(f"peak.{f.name}", f.default, _FLAG_DOCS[f.name], 0.0, 1e3)
-    for f in fields(PeakFlagConfig))
+    *(ParamSpec(f"gains.{f.name}", 0.0, f"override of the designed {f.name} (0: designed)",
+                0.0, 1e15) for f in fields(SmoGains)),
+    *(ParamSpec(f"peak.{f.name}", f.default, _FLAG_DOCS[f.name], 0.0, 1e3)
+      for f in fields(PeakFlagConfig)),
+)
 
 SPEC_BY_NAME = {s.name: s for s in SPECS}
 
@@ -166,10 +166,7 @@ def load_params_file(path: str | Path) -> dict:
 def config_path(name: str) -> Path:
     """A file of this package's config/ folder: installed share (venv or ROS prefix) or the
     source tree."""
-    prefixes = [Path(sys.prefix)] + [Path(p) for p in
-                                     os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
-    for prefix in prefixes:
-        candidate = prefix / "share" / "adhesion_sensor" / "config" / name
+    for candidate in share_candidates("adhesion_sensor", "config", name):
         if candidate.exists():
             return candidate
-    return Path(__file__).resolve().parent.parent / "config" / name
+    return SOURCE_ROOT / "config" / name

@@ -21,8 +21,17 @@ from pathlib import Path
 import numpy as np
 
 from adhesion_sensor.bagio import (
-    ESTIMATE, ESTIMATE_TOPIC, JOINT_STATES_TOPIC, TRUTH_TOPIC, BagError, BagWriter, bag_topics,
-    estimate_message, read_topics, stamp_seconds)
+    ESTIMATE,
+    ESTIMATE_TOPIC,
+    JOINT_STATES_TOPIC,
+    TRUTH_TOPIC,
+    BagError,
+    BagWriter,
+    bag_topics,
+    estimate_message,
+    read_topics,
+    stamp_seconds,
+)
 from adhesion_sensor.input_gate import REASONS
 from adhesion_sensor.metrics import axle_metrics, score_mask
 from adhesion_sensor.parameters import ObserverSettings, load_params_file, settings_from
@@ -97,7 +106,7 @@ def replay(bag: str | Path, settings: ObserverSettings, topic: str = JOINT_STATE
         msg = item.message
         stamp = stamp_seconds(msg.header.stamp)
         if item.topic == truth_topic:
-            truth[int(round(stamp * 1e9))] = _truth_row(msg)
+            truth[round(stamp * 1e9)] = _truth_row(msg)
             continue
         count += 1
         out = pipeline.process(stamp, msg.name, msg.position, msg.effort)
@@ -131,7 +140,7 @@ def truth_series(truth: dict, joint: str, stamps: np.ndarray) -> dict | None:
     """Truth arrays of ``joint`` at ``stamps`` (None when the bag has no matching truth)."""
     rows = []
     for t in stamps:
-        row = truth.get(int(round(t * 1e9)))
+        row = truth.get(round(t * 1e9))
         if row is None or joint not in row[0]:
             return None
         rows.append((row, row[0].index(joint)))
@@ -191,7 +200,7 @@ def read_live_bag(bag: str | Path, estimate_topic: str = ESTIMATE_TOPIC,
     angles: dict[int, dict] = {}
     for item in read_topics(bag, [estimate_topic, truth_topic, joint_topic]):
         msg = item.message
-        key = int(round(stamp_seconds(msg.header.stamp) * 1e9))
+        key = round(stamp_seconds(msg.header.stamp) * 1e9)
         if item.topic == truth_topic:
             truth[key] = _truth_row(msg)
         elif item.topic == joint_topic:
@@ -227,7 +236,7 @@ def write_estimate_bag(path: Path, outputs: list[SensorOutput], storage: str) ->
         for out in outputs:
             bag.write(ESTIMATE_TOPIC, ESTIMATE, estimate_message(out.stamp, out.joints,
                                                                  out.output),
-                      int(round(out.stamp * 1e9)))
+                      round(out.stamp * 1e9))
 
 
 def plot_report(path: Path, series: dict[str, Series], truth: dict, title: str,

@@ -138,7 +138,8 @@ class BlendedCurve:
         """Partial d(mu)/d(w) of the blend [-]."""
         return self.params_to.mu(v_s, v_t) - self.params_from.mu(v_s, v_t)
 
-    def peak(self, v_t: float, v_max: float = 20.0, n: int = 4001) -> tuple[np.ndarray, np.ndarray]:
+    def peak(self, v_t: float, v_max: float = 20.0, n: int = 4001
+             ) -> tuple[np.ndarray, np.ndarray]:
         """Peak (v_s* [m/s], mu_max) of each axle's blended curve, by a grid search on
         0..v_max refined with one parabola step."""
         grid = np.linspace(0.0, v_max, n)[:, None]

@@ -7,8 +7,14 @@ import tempfile
 from pathlib import Path
 
 from adhesion_sensor.bagio import (
-    JOINT_STATE, JOINT_STATES_TOPIC, PLANT_STATE, TRUTH_TOPIC, BagWriter, joint_state_message,
-    plant_state_message)
+    JOINT_STATE,
+    JOINT_STATES_TOPIC,
+    PLANT_STATE,
+    TRUTH_TOPIC,
+    BagWriter,
+    joint_state_message,
+    plant_state_message,
+)
 from adhesion_sim.scenario import Scenario
 from adhesion_sim.simulation import Simulation
 
@@ -26,7 +32,7 @@ def write_scenario_bag(scenario: Scenario, path: str | Path, storage: str = "sql
     try:
         with BagWriter(staging / "bag", storage) as bag:
             for sample in Simulation(scenario).run():
-                ns = int(round(sample.time * 1e9))
+                ns = round(sample.time * 1e9)
                 bag.write(JOINT_STATES_TOPIC, JOINT_STATE,
                           joint_state_message(sample.time, scenario.joints, sample.motor_angle,
                                               sample.motor_torque), ns)

@@ -200,7 +200,7 @@ class Plant:
 
     def truth(self) -> PlantTruth:
         """Ground truth at the current time, with exact time derivatives of mu and T_L."""
-        v, curve = self.vehicle, self._curve
+        _v, curve = self.vehicle, self._curve
         torque = self.last_torque
         v_t, omega = self.train_speed, self.omega
         v_s = omega * self.k_speed - v_t

@@ -28,7 +28,7 @@ from adhesion_sim.simulation import Sample, Simulation
 
 def _time_msg(seconds: float):
     from builtin_interfaces.msg import Time
-    ns = int(round(seconds * 1e9))
+    ns = round(seconds * 1e9)
     return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 

@@ -19,8 +19,14 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from adhesion_sensor.bagio import (
-    ESTIMATE, ESTIMATE_TOPIC, JOINT_STATE, JOINT_STATES_TOPIC, PLANT_STATE, TRUTH_TOPIC,
-    BagWriter)
+    ESTIMATE,
+    ESTIMATE_TOPIC,
+    JOINT_STATE,
+    JOINT_STATES_TOPIC,
+    PLANT_STATE,
+    TRUTH_TOPIC,
+    BagWriter,
+)
 
 TYPES = {JOINT_STATES_TOPIC: (JOINT_STATE, "sensor_msgs.msg", "JointState"),
          TRUTH_TOPIC: (PLANT_STATE, "adhesion_msgs.msg", "PlantState"),

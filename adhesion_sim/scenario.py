@@ -6,6 +6,7 @@ raises ``ScenarioError`` naming the file, the field and what is allowed.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -41,7 +42,7 @@ class TorqueProfile:
 
 @dataclass(frozen=True)
 class RailChange:
-    """A change of rail condition at a time [s] (under the leading affected axle) or position [m]."""
+    """A rail condition change at a time [s] (under the leading affected axle) or position [m]."""
 
     condition: str
     at_time: float | None = None
@@ -104,7 +105,8 @@ def resolve_scenario_path(name_or_path: str | Path) -> Path:
     if shipped.exists():
         return shipped
     raise ScenarioError(str(name_or_path), "(file)",
-                        f"no such file or shipped scenario; shipped: {', '.join(list_scenarios())}")
+                        "no such file or shipped scenario; shipped: "
+                        + ", ".join(list_scenarios()))
 
 
 def load_scenario(name_or_path: str | Path, **overrides) -> Scenario:
@@ -267,7 +269,7 @@ def _parse_torque(raw, key: str, source: str) -> TorqueProfile:
                             ) from exc
     if not all(math.isfinite(x) for x in times + values):
         raise ScenarioError(source, f"{key}.{points_key}", "times and values must be finite")
-    if any(b <= a for a, b in zip(times, times[1:])):
+    if any(b <= a for a, b in itertools.pairwise(times)):
         raise ScenarioError(source, f"{key}.{points_key}", "times must increase strictly")
     if kind == "piecewise_linear":
         return TorqueProfile(tuple(times), tuple(values))
@@ -277,7 +279,7 @@ def _parse_torque(raw, key: str, source: str) -> TorqueProfile:
         step_t += [t - 1e-9, t]
         step_v += [level, v]
         level = v
-    return TorqueProfile(tuple([min(times) - 1.0] + step_t), tuple([initial] + step_v))
+    return TorqueProfile(tuple([min(times) - 1.0, *step_t]), tuple([initial, *step_v]))
 
 
 def _parse_change(i: int, raw, source: str, allowed: tuple[str, ...], joints) -> RailChange:

@@ -72,7 +72,7 @@ class Simulation:
         self.sensors = Sensors(scenario.sensors, scenario.publish_rate, scenario.n_axles)
         self.period = 1.0 / scenario.publish_rate
         self.index = 0
-        self.n_samples = int(round(scenario.duration * scenario.publish_rate))
+        self.n_samples = round(scenario.duration * scenario.publish_rate)
         self._torque = self.scenario_torque(0.0)
 
     def scenario_torque(self, t: float) -> np.ndarray:
