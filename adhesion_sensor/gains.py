@@ -23,8 +23,10 @@ Rule (README "Gain design"):
 4. The equivalent control (29), (53) is the low-frequency part of the switching term
    (Utkin's equivalence principle): it is read through a first-order filter at omega_o.
 5. Lag compensation (our addition, not in the paper): in steady state the filtered load-torque
-   estimate lags a ramp by its DC group delay tau = 1.41/w + 1/w; the cascade adds
-   tau * dT_L/dt from the derivative observer, so ramps are tracked without offset.
+   estimate lags a ramp by its DC group delay tau = 1 / l2' + 1 / w, where l2' is the slope of
+   relay (16) at the current operating point (l2 inside a small error, less at high load); the
+   cascade adds lag_compensation * tau * dT_L/dt from the derivative observer, so ramps are
+   tracked without offset.
 """
 
 from __future__ import annotations
@@ -85,7 +87,7 @@ class SmoGains:
     delta4: float        # [rad/s]
     delta5: float        # [N m]
     filter_bandwidth: float  # [rad/s] equivalent-control filter
-    lag_compensation: float  # [s] tau of rule 5 (0 disables)
+    lag_compensation: float  # [-] share of the rule-5 correction applied (1 = full, 0 = off)
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -121,12 +123,7 @@ def design_gains(params: AxleParameters, sample_period: float,
     kappa3 = margin * rate_max
     return SmoGains(k1=k1, k2=k2, kappa1=kappa1, kappa2=kappa2, kappa3=kappa3,
                     delta1=k1 / l1, delta2=k2 / l2, delta3=kappa1 / l3, delta4=kappa2 / l4,
-                    delta5=kappa3 / l5, filter_bandwidth=w, lag_compensation=lag_of(l1, l2, w))
-
-
-def lag_of(l1: float, l2: float, filter_bandwidth: float) -> float:
-    """DC group delay [s] of the filtered load-torque estimate: l1 / (l1 l2) + 1 / w_f."""
-    return l1 / (l1 * l2) + 1.0 / filter_bandwidth
+                    delta5=kappa3 / l5, filter_bandwidth=w, lag_compensation=1.0)
 
 
 def check_gains(gains: SmoGains, params: AxleParameters, sample_period: float,

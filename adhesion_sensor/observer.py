@@ -145,11 +145,15 @@ class CascadedSMO:
         s.torque_slow = s.torque_slow + c * (torque - s.torque_slow)
         s.age = s.age + h
 
-        load = s.load_torque + g.lag_compensation * s.load_torque_dot   # rule 5 of gains
+        # Rule 5 of gains: add the DC group delay (1/l2' + 1/w) times dT_L/dt, with l2' the slope
+        # of relay (16) at the operating point.
+        slope2 = g.k2 * g.delta2 / (np.abs(v1) + g.delta2) ** 2
+        lag = 1.0 / slope2 + 1.0 / g.filter_bandwidth
+        load = s.load_torque + g.lag_compensation * lag * s.load_torque_dot
         return Estimate(
             mu=self._mu_per_tl * load, mu_dot=self._mu_per_tl * s.load_torque_dot,
             load_torque=load, load_torque_dot=s.load_torque_dot.copy(),
-            motor_speed=s.z2.copy(), motor_accel=s.accel_matched.copy(),
+            motor_speed=np.where(run, z2_old, s.z2), motor_accel=s.accel_matched.copy(),
             torque_rate=np.abs(torque - s.torque_slow) * self._mu_per_tl
             * g.filter_bandwidth / 3.0,
             residual=theta - s.z1, converged=s.primed & (s.age >= self.settle_time))

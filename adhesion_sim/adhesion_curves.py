@@ -13,10 +13,11 @@ creep speed):
 
 Both are odd in v_s, so negative creep (braking) gives negative adhesion.
 
-Parameter sets (dimensionless unless stated). They are representative values, not a fit to
-one measurement: dry peaks near 0.3, wet near 0.1, contaminated near 0.06, leaves near 0.03,
-the ranges reported by Polach (2005) and by the survey of Vollebregt, Six & Polach, VSD 59 (2021).
-The Polach dry/wet sets are Polach (2005)'s locomotive sets; the others scale mu_0 down.
+Parameter sets (dimensionless unless stated). The exponential sets are representative values,
+not a fit to one measurement: peaks 0.30 dry, 0.10 wet, 0.06 contaminated, 0.03 leaves, within
+the ranges surveyed by Vollebregt, Six & Polach, Vehicle System Dynamics 59 (2021). The Polach
+dry and wet sets are those Polach (2005) fitted to locomotive measurements (peaks about 0.42 and
+0.23 at 15 m/s); contaminated and leaves scale mu_0 down to peaks of about 0.07 and 0.036.
 """
 
 from __future__ import annotations
@@ -39,8 +40,8 @@ EXPONENTIAL_CONDITIONS: dict[str, tuple[float, float, float, float]] = {
 POLACH_CONDITIONS: dict[str, tuple[float, float, float, float, float, float]] = {
     "dry": (1.00, 0.40, 0.55, 0.40, 0.60, 120.0),
     "wet": (0.30, 0.10, 0.30, 0.40, 0.20, 120.0),
-    "contaminated": (0.30, 0.10, 0.18, 0.40, 0.20, 120.0),
-    "leaves": (0.20, 0.08, 0.10, 0.40, 0.20, 120.0),
+    "contaminated": (0.30, 0.10, 0.08, 0.40, 0.20, 120.0),
+    "leaves": (0.20, 0.08, 0.04, 0.40, 0.20, 120.0),
 }
 
 MODELS = ("exponential", "polach")

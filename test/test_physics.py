@@ -1,0 +1,100 @@
+"""Plant physics, paper eqs. (1)-(6): steady creep, Case 2 rate, RK4 convergence, energy."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from adhesion_sim.scenario import load_scenario, parse_scenario
+from adhesion_sim.simulation import Simulation
+from adhesion_sim.vehicle import Vehicle
+
+
+def run(scenario):
+    return list(Simulation(scenario).run())
+
+
+def test_case1_steady_creep_mu_is_0_11_on_dry_rail():
+    samples = run(load_scenario("case1_dry_to_wet", duration=2.0))
+    v = Vehicle()
+    quasi_static = v.gear_ratio * 6500.0 / (v.normal_force * v.wheel_radius)
+    mu = samples[-1].truth.mu[0]
+    assert quasi_static == pytest.approx(0.110, abs=0.001)
+    # the wheel also accelerates the train, so slightly less than quasi-static
+    assert mu == pytest.approx(0.11, abs=0.002)
+    assert 0.0 < samples[-1].truth.creep_speed[0] < 0.3
+    assert samples[-1].truth.slope[0] > 0.0, "dry Case 1 runs in the stable creep region"
+    assert abs(samples[-1].truth.mu_dot[0]) < 1e-3
+
+
+def test_case2_mu_grows_linearly_at_the_closed_form_rate():
+    samples = run(load_scenario("case2_torque_ramp", duration=3.0))
+    v = Vehicle()
+    expected = v.gear_ratio * 2000.0 / (v.normal_force * v.wheel_radius)
+    t = np.array([s.time for s in samples])
+    mu = np.array([s.truth.mu[0] for s in samples])
+    sel = t > 0.5
+    slope = np.polyfit(t[sel], mu[sel], 1)[0]
+    assert slope == pytest.approx(expected, rel=0.02)
+    rates = np.array([s.truth.mu_dot[0] for s in samples])[sel]
+    assert np.all(np.abs(rates / expected - 1.0) < 0.02)
+    # the analytic mu_dot of the truth agrees with differentiating mu
+    assert np.allclose(np.gradient(mu, t)[sel][1:-1], rates[1:-1], rtol=1e-3)
+
+
+def test_rk4_converges_at_fourth_order():
+    def final_state(step):
+        sc = load_scenario("wet_recovery", duration=1.2, integration_step=step)
+        sim = Simulation(sc)
+        for s in sim.run():
+            pass
+        return np.array([s.truth.motor_speed[0], s.truth.train_speed, s.truth.mu[0]])
+
+    coarse, fine, finest = final_state(4e-4), final_state(2e-4), final_state(1e-4)
+    e1, e2 = np.abs(coarse - finest), np.abs(fine - finest)
+    # halving the step from the 50 us default changes the state by far less than 1e-6
+    default, half = final_state(50e-6), final_state(25e-6)
+    assert np.all(np.abs(default - half) < 1e-6 * np.maximum(1.0, np.abs(half)))
+    ratio = e1[0] / max(e2[0], 1e-15)
+    assert ratio > 8.0, f"error ratio {ratio:.1f} for a halved step: not 4th order"
+
+
+def test_power_balance_motor_equals_traction_plus_inertia_plus_slip():
+    sc = load_scenario("wet_recovery", duration=2.0)
+    v = sc.vehicle
+    samples = run(sc)
+    t = np.array([s.time for s in samples])
+    tq = np.array([s.truth.motor_torque[0] for s in samples])
+    w = np.array([s.truth.motor_speed[0] for s in samples])
+    fs = np.array([s.truth.mu[0] for s in samples]) * v.normal_force
+    vt = np.array([s.truth.train_speed for s in samples])
+    vs = np.array([s.truth.creep_speed[0] for s in samples])
+    motor = np.trapezoid(tq * w, t)
+    traction = np.trapezoid(fs * vt, t)
+    slip = np.trapezoid(fs * vs, t)
+    kinetic = 0.5 * v.motor_inertia * (w[-1] ** 2 - w[0] ** 2)
+    assert slip > 0.05 * motor, "the scenario slips: slip loss must be significant"
+    assert motor == pytest.approx(traction + slip + kinetic, rel=2e-4)
+    # train side, eq. (6): traction = train kinetic energy + drag work
+    mass = v.train_mass_per_axle
+    drag = np.array([v.davis_drag(x, 1) for x in vt])
+    train = 0.5 * mass * (vt[-1] ** 2 - vt[0] ** 2) + np.trapezoid(drag * vt, t)
+    assert traction == pytest.approx(train, rel=2e-3)
+
+
+def test_rail_patch_passes_each_axle_at_train_speed():
+    sc = load_scenario("six_axles", duration=3.5)
+    samples = run(sc)
+    first_blend = []
+    for axle in range(sc.n_axles):
+        idx = next(k for k, s in enumerate(samples) if "wet" in s.truth.rail_condition[axle])
+        first_blend.append(samples[idx].time)
+    gaps = np.diff(first_blend[:4])
+    speed = samples[0].truth.train_speed
+    assert np.allclose(gaps, sc.vehicle.axle_spacing / speed, rtol=0.05)
+
+
+def test_braking_gives_negative_adhesion():
+    sc = parse_scenario({"duration": 1.0, "torque": {"type": "constant", "value": -4000.0}})
+    s = run(sc)[-1]
+    assert s.truth.creep_speed[0] < 0 and s.truth.mu[0] < 0 and s.truth.load_torque[0] < 0
