@@ -7,7 +7,7 @@ share one implementation.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -33,15 +33,18 @@ class ObserverState:
     wheel_accel: np.ndarray      # filtered motor acceleration (T_m - T_L)/J_m [rad/s^2]
     accel_matched: np.ndarray    # the same, delayed to match d(mu)/dt's lag [rad/s^2]
     torque_slow: np.ndarray      # T_m through a first-order lag of 3/w [N m]
-    age: np.ndarray         # time since (re)initialisation [s]
+    torque_prev: np.ndarray      # T_m of the previous sample [N m]
+    terms: np.ndarray            # (5, n) switching terms v1..v5 of the previous sample
     started: np.ndarray     # bool: initialised from a first sample
     primed: np.ndarray      # bool: speed initialised from a second sample
+    age: np.ndarray         # time since (re)initialisation [s]
 
     @classmethod
     def empty(cls, n: int) -> ObserverState:
-        z = np.zeros
-        return cls(z(n), z(n), z(n), z(n), z(n), z(n), z(n), z(n), z(n), z(n), z(n),
-                   np.zeros(n, bool), np.zeros(n, bool))
+        shapes = {"terms": (5, n)}
+        flags = ("started", "primed")
+        return cls(**{f.name: np.zeros(n, bool) if f.name in flags else
+                      np.zeros(shapes.get(f.name, n)) for f in fields(cls)})
 
 
 @dataclass
@@ -52,7 +55,7 @@ class Estimate:
     mu_dot: np.ndarray           # eq. (10) [1/s]
     load_torque: np.ndarray      # [N m]
     load_torque_dot: np.ndarray  # [N m/s]
-    motor_speed: np.ndarray      # [rad/s]
+    motor_speed: np.ndarray      # z2 + v3: the speed the derivative observer integrates [rad/s]
     motor_accel: np.ndarray      # filtered d(omega)/dt, delayed like mu_dot [rad/s^2]
     torque_rate: np.ndarray      # |T_m - T_m delayed 3/w| / (3/w) in mu units [1/s]
     residual: np.ndarray         # output error theta - z1 [rad]
@@ -76,7 +79,6 @@ class CascadedSMO:
         self.settle_time = settle_time if settle_time is not None else 8.0 / gains.filter_bandwidth
         self._inv_j = 1.0 / params.motor_inertia
         self._mu_per_tl = params.mu_per_load_torque
-        self._last_theta = np.zeros(n_axles)
 
     def reset(self, mask: np.ndarray | None = None) -> None:
         """Forget the state of the masked axles (all by default); they restart at their next
@@ -94,6 +96,8 @@ class CascadedSMO:
         act = np.ones(self.n, bool) if active is None else np.asarray(active, bool)
         dt = np.broadcast_to(np.asarray(dt, float), (self.n,))
         j, inv_j = self.params.motor_inertia, self._inv_j
+        theta = np.where(act, theta, s.z1)       # inactive axles: finite placeholders, h = 0
+        torque = np.where(act, torque, s.z3)
 
         fresh = act & ~s.started
         if fresh.any():
@@ -105,13 +109,27 @@ class CascadedSMO:
             s.started[fresh] = True
         second = act & s.started & ~s.primed & ~fresh
         if second.any():
-            speed = (theta[second] - self._last_theta[second]) / dt[second]
+            speed = (theta[second] - s.x1[second]) / dt[second]
             s.x1[second] = s.z1[second] = theta[second]
             s.x2[second] = s.z2[second] = speed
             s.primed[second] = True
+        new = fresh | second
+        s.terms[:, new] = 0.0
+        s.torque_prev = np.where(new, torque, s.torque_prev)
         run = act & s.primed & ~second
-        self._last_theta = np.where(act, theta, self._last_theta)
 
+        # Predict from the previous sample to this one (dt = the interval between them) with the
+        # previous torque and switching terms: observers (14) and (30)-(31), forward Euler.
+        h = np.where(run, dt, 0.0)
+        v1p, v2p, v3p, v4p, v5p = s.terms
+        tq = s.torque_prev
+        s.x1 = s.x1 + h * (s.x2 + v1p)                           # (14)
+        s.x2 = s.x2 + h * (tq * inv_j + v2p)                     # (14)
+        s.z1 = s.z1 + h * (s.z2 + v3p)                           # (30)
+        s.z2 = s.z2 + h * ((tq - s.z3) * inv_j + v4p)            # (30)
+        s.z3 = s.z3 + h * v5p                                    # (31)
+
+        # Correct with this sample's angle.
         # Load-torque observer: e1 (17), v1 (16), e2 by (24), v2 (16), T_L by (29).
         e1 = theta - s.x1
         v1 = relay(e1, g.k1, g.delta1)
@@ -123,14 +141,9 @@ class CascadedSMO:
         v4 = relay(v3, g.kappa2, g.delta4)
         big_e3 = -j * v4
         v5 = relay(big_e3, g.kappa3, g.delta5)
-
-        h = np.where(run, dt, 0.0)
-        x2_old, z2_old, z3_old = s.x2, s.z2, s.z3
-        s.x1 = s.x1 + h * (x2_old + v1)                          # (14)
-        s.x2 = x2_old + h * (torque * inv_j + v2)                # (14)
-        s.z1 = s.z1 + h * (z2_old + v3)                          # (30)
-        s.z2 = z2_old + h * ((torque - z3_old) * inv_j + v4)     # (30)
-        s.z3 = z3_old + h * v5                                   # (31)
+        keep = run | new
+        s.terms = np.where(keep, np.stack([v1, v2, v3, v4, v5]), s.terms)
+        s.torque_prev = np.where(act, torque, s.torque_prev)
 
         # Equivalent control through a first-order filter (exact discretisation per dt).
         a = 1.0 - np.exp(-g.filter_bandwidth * h)
@@ -153,7 +166,7 @@ class CascadedSMO:
         return Estimate(
             mu=self._mu_per_tl * load, mu_dot=self._mu_per_tl * s.load_torque_dot,
             load_torque=load, load_torque_dot=s.load_torque_dot.copy(),
-            motor_speed=np.where(run, z2_old, s.z2), motor_accel=s.accel_matched.copy(),
+            motor_speed=s.z2 + np.where(run, v3, 0.0), motor_accel=s.accel_matched.copy(),
             torque_rate=np.abs(torque - s.torque_slow) * self._mu_per_tl
             * g.filter_bandwidth / 3.0,
             residual=theta - s.z1, converged=s.primed & (s.age >= self.settle_time))

@@ -77,7 +77,7 @@ def test_converges_from_wrong_initial_values():
         errors.append(abs(est.load_torque[0] - load))
     assert errors[0] > 100.0
     assert max(errors[-200:]) < 1.0, "observer did not converge from a wrong state"
-    assert abs(obs.state.z2[0] - w0) < 1e-3 and abs(obs.state.x2[0] - w0) < 1e-3
+    assert abs(est.motor_speed[0] - w0) < 1e-3
 
 
 def test_axles_are_independent_and_equal_to_single_runs():
