@@ -4,10 +4,11 @@ Rule (README "Gain design"):
 
 1. The relay approximation sgn(e) ~ e / (|e| + delta) (paper, after eq. (53)) is linear with
    slope k / delta inside its boundary layer. Each stage's slope l_i = k_i / delta_i is placed so
-   that the error dynamics in the layer are a Butterworth filter of bandwidth w = omega_o (the
-   least lag, 1.41/w and 2/w, for the noise gain w^2 and w^3 of the two outputs):
-     load-torque observer (14)-(16):  s^2 + l1 s + l1 l2 = s^2 + 1.41 w s + w^2
-                                      -> l1 = 1.41 w, l2 = 0.71 w
+   that the error dynamics in the layer are Butterworth filters (the least lag for their noise
+   gain). The load-torque estimate differentiates the angle twice (noise ~ w^2), d(mu)/dt three
+   times (noise ~ w^3), so the load-torque observer runs at twice the bandwidth, W = 2 w:
+     load-torque observer (14)-(16):  s^2 + l1 s + l1 l2 = s^2 + 1.41 W s + W^2
+                                      -> l1 = 1.41 W, l2 = 0.71 W
      derivative observer (30)-(32):   s^3 + l3 s^2 + l3 l4 s + l3 l4 l5 = (s + w)(s^2 + w s + w^2)
                                       -> l3 = 2 w, l4 = w, l5 = w / 2
 2. The relay heights k_i satisfy the existence conditions with a margin rho (default 3):
@@ -18,12 +19,13 @@ Rule (README "Gain design"):
      (51) kappa3 >= |dT_L/dt|max        -> kappa3 = rho dT_Lmax
    and delta_i = k_i / l_i. With rho = 3 the errors stay within half a boundary layer at the
    bounds, so the observer behaves as its linear design across the whole load range.
-3. Discrete time: the sampled stage with the largest slope, l3 = 3 w, must not overshoot in one
-   sample (l3 h < 1, no chatter); the default bandwidth is omega_o = min(50 rad/s, 0.2 / h).
+3. Discrete time: the sampled stage with the largest slope, l1 = 2.83 w, must not overshoot in
+   one sample (l1 h < 1, no chatter); the default is omega_o = min(50 rad/s, 0.2 / h).
 4. The equivalent control (29), (53) is the low-frequency part of the switching term
-   (Utkin's equivalence principle): it is read through a first-order filter at omega_o.
+   (Utkin's equivalence principle): each is read through a first-order filter at its observer's
+   bandwidth (W for (29), w for (53)).
 5. Lag compensation (our addition, not in the paper): in steady state the filtered load-torque
-   estimate lags a ramp by its DC group delay tau = 1 / l2' + 1 / w, where l2' is the slope of
+   estimate lags a ramp by its DC group delay tau = 1 / l2' + 1 / W, where l2' is the slope of
    relay (16) at the current operating point (l2 inside a small error, less at high load); the
    cascade adds lag_compensation * tau * dT_L/dt from the derivative observer, so ramps are
    tracked without offset.
@@ -37,6 +39,7 @@ from dataclasses import dataclass, fields
 SQRT2 = math.sqrt(2.0)
 DEFAULT_BANDWIDTH = 50.0       # [rad/s] omega_o when the sample rate allows
 DEFAULT_MARGIN = 3.0           # rho
+LOAD_BANDWIDTH_FACTOR = 2.0    # load-torque observer bandwidth / omega_o
 MAX_MU = 0.6                   # mu bound behind the default max_load_torque
 MAX_MU_RATE = 5.0              # [1/s] bound behind the default max_load_torque_rate
 
@@ -86,7 +89,8 @@ class SmoGains:
     delta3: float        # [rad]
     delta4: float        # [rad/s]
     delta5: float        # [N m]
-    filter_bandwidth: float  # [rad/s] equivalent-control filter
+    filter_bandwidth: float  # [rad/s] omega_o: derivative observer and its filter
+    load_filter_bandwidth: float  # [rad/s] load-torque observer and its filter (2 omega_o)
     lag_compensation: float  # [-] share of the rule-5 correction applied (1 = full, 0 = off)
 
     def __post_init__(self) -> None:
@@ -115,7 +119,8 @@ def design_gains(params: AxleParameters, sample_period: float,
     rate_max = max_load_torque_rate or params.default_max_load_torque_rate()
     w = bandwidth or default_bandwidth(sample_period)
     j = params.motor_inertia
-    l1, l2, l3, l4, l5 = SQRT2 * w, w / SQRT2, 2.0 * w, w, 0.5 * w
+    w_load = LOAD_BANDWIDTH_FACTOR * w
+    l1, l2, l3, l4, l5 = SQRT2 * w_load, w_load / SQRT2, 2.0 * w, w, 0.5 * w
     k2 = margin * t_max / j
     k1 = margin * k2 / l2
     kappa2 = margin * t_max / j
@@ -123,7 +128,8 @@ def design_gains(params: AxleParameters, sample_period: float,
     kappa3 = margin * rate_max
     return SmoGains(k1=k1, k2=k2, kappa1=kappa1, kappa2=kappa2, kappa3=kappa3,
                     delta1=k1 / l1, delta2=k2 / l2, delta3=kappa1 / l3, delta4=kappa2 / l4,
-                    delta5=kappa3 / l5, filter_bandwidth=w, lag_compensation=1.0)
+                    delta5=kappa3 / l5, filter_bandwidth=w, load_filter_bandwidth=w_load,
+                    lag_compensation=1.0)
 
 
 def check_gains(gains: SmoGains, params: AxleParameters, sample_period: float,

@@ -147,7 +147,8 @@ class CascadedSMO:
 
         # Equivalent control through a first-order filter (exact discretisation per dt).
         a = 1.0 - np.exp(-g.filter_bandwidth * h)
-        s.load_torque = s.load_torque + a * (load_raw - s.load_torque)
+        a_load = 1.0 - np.exp(-g.load_filter_bandwidth * h)
+        s.load_torque = s.load_torque + a_load * (load_raw - s.load_torque)
         s.load_torque_dot = s.load_torque_dot + a * (v5 - s.load_torque_dot)
         s.wheel_accel = s.wheel_accel + a * ((torque - s.load_torque) * inv_j - s.wheel_accel)
         # d(mu)/dt lags about 3/w (derivative observer 2/w, filter 1/w); the acceleration
@@ -161,7 +162,7 @@ class CascadedSMO:
         # Rule 5 of gains: add the DC group delay (1/l2' + 1/w) times dT_L/dt, with l2' the slope
         # of relay (16) at the operating point.
         slope2 = g.k2 * g.delta2 / (np.abs(v1) + g.delta2) ** 2
-        lag = 1.0 / slope2 + 1.0 / g.filter_bandwidth
+        lag = 1.0 / slope2 + 1.0 / g.load_filter_bandwidth
         load = s.load_torque + g.lag_compensation * lag * s.load_torque_dot
         return Estimate(
             mu=self._mu_per_tl * load, mu_dot=self._mu_per_tl * s.load_torque_dot,

@@ -39,7 +39,7 @@ def test_boundary_layer_dynamics_are_butterworth(rate):
     w = default_bandwidth(1.0 / rate)
     a_load, a_rate = linear_matrices(g, HXD1.motor_inertia)
     poles2 = np.sort_complex(np.linalg.eigvals(a_load))
-    expected2 = np.sort_complex(w * np.exp(1j * np.pi * np.array([3, 5]) / 4))
+    expected2 = np.sort_complex(2.0 * w * np.exp(1j * np.pi * np.array([3, 5]) / 4))
     assert np.allclose(poles2, expected2, rtol=1e-9)
     poles3 = np.sort_complex(np.linalg.eigvals(a_rate))
     expected3 = np.sort_complex(w * np.array([-1.0, np.exp(2j * np.pi / 3),
@@ -59,7 +59,7 @@ def test_sampled_observer_is_stable(rate):
 def test_bandwidth_rule_limits_slow_sample_rates():
     assert default_bandwidth(1e-3) == 50.0
     assert default_bandwidth(1.0 / 100.0) == pytest.approx(20.0)
-    assert max(2.0 * default_bandwidth(h) * h for h in (1e-2, 2e-3, 5e-5)) < 1.0
+    assert max(2.83 * default_bandwidth(h) * h for h in (1e-2, 2e-3, 5e-5)) < 1.0
 
 
 @pytest.mark.parametrize("change, condition", [
