@@ -6,8 +6,14 @@ import numpy as np
 import pytest
 
 from adhesion_sim.adhesion_curves import (
-    EXPONENTIAL_CONDITIONS, POLACH_CONDITIONS, BlendedCurve, CurveParams, conditions,
-    exponential_mu, exponential_peak)
+    EXPONENTIAL_CONDITIONS,
+    POLACH_CONDITIONS,
+    BlendedCurve,
+    CurveParams,
+    conditions,
+    exponential_mu,
+    exponential_peak,
+)
 
 
 @pytest.mark.parametrize("condition", sorted(EXPONENTIAL_CONDITIONS))

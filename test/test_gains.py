@@ -1,4 +1,4 @@
-"""Gain design: existence conditions (21), (27), (40), (46), (51), pole placement, discrete rule."""
+"""Gain design: conditions (21), (27), (40), (46), (51), pole placement, discrete rule."""
 
 from __future__ import annotations
 

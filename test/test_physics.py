@@ -45,10 +45,8 @@ def test_case2_mu_grows_linearly_at_the_closed_form_rate():
 def test_rk4_converges_at_fourth_order():
     def final_state(step):
         sc = load_scenario("wet_recovery", duration=1.2, integration_step=step)
-        sim = Simulation(sc)
-        for s in sim.run():
-            pass
-        return np.array([s.truth.motor_speed[0], s.truth.train_speed, s.truth.mu[0]])
+        last = list(Simulation(sc).run())[-1].truth
+        return np.array([last.motor_speed[0], last.train_speed, last.mu[0]])
 
     coarse, fine, finest = final_state(4e-4), final_state(2e-4), final_state(1e-4)
     e1, e2 = np.abs(coarse - finest), np.abs(fine - finest)

@@ -12,7 +12,7 @@ SHIPPED = {"case1_dry_to_wet", "case2_torque_ramp", "ramp_past_peak", "wet_recov
 
 
 def test_shipped_scenarios_present_and_valid():
-    assert SHIPPED <= set(list_scenarios())
+    assert set(list_scenarios()) >= SHIPPED
     for name in list_scenarios():
         sc = load_scenario(name)
         assert sc.duration > 0 and sc.n_axles >= 1 and sc.description
