@@ -1,0 +1,103 @@
+"""Accuracy on the shipped scenario bags and at 20 kHz (issue #4, item 7).
+
+Scoring: 1 kHz samples from 0.5 s on, the 0.2 s after an abrupt rail change excluded
+(``adhesion_sensor.metrics``). The node path is checked against the same replay sample for
+sample in test_nodes.py, so these figures hold for both.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from adhesion_sensor.estimator import AdhesionEstimator
+from adhesion_sensor.metrics import axle_metrics, score_mask
+from adhesion_sensor.replay import build_metrics, replay
+from adhesion_sim.scenario import load_scenario
+from adhesion_sim.simulation import Simulation
+
+NOISE_FREE = ["case1_dry_to_wet", "case2_torque_ramp", "ramp_past_peak", "wet_recovery",
+              "six_axles"]
+_CACHE: dict = {}
+
+
+def replayed(bags, settings, name):
+    if name not in _CACHE:
+        result = replay(bags / name, settings)
+        assert result.pipeline.gate.counts == {}, "shipped bags are clean"
+        _CACHE[name] = (result.series, build_metrics(result.series, result.truth))
+    return _CACHE[name]
+
+
+def metrics_of(bags, settings, name):
+    return replayed(bags, settings, name)[1]
+
+
+@pytest.mark.parametrize("name", NOISE_FREE)
+def test_noise_free_mu_rmse(bags, settings, name):
+    for joint, m in metrics_of(bags, settings, name).items():
+        assert m["mu_rmse"] <= 0.003, f"{name} {joint}: mu RMSE {m['mu_rmse']:.5f}"
+
+
+def test_case2_mu_dot_error_within_5_percent(bags, settings):
+    m = metrics_of(bags, settings, "case2_torque_ramp")["axle_1_motor_joint"]
+    assert m["mu_dot_relative_error"] <= 0.05
+    assert m["false_rises"] == 0
+
+
+def test_noisy_sensors(bags, settings):
+    m = metrics_of(bags, settings, "noisy_sensors")["axle_1_motor_joint"]
+    assert m["mu_rmse"] <= 0.006
+    assert m["mu_dot_relative_error"] <= 0.15
+
+
+@pytest.mark.parametrize("name", ["case2_torque_ramp", "noisy_sensors"])
+def test_flag_never_rises_in_case2(bags, settings, name):
+    series = replayed(bags, settings, name)[0]
+    assert len(series["axle_1_motor_joint"].peak) == 6000
+    assert not any(series["axle_1_motor_joint"].peak)
+
+
+@pytest.mark.parametrize("name", ["ramp_past_peak", "case1_dry_to_wet", "six_axles"])
+def test_flag_rises_within_100_ms_of_negative_slope(bags, settings, name):
+    for joint, m in metrics_of(bags, settings, name).items():
+        assert m["slope_negative_at"] is not None, f"{joint} never passes the peak"
+        assert m["flag_rise_delay"] is not None and 0.0 <= m["flag_rise_delay"] <= 0.1, (
+            f"{name} {joint}: {m['flag_rise_delay']}")
+
+
+def test_flag_clears_within_200_ms_of_readhesion(bags, settings):
+    m = metrics_of(bags, settings, "wet_recovery")["axle_1_motor_joint"]
+    assert m["flag_rise_delay"] <= 0.1
+    assert m["readhesion_at"] is not None
+    assert m["flag_clear_delay"] is not None and m["flag_clear_delay"] <= 0.2
+
+
+def run_direct(settings, name, rate, duration=None):
+    """Simulation straight into the estimator (no bag) at ``rate`` Hz."""
+    sc = load_scenario(name, publish_rate=rate, duration=duration)
+    est = AdhesionEstimator(settings.estimator, sc.n_axles, 1.0 / rate)
+    rows = []
+    for s in Simulation(sc).run():
+        out = est.step(s.motor_angle, s.motor_torque, np.full(sc.n_axles, 1.0 / rate))
+        rows.append((s.time, s.truth.mu[0], s.truth.mu_dot[0], s.truth.slope[0],
+                     s.truth.rail_condition[0], out.estimate.mu[0], out.estimate.mu_dot[0],
+                     out.peak[0]))
+    t, mu, md, sl, lab, emu, emd, flag = map(list, zip(*rows))
+    t = np.array(t)
+    return axle_metrics(t, np.array(mu), np.array(md), np.array(sl), np.array(emu),
+                        np.array(emd), np.array(flag), score_mask(t, [[x] for x in lab], 0))
+
+
+@pytest.mark.parametrize("name, duration", [("case2_torque_ramp", 3.0),
+                                            ("case1_dry_to_wet", 3.5),
+                                            ("wet_recovery", None)])
+def test_same_figures_at_20_khz(settings, name, duration):
+    m = run_direct(settings, name, 20_000.0, duration)
+    assert m.mu_rmse <= 0.003
+    if name == "case2_torque_ramp":
+        assert m.mu_dot_relative_error <= 0.05 and m.false_rises == 0
+    else:
+        assert 0.0 <= m.flag_rise_delay <= 0.1
+    if name == "wet_recovery":
+        assert m.flag_clear_delay <= 0.2
