@@ -14,7 +14,7 @@ import numpy as np
 import rclpy
 from adhesion_msgs.msg import AdhesionEstimate
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
-from rclpy.exceptions import ParameterUninitializedException
+from rclpy.exceptions import InvalidParameterValueException, ParameterUninitializedException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -29,8 +29,9 @@ from adhesion_sensor.pipeline import AdhesionPipeline
 def _descriptor(spec) -> ParameterDescriptor:
     d = ParameterDescriptor(description=spec.description)
     if spec.low is not None:
-        d.floating_point_range = [FloatingPointRange(from_value=float(spec.low),
-                                                     to_value=float(spec.high))]
+        # a required parameter's default 0.0 means "unset": settings_from names it
+        low = 0.0 if spec.required else float(spec.low)
+        d.floating_point_range = [FloatingPointRange(from_value=low, to_value=float(spec.high))]
     return d
 
 
@@ -107,7 +108,7 @@ def main(argv: list[str] | None = None) -> int:
     rclpy.init(args=argv)
     try:
         node = ObserverNode()
-    except ValueError as exc:
+    except (ValueError, InvalidParameterValueException) as exc:
         print(f"{NODE_NAME}: error: {exc}", file=sys.stderr)
         rclpy.try_shutdown()
         return 2

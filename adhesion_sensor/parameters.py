@@ -101,11 +101,11 @@ def validate_value(name: str, value) -> object:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
         raise ValueError(f"{name} must be a finite number, got {value!r}")
     value = float(value)
-    zero_ok = spec.default == 0.0 and not spec.required
-    if not (zero_ok and value == 0.0):
+    zero_means_default = spec.default == 0.0 and not spec.required
+    if not (zero_means_default and value == 0.0):
         if spec.low is not None and value < spec.low:
             raise ValueError(f"{name}={value} is below its range [{spec.low}, {spec.high}]"
-                             + (" (required: set it)" if spec.required and value == 0 else ""))
+                             + (": required, set it" if spec.required and value == 0 else ""))
         if spec.high is not None and value > spec.high:
             raise ValueError(f"{name}={value} is above its range [{spec.low}, {spec.high}]")
     return value

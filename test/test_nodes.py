@@ -1,0 +1,183 @@
+"""Real nodes over real DDS (loopback): plant rate and stamps, observer fed from the bags
+agreeing sample for sample with the replay tool, live recording equal to the offline bag,
+bad parameters refused."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+from nodes_util import executable, ros_env, start, start_observer, stop, wait_for_text
+
+from adhesion_sensor.bagio import JOINT_STATES_TOPIC, TRUTH_TOPIC, read_topics
+from adhesion_sensor.replay import replay
+from adhesion_sim.offline import write_scenario_bag
+from adhesion_sim.scenario import load_scenario
+
+
+def _reliable(depth=2000):
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    return QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE)
+
+
+def feed_and_collect(context, bag, expected_outputs: int, window: int = 200,
+                     timeout: float = 120.0):
+    """Publish every JointState of ``bag`` (reliable, at most ``window`` unanswered) and
+    collect the AdhesionEstimate replies."""
+    import rclpy
+    from adhesion_msgs.msg import AdhesionEstimate
+    from sensor_msgs.msg import JointState
+
+    node = rclpy.create_node("bag_feeder", context=context)
+    got = []
+    pub = node.create_publisher(JointState, "joint_states", _reliable())
+    node.create_subscription(AdhesionEstimate, "adhesion/estimate", got.append, _reliable())
+    executor = rclpy.executors.SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    deadline = time.monotonic() + 30
+    while (pub.get_subscription_count() == 0 or node.count_publishers("adhesion/estimate") == 0
+           ) and time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=0.05)
+    time.sleep(0.5)  # let reliable endpoints finish matching
+    sent = 0
+    deadline = time.monotonic() + timeout
+    for item in read_topics(bag, [JOINT_STATES_TOPIC]):
+        m = item.message
+        msg = JointState()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = m.header.stamp.sec, \
+            m.header.stamp.nanosec
+        msg.name = list(m.name)
+        msg.position = m.position.tolist()
+        msg.effort = m.effort.tolist()
+        pub.publish(msg)
+        sent += 1
+        while sent - len(got) > window and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.01)
+    while len(got) < expected_outputs and time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=0.05)
+    node.destroy_node()
+    return sent, got
+
+
+@pytest.mark.parametrize("name", ["case1_dry_to_wet", "case2_torque_ramp", "ramp_past_peak",
+                                  "wet_recovery", "noisy_sensors", "six_axles"])
+def test_observer_node_agrees_with_replay_sample_for_sample(bags, params_file, settings,
+                                                           rclpy_context, tmp_path, name):
+    reference = replay(bags / name, settings)
+    proc, log = start_observer(tmp_path, params_file)
+    try:
+        wait_for_text(log, "observing", proc)
+        sent, got = feed_and_collect(rclpy_context, bags / name, len(reference.outputs))
+    finally:
+        stop(proc)
+    assert sent == reference.messages
+    assert len(got) == len(reference.outputs), log.read_text()[-2000:]
+    for msg, ref in zip(got, reference.outputs):
+        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        assert stamp == pytest.approx(ref.stamp, abs=1e-9)
+        assert list(msg.joint_names) == ref.joints
+        e = ref.output.estimate
+        assert np.array_equal(msg.mu, e.mu) and np.array_equal(msg.mu_dot, e.mu_dot)
+        assert np.array_equal(msg.load_torque, e.load_torque)
+        assert np.array_equal(msg.load_torque_dot, e.load_torque_dot)
+        assert np.array_equal(msg.motor_speed, e.motor_speed)
+        assert list(msg.peak) == list(ref.output.peak)
+        assert list(msg.valid) == list(ref.output.valid)
+
+
+def test_plant_node_rate_and_monotonic_stamps(rclpy_context, tmp_path):
+    import rclpy
+    from rclpy.qos import qos_profile_sensor_data
+    from sensor_msgs.msg import JointState
+
+    scenario = tmp_path / "short.yaml"
+    scenario.write_text("duration: 1.0\nn_axles: 2\npublish_rate: 500\n"
+                        "torque: {type: constant, value: 3000}\n")
+    node = rclpy.create_node("rate_probe", context=rclpy_context)
+    got = []
+    node.create_subscription(JointState, "joint_states",
+                             lambda m: got.append((time.monotonic(), m)), qos_profile_sensor_data)
+    executor = rclpy.executors.SingleThreadedExecutor(context=rclpy_context)
+    executor.add_node(node)
+    log = tmp_path / "plant.log"
+    proc = start([executable("plant_node"), "--ros-args", "-p", f"scenario:={scenario}",
+                  "-p", "start_delay:=1.5"], log, ros_env())
+    try:
+        while proc.poll() is None:
+            executor.spin_once(timeout_sec=0.01)
+        for _ in range(50):
+            executor.spin_once(timeout_sec=0.01)
+    finally:
+        stop(proc)
+        node.destroy_node()
+    assert proc.returncode == 0, log.read_text()
+    stamps = np.array([m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for _, m in got])
+    assert len(got) >= 0.95 * 500, f"{len(got)} of 500 samples arrived"
+    assert np.all(np.diff(stamps) > 0), "stamps must increase"
+    assert np.allclose(np.diff(stamps), 1.0 / 500, atol=1e-9 + 1e-3 * (len(got) < 500))
+    wall = got[-1][0] - got[0][0]
+    assert 0.5 < wall < 3.0, f"1 s of simulated time took {wall:.2f} s wall"
+    m = got[0][1]
+    assert list(m.name) == ["axle_1_motor_joint", "axle_2_motor_joint"]
+    assert len(m.position) == len(m.effort) == 2 and len(m.velocity) == 0
+
+
+def test_live_recording_matches_offline_bag(tmp_path):
+    scenario = tmp_path / "rec.yaml"
+    scenario.write_text("duration: 1.0\nn_axles: 2\ntorque: {type: ramp, rate: 4000}\n"
+                        "rail: {initial: dry, changes: [{condition: wet, at_time: 0.5}]}\n"
+                        "sensors: {encoder_counts: 4096, torque_noise_rms: 20, seed: 3}\n")
+    live = tmp_path / "live"
+    rec_log = tmp_path / "rec.log"
+    recorder = start([executable("adhesion-record"), str(live), "--reliability", "reliable",
+                      "--ros-args", "-p", "use_sim_time:=true"], rec_log, ros_env())
+    try:
+        wait_for_text(rec_log, "recording", recorder)
+        plant = start([executable("plant_node"), "--ros-args", "-p", f"scenario:={scenario}",
+                       "-p", "start_delay:=1.5",
+                       "-p", "qos_overrides./joint_states.publisher.reliability:=reliable",
+                       "-p", "qos_overrides./joint_states.publisher.depth:=1000"],
+                      tmp_path / "plant.log", ros_env())
+        assert plant.wait(timeout=60) == 0
+        time.sleep(1.0)
+    finally:
+        stop(recorder)
+    offline = tmp_path / "offline"
+    write_scenario_bag(load_scenario(scenario), offline, "mcap")
+
+    def load(path):
+        out = {JOINT_STATES_TOPIC: [], TRUTH_TOPIC: []}
+        for item in read_topics(path, list(out)):
+            out[item.topic].append(item.message)
+        return out
+
+    a, b = load(live), load(offline)
+    for topic in (JOINT_STATES_TOPIC, TRUTH_TOPIC):
+        assert len(a[topic]) == len(b[topic]) == 1000, (topic, rec_log.read_text())
+    for x, y in zip(a[JOINT_STATES_TOPIC], b[JOINT_STATES_TOPIC]):
+        assert (x.header.stamp.sec, x.header.stamp.nanosec) == (y.header.stamp.sec,
+                                                                y.header.stamp.nanosec)
+        assert np.array_equal(x.position, y.position) and np.array_equal(x.effort, y.effort)
+    for x, y in zip(a[TRUTH_TOPIC], b[TRUTH_TOPIC]):
+        assert np.array_equal(x.mu, y.mu) and np.array_equal(x.slope, y.slope)
+        assert list(x.rail_condition) == list(y.rail_condition)
+        assert x.train_speed == y.train_speed
+
+
+@pytest.mark.parametrize("args, message", [
+    (["-p", "gear_ratio:=-1.0"], "gear_ratio"),
+    (["-p", "peak.dwell:=-0.5"], "peak.dwell"),
+    (["-p", "joints:=[a, a]"], "joints must not repeat"),
+])
+def test_observer_refuses_bad_parameters(tmp_path, params_file, args, message):
+    proc, log = start_observer(tmp_path, params_file, args)
+    assert proc.wait(timeout=30) == 2
+    assert message in log.read_text()
+
+
+def test_observer_requires_physical_parameters(tmp_path):
+    log = tmp_path / "o.log"
+    proc = start([executable("adhesion_observer")], log, ros_env())
+    assert proc.wait(timeout=30) == 2
+    assert "motor_inertia" in log.read_text() and "required" in log.read_text()

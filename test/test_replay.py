@@ -1,0 +1,96 @@
+"""The replay tool end to end: outputs, CSV layout, estimate bag, report, clear errors."""
+
+from __future__ import annotations
+
+import csv
+import json
+import shutil
+
+import pytest
+
+from adhesion_sensor.bagio import ESTIMATE_TOPIC, BagError, bag_topics, read_topics
+from adhesion_sensor.replay import CSV_COLUMNS, main, run_replay
+
+
+@pytest.fixture(scope="module")
+def six_axle_replay(tmp_path_factory, bags, params_file):
+    out = tmp_path_factory.mktemp("replay") / "six"
+    report = run_replay(bags / "six_axles", params_file, out, storage="mcap")
+    return out, report
+
+
+def test_outputs_exist_and_are_complete(six_axle_replay):
+    out, report = six_axle_replay
+    assert sorted(p.name for p in out.iterdir()) == ["estimates", "estimates.csv",
+                                                     "report.json", "report.png"]
+    assert report["messages"] == 5000 and report["estimates_published"] == 5000
+    assert json.loads((out / "report.json").read_text())["joints"] == [
+        f"axle_{i}_motor_joint" for i in range(1, 7)]
+    assert (out / "report.png").stat().st_size > 10_000
+
+
+def test_csv_has_one_row_per_sample_per_joint(six_axle_replay):
+    out, _ = six_axle_replay
+    with (out / "estimates.csv").open() as fh:
+        rows = list(csv.reader(fh))
+    assert tuple(rows[0]) == CSV_COLUMNS
+    assert len(rows) - 1 == 5000 * 6
+    first = rows[1]
+    assert float(first[0]) == pytest.approx(0.001) and first[1] == "axle_1_motor_joint"
+    assert first[6] in ("0", "1")
+
+
+def test_estimate_bag_matches_csv(six_axle_replay):
+    out, _ = six_axle_replay
+    assert bag_topics(out / "estimates") == {ESTIMATE_TOPIC: 5000}
+    with (out / "estimates.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    msgs = [m.message for m in read_topics(out / "estimates", [ESTIMATE_TOPIC])]
+    k = 6 * 2500 + 3
+    msg = msgs[2500]
+    assert msg.joint_names[3] == rows[k]["joint"]
+    assert float(rows[k]["mu"]) == msg.mu[3]
+    assert float(rows[k]["mu_dot"]) == msg.mu_dot[3]
+
+
+def test_report_has_metrics_with_truth(six_axle_replay):
+    _, report = six_axle_replay
+    assert set(report["metrics"]) == set(report["joints"])
+    assert all(m["mu_rmse"] < 0.003 for m in report["metrics"].values())
+    assert report["rejections"] == {}
+
+
+def test_missing_topic_lists_existing(bags, params_file, tmp_path, capsys):
+    code = main([str(bags / "case1_dry_to_wet"), "--params-file", str(params_file),
+                 "--out", str(tmp_path / "o"), "--topic", "/nope"])
+    err = capsys.readouterr().err
+    assert code == 2 and "/nope not in bag" in err and "/joint_states" in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_corrupt_bag_names_the_file(bags, params_file, tmp_path, capsys):
+    broken = tmp_path / "broken"
+    shutil.copytree(bags / "case1_dry_to_wet", broken)
+    db = next(broken.glob("*.db3"))
+    data = db.read_bytes()
+    db.write_bytes(data[: len(data) // 3])
+    code = main([str(broken), "--params-file", str(params_file), "--out",
+                 str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert code == 2 and str(broken) in err
+    assert not (tmp_path / "o").exists(), "no half-written output may look finished"
+    assert not list(tmp_path.glob(".o.partial.*")), "staging folder cleaned up"
+
+
+def test_missing_bag_and_bad_params(bags, tmp_path, capsys):
+    with pytest.raises(BagError, match="no such bag"):
+        bag_topics(tmp_path / "none")
+    params = tmp_path / "p.yaml"
+    params.write_text("adhesion_observer:\n  ros__parameters:\n    motor_inertia: 40.0\n")
+    code = main([str(bags / "case1_dry_to_wet"), "--params-file", str(params), "--out",
+                 str(tmp_path / "o")])
+    assert code == 2 and "gear_ratio" in capsys.readouterr().err
+    params.write_text("other_node:\n  ros__parameters: {}\n")
+    assert main([str(bags / "case1_dry_to_wet"), "--params-file", str(params), "--out",
+                 str(tmp_path / "o")]) == 2
+    assert "no 'adhesion_observer: ros__parameters:' section" in capsys.readouterr().err
