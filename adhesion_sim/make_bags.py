@@ -21,6 +21,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("scenarios", nargs="*", help="scenario names (default: all shipped)")
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output directory")
+    parser.add_argument("--plots", type=Path, default=None,
+                        help="also write <scenario>.png truth plots (mu, v_s, T_m) here")
     args = parser.parse_args(argv)
     for name in args.scenarios or list_scenarios():
         target = args.out / name
@@ -30,7 +32,39 @@ def main(argv: list[str] | None = None) -> int:
         n = write_scenario_bag(load_scenario(name), target, STORAGE.get(name, "sqlite3"))
         size = sum(f.stat().st_size for f in target.rglob("*") if f.is_file())
         print(f"{name}: {n} samples, {size / 1e6:.1f} MB, {time.perf_counter() - t0:.1f} s")
+        if args.plots:
+            args.plots.mkdir(parents=True, exist_ok=True)
+            plot_truth(target, args.plots / f"{name}.png", name)
     return 0
+
+
+def plot_truth(bag: Path, path: Path, title: str) -> None:
+    """mu (with the rail's peak), creep speed and motor torque over time, every axle."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from adhesion_sensor.bagio import TRUTH_TOPIC, read_topics, stamp_seconds
+    msgs = [m.message for m in read_topics(bag, [TRUTH_TOPIC])]
+    t = np.array([stamp_seconds(m.header.stamp) for m in msgs])
+    fig, ax = plt.subplots(3, 1, figsize=(7, 6.5), sharex=True)
+    for i, joint in enumerate(msgs[0].joint_names):
+        label = joint.replace("_motor_joint", "")
+        ax[0].plot(t, [m.mu[i] for m in msgs], lw=1.2, label=label)
+        ax[1].plot(t, [m.creep_speed[i] for m in msgs], lw=1.2)
+        ax[2].plot(t, [m.motor_torque[i] for m in msgs], lw=1.2)
+    ax[0].plot(t, [m.mu_max[0] for m in msgs], "k:", lw=1, label="peak (axle 1 rail)")
+    ax[1].set_yscale("symlog", linthresh=1.0)
+    for a, label in zip(ax, ("mu [-]", "creep v_s [m/s]", "T_m [N m]")):
+        a.set_ylabel(label)
+        a.grid(alpha=0.3)
+    ax[0].legend(fontsize=7, ncol=4)
+    ax[2].set_xlabel("time [s]")
+    fig.suptitle(f"{title}: simulator truth")
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
 
 
 if __name__ == "__main__":
