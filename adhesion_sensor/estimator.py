@@ -103,6 +103,13 @@ class AdhesionEstimator:
                              config.axle.wheel_radius / config.axle.gear_ratio)
         self.n = n_axles
 
+    def retune(self, config: EstimatorConfig) -> None:
+        """Apply a new configuration between samples, keeping the state (bumpless)."""
+        self.config = config
+        self.observer.retune(config.axle, config.gains(self.sample_period))
+        self.flag.config = config.flag
+        self.flag.k = config.axle.wheel_radius / config.axle.gear_ratio
+
     def reset(self, mask: np.ndarray | None = None) -> None:
         """Restart the masked axles (all by default) from their next sample."""
         mask = np.ones(self.n, bool) if mask is None else np.asarray(mask, bool)

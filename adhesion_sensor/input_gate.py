@@ -24,7 +24,13 @@ REASONS = {
     "unknown_joint": "joint not in the observed list: ignored",
     "missing_joint": "observed joint absent from the message: axle not advanced",
     "duplicate_joint": "joint name repeated in one message: message rejected",
+    "no_valid_joint": "no observed joint of the message was usable: message dropped",
 }
+
+#: Reasons that account for a whole message (every received message is either estimated or
+#: counted under exactly one of these).
+MESSAGE_REASONS = ("mismatched_arrays", "bad_stamp", "duplicate_stamp", "out_of_order",
+                   "duplicate_joint", "no_valid_joint")
 
 
 @dataclass
@@ -56,10 +62,6 @@ class GateResult:
     active: np.ndarray                 # axles advanced by this message
     reset: np.ndarray                  # axles to re-initialise before the step
     events: list[str] = field(default_factory=list)   # reasons counted for this message
-
-    @property
-    def any_active(self) -> bool:
-        return bool(self.active.any())
 
 
 class InputGate:
@@ -160,6 +162,9 @@ class InputGate:
             self.last_joint_stamp[i] = stamp
         for i in np.flatnonzero(~seen):
             self._count("missing_joint", result, self.joints[i])
+        if not result.active.any():
+            self._count("no_valid_joint", result)
+            return None
         return result
 
     def _unwrap(self, i: int, raw: float, first: bool) -> float:

@@ -19,6 +19,12 @@ def relay(error: np.ndarray, height: float, layer: float) -> np.ndarray:
     return height * error / (np.abs(error) + layer)
 
 
+def relay_inverse(value: np.ndarray, height: float, layer: float) -> np.ndarray:
+    """The error e whose relay output is ``value`` (clipped just inside the relay height)."""
+    v = np.clip(value, -0.999 * height, 0.999 * height)
+    return layer * v / (height - np.abs(v))
+
+
 @dataclass
 class ObserverState:
     """Observer state of every axle (arrays of length n_axles)."""
@@ -87,6 +93,45 @@ class CascadedSMO:
         self.state.started[mask] = False
         self.state.primed[mask] = False
         self.state.age[mask] = 0.0
+
+    def retune(self, params: AxleParameters, gains: SmoGains) -> None:
+        """Switch parameters and gains between samples without a bump (bumpless transfer).
+
+        The equilibria of (18)-(19) and (36)-(38) tie the switching terms to the plant:
+        v2 = -T_L/J_m, v1 = e2 = omega - x2, v3 = E2 = omega - z2, T_L = z3 - J_m v4. Keeping
+        T_L (29), dT_L/dt (53) and those invariants, the new relays are inverted for the errors
+        that reproduce them and the angle and speed estimates are moved accordingly.
+        """
+        s, old_g, old_j = self.state, self.gains, self.params.motor_inertia
+        v1o, v2o, v3o, v4o, v5o = s.terms
+        lag_old = self._lag(v1o)
+        theta = s.x1 + relay_inverse(v1o, old_g.k1, old_g.delta1)   # the last measured angle
+        self.params, self.gains = params, gains
+        self._inv_j = 1.0 / params.motor_inertia
+        self._mu_per_tl = params.mu_per_load_torque
+        self.settle_time = 8.0 / gains.filter_bandwidth
+        g, j = gains, params.motor_inertia
+        v2 = np.clip(v2o * old_j / j, -0.999 * g.k2, 0.999 * g.k2)
+        v1 = relay_inverse(v2, g.k2, g.delta2)
+        v5 = np.clip(v5o, -0.999 * g.kappa3, 0.999 * g.kappa3)
+        v4 = -relay_inverse(v5, g.kappa3, g.delta5) / j
+        v3 = relay_inverse(v4, g.kappa2, g.delta4)
+        live = s.primed
+        s.x1 = np.where(live, theta - relay_inverse(v1, g.k1, g.delta1), s.x1)
+        s.x2 = np.where(live, s.x2 + v1o - v1, s.x2)
+        s.z1 = np.where(live, theta - relay_inverse(v3, g.kappa1, g.delta3), s.z1)
+        s.z2 = np.where(live, s.z2 + v3o - v3, s.z2)
+        s.z3 = np.where(live, s.z3 + j * v4 - old_j * v4o, s.z3)
+        s.terms = np.where(live, np.stack([v1, v2, v3, v4, v5]), s.terms)
+        # keep the lag-compensated output (rule 5 of gains) continuous as well
+        shift = (lag_old - self._lag(v1)) * g.lag_compensation * s.load_torque_dot
+        s.load_torque = np.where(live, s.load_torque + shift, s.load_torque)
+
+    def _lag(self, v1: np.ndarray) -> np.ndarray:
+        """DC group delay of the filtered load torque at the operating point v1 (gains rule 5)."""
+        g = self.gains
+        slope2 = g.k2 * g.delta2 / (np.abs(v1) + g.delta2) ** 2
+        return 1.0 / slope2 + 1.0 / g.load_filter_bandwidth
 
     def step(self, theta: np.ndarray, torque: np.ndarray, dt: np.ndarray,
              active: np.ndarray | None = None) -> Estimate:
@@ -159,11 +204,9 @@ class CascadedSMO:
         s.torque_slow = s.torque_slow + c * (torque - s.torque_slow)
         s.age = s.age + h
 
-        # Rule 5 of gains: add the DC group delay (1/l2' + 1/w) times dT_L/dt, with l2' the slope
+        # Rule 5 of gains: add the DC group delay (1/l2' + 1/W) times dT_L/dt, with l2' the slope
         # of relay (16) at the operating point.
-        slope2 = g.k2 * g.delta2 / (np.abs(v1) + g.delta2) ** 2
-        lag = 1.0 / slope2 + 1.0 / g.load_filter_bandwidth
-        load = s.load_torque + g.lag_compensation * lag * s.load_torque_dot
+        load = s.load_torque + g.lag_compensation * self._lag(v1) * s.load_torque_dot
         return Estimate(
             mu=self._mu_per_tl * load, mu_dot=self._mu_per_tl * s.load_torque_dot,
             load_torque=load, load_torque_dot=s.load_torque_dot.copy(),

@@ -13,6 +13,7 @@ import sys
 import numpy as np
 import rclpy
 from adhesion_msgs.msg import AdhesionEstimate
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
 from rclpy.exceptions import InvalidParameterValueException, ParameterUninitializedException
 from rclpy.executors import ExternalShutdownException
@@ -55,8 +56,8 @@ class ObserverNode(Node):
         self.settings = settings_from(values)      # ValueError says which parameter and why
         for warning in self.settings.estimator.gain_warnings(self.settings.nominal_period):
             self.get_logger().warning(warning)
-        self.pipeline = AdhesionPipeline(self.settings.estimator, self.settings.joints,
-                                         self.settings.gate, self.settings.nominal_period)
+        self.values = values
+        self.pipeline = AdhesionPipeline(self.settings)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         qos = QoSOverridingOptions.with_default_policies()
         self.publisher = self.create_publisher(AdhesionEstimate, "adhesion/estimate",
@@ -65,24 +66,92 @@ class ObserverNode(Node):
         self.subscription = self.create_subscription(
             JointState, "joint_states", self._on_joint_states, qos_profile_sensor_data,
             qos_overriding_options=qos)
+        self.diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self._diag_last = self.get_clock().now()
+        self._diag_received = 0
+        self._diag_samples: dict[str, int] = {}
+        self._diag_divergence: dict[str, int] = {}
+        self.create_timer(1.0, self._publish_diagnostics)
         g = self.settings.estimator.gains(self.settings.nominal_period)
         self.get_logger().info(
             f"observing {self.settings.joints or 'the joints of the first message'}; "
             f"bandwidth {g.filter_bandwidth:.1f} rad/s at {self.settings.expected_rate} Hz")
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
-        """Runtime changes: validated; structural changes need a restart."""
-        for p in params:
-            if p.name == "use_sim_time" or p.name.startswith("qos_overrides."):
-                continue
-            try:
-                validate_value(p.name, p.value)
-            except ValueError as exc:
-                return SetParametersResult(successful=False, reason=str(exc))
-            return SetParametersResult(
-                successful=False,
-                reason=f"{p.name} is read at start-up; restart the node to change it")
+        """Runtime changes (``ros2 param set``): validated as a whole; an accepted set is
+        applied at once, between two samples, without a bump in the estimates."""
+        changes = {p.name: (list(p.value or []) if p.name == "joints" else p.value)
+                   for p in params
+                   if p.name != "use_sim_time" and not p.name.startswith("qos_overrides.")}
+        if not changes:
+            return SetParametersResult(successful=True)
+        try:
+            for name, value in changes.items():
+                validate_value(name, value)
+            candidate = {**self.values, **changes}
+            settings = settings_from(candidate)
+            self.pipeline.reconfigure(settings)
+        except ValueError as exc:
+            self.get_logger().warning(f"parameter change refused: {exc}")
+            return SetParametersResult(successful=False, reason=str(exc))
+        self.values, self.settings = candidate, settings
+        for warning in settings.estimator.gain_warnings(settings.nominal_period):
+            self.get_logger().warning(warning)
+        self.get_logger().info(f"parameters applied: {changes}")
         return SetParametersResult(successful=True)
+
+    def _publish_diagnostics(self) -> None:
+        """diagnostic_msgs/DiagnosticArray on /diagnostics: one status per axle plus the input."""
+        now = self.get_clock().now()
+        elapsed = (now - self._diag_last).nanoseconds * 1e-9
+        self._diag_last = now
+        array = DiagnosticArray()
+        array.header.stamp = now.to_msg()
+        counts = self.pipeline.counts
+        overall = DiagnosticStatus(name=f"{NODE_NAME}: input", hardware_id=NODE_NAME)
+        received = self.pipeline.gate.received
+        rate = (received - self._diag_received) / elapsed if elapsed > 0 else 0.0
+        self._diag_received = received
+        overall.level = DiagnosticStatus.OK if rate > 0 else DiagnosticStatus.WARN
+        overall.message = "receiving" if rate > 0 else "no joint_states"
+        overall.values = [KeyValue(key="messages_received", value=str(received)),
+                          KeyValue(key="estimates_published", value=str(self.pipeline.published)),
+                          KeyValue(key="input_rate_hz", value=f"{rate:.1f}")]
+        overall.values += [KeyValue(key=f"rejected.{k}", value=str(v))
+                           for k, v in sorted(counts.items())]
+        array.status.append(overall)
+        for joint, h in self.pipeline.health.items():
+            st = DiagnosticStatus(name=f"{NODE_NAME}: {joint}", hardware_id=joint)
+            samples = h.samples - self._diag_samples.get(joint, 0)
+            self._diag_samples[joint] = h.samples
+            axle_rate = samples / elapsed if elapsed > 0 else 0.0
+            recent_divergence = h.events["divergence"] > self._diag_divergence.get(joint, 0)
+            self._diag_divergence[joint] = h.events["divergence"]
+            rejected = sum(self.pipeline.gate.axle_counts.get(joint, {}).values())
+            if recent_divergence or samples == 0:
+                st.level = DiagnosticStatus.ERROR
+                st.message = "observer diverged and was reset" if recent_divergence \
+                    else "no samples"
+            elif not h.converged:
+                st.level, st.message = DiagnosticStatus.WARN, "converging"
+            else:
+                st.level = DiagnosticStatus.OK
+                st.message = "at adhesion peak" if h.peak else "ok"
+            st.values = [
+                KeyValue(key="input_rate_hz", value=f"{axle_rate:.1f}"),
+                KeyValue(key="converged", value=str(h.converged)),
+                KeyValue(key="peak", value=str(h.peak)),
+                KeyValue(key="residual_rad", value=f"{h.residual:.3e}"),
+                KeyValue(key="rejected_samples", value=str(rejected)),
+                KeyValue(key="resets", value=str(h.resets)),
+                KeyValue(key="last_reset_stamp", value="" if h.last_reset_stamp is None
+                         else f"{h.last_reset_stamp:.6f}"),
+                KeyValue(key="last_reset_reason", value=h.last_reset_reason),
+            ]
+            st.values += [KeyValue(key=f"rejected.{k}", value=str(v)) for k, v in
+                          sorted(self.pipeline.gate.axle_counts.get(joint, {}).items())]
+            array.status.append(st)
+        self.diagnostics.publish(array)
 
     def _on_joint_states(self, msg: JointState) -> None:
         stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9

@@ -1,13 +1,21 @@
-"""Input gate plus estimator: the whole per-message path of the node and the replay tool."""
+"""Input gate plus estimator plus health monitoring: the whole per-message path of the node
+and the replay tool (pure numpy, no ROS)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections import Counter
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from adhesion_sensor.estimator import AdhesionEstimator, AxleOutput, EstimatorConfig
-from adhesion_sensor.input_gate import GateConfig, InputGate
+from adhesion_sensor.estimator import AdhesionEstimator, AxleOutput
+from adhesion_sensor.input_gate import REASONS, InputGate
+from adhesion_sensor.parameters import ObserverSettings
+
+#: Reasons of an observer re-initialisation, beside the gate's ``gap`` and ``time_reset``.
+HEALTH_REASONS = {
+    "divergence": "output residual beyond the relay boundary layer for too long: axle reset",
+}
 
 
 @dataclass
@@ -19,28 +27,70 @@ class SensorOutput:
     output: AxleOutput          # arrays restricted to ``joints``
 
 
-class AdhesionPipeline:
-    """Validates JointState-like samples and runs the estimator on the observed axles."""
+@dataclass
+class AxleHealth:
+    """Running health figures of one axle."""
 
-    def __init__(self, config: EstimatorConfig, joints: list[str], gate: GateConfig,
-                 nominal_period: float):
-        self.config = config
-        self.gate = InputGate(joints, gate, nominal_period)
-        self.nominal_period = nominal_period
+    samples: int = 0
+    residual: float = 0.0
+    over_bound: int = 0
+    resets: int = 0
+    last_reset_stamp: float | None = None
+    last_reset_reason: str = ""
+    converged: bool = False
+    peak: bool = False
+    events: Counter = field(default_factory=Counter)
+
+
+class AdhesionPipeline:
+    """Validates JointState-like samples, runs the estimator on the observed axles and watches
+    its health: an axle whose residual theta - z1 stays beyond the relay boundary layer delta3
+    for ``divergence_samples`` samples is reset (valid = false until it converges again)."""
+
+    def __init__(self, settings: ObserverSettings, divergence_samples: int = 50):
+        self.settings = settings
+        self.gate = InputGate(settings.joints, settings.gate, settings.nominal_period)
         self.estimator: AdhesionEstimator | None = None
+        self.divergence_samples = divergence_samples
+        self.health: dict[str, AxleHealth] = {}
         self.published = 0
+
+    @property
+    def counts(self) -> Counter:
+        """Every counted event: the gate's rejections plus divergence resets."""
+        total = Counter(self.gate.counts)
+        for h in self.health.values():
+            total["divergence"] += h.events["divergence"]
+        return +total
+
+    def reconfigure(self, settings: ObserverSettings) -> None:
+        """Apply new settings between samples (bumpless); ValueError if they cannot be."""
+        if self.gate.locked and settings.joints and settings.joints != self.gate.joints:
+            raise ValueError("joints is read at start-up; restart the node to change it")
+        self.gate.config = settings.gate
+        self.gate.nominal_period = settings.nominal_period
+        if self.estimator is not None:
+            if settings.nominal_period != self.estimator.sample_period:
+                self.estimator.sample_period = settings.nominal_period
+            self.estimator.retune(settings.estimator)
+        self.settings = settings
 
     def process(self, stamp: float, names, position, effort) -> SensorOutput | None:
         """One message; None when nothing was estimated (the gate counted why)."""
         result = self.gate.process(stamp, names, position, effort)
-        if result is None or not result.any_active:
+        if result is None:
             return None
         if self.estimator is None:
-            self.estimator = AdhesionEstimator(self.config, len(self.gate.joints),
-                                               self.nominal_period)
+            self.estimator = AdhesionEstimator(self.settings.estimator, len(self.gate.joints),
+                                               self.settings.nominal_period)
+            self.health = {j: AxleHealth() for j in self.gate.joints}
         if result.reset.any():
             self.estimator.reset(result.reset)
+            reason = "time_reset" if "time_reset" in result.events else "gap"
+            for i in np.flatnonzero(result.reset):
+                self._note_reset(self.gate.joints[i], stamp, reason)
         out = self.estimator.step(result.theta, result.torque, result.dt, result.active)
+        self._watch(out, result.active, stamp)
         idx = np.flatnonzero(result.active)
         e = out.estimate
         sub = AxleOutput(
@@ -48,3 +98,33 @@ class AdhesionPipeline:
             peak=out.peak[idx], valid=out.valid[idx])
         self.published += 1
         return SensorOutput(stamp, [self.gate.joints[i] for i in idx], sub)
+
+    def _note_reset(self, joint: str, stamp: float, reason: str) -> None:
+        h = self.health[joint]
+        h.resets += 1
+        h.last_reset_stamp, h.last_reset_reason = stamp, reason
+
+    def _watch(self, out: AxleOutput, active: np.ndarray, stamp: float) -> None:
+        bound = self.estimator.observer.gains.delta3
+        residual = out.estimate.residual
+        diverged = np.zeros(len(active), bool)
+        for i in np.flatnonzero(active):
+            h = self.health[self.gate.joints[i]]
+            h.samples += 1
+            h.residual = float(residual[i])
+            h.converged, h.peak = bool(out.valid[i]), bool(out.peak[i])
+            h.over_bound = h.over_bound + 1 if abs(residual[i]) > bound else 0
+            if h.over_bound >= self.divergence_samples:
+                diverged[i] = True
+                h.over_bound = 0
+                h.events["divergence"] += 1
+                self._note_reset(self.gate.joints[i], stamp, "divergence")
+        if diverged.any():
+            self.estimator.reset(diverged)
+            out.valid[diverged] = False
+            out.peak[diverged] = False
+
+
+def describe(reason: str) -> str:
+    """Human text of a counted reason."""
+    return REASONS.get(reason) or HEALTH_REASONS.get(reason, reason)

@@ -32,10 +32,9 @@ from adhesion_sensor.bagio import (
     read_topics,
     stamp_seconds,
 )
-from adhesion_sensor.input_gate import REASONS
 from adhesion_sensor.metrics import axle_metrics, score_mask
 from adhesion_sensor.parameters import ObserverSettings, load_params_file, settings_from
-from adhesion_sensor.pipeline import AdhesionPipeline, SensorOutput
+from adhesion_sensor.pipeline import AdhesionPipeline, SensorOutput, describe
 
 CSV_COLUMNS = ("stamp", "joint", "mu", "mu_dot", "load_torque", "load_torque_dot", "peak")
 
@@ -94,8 +93,7 @@ def replay(bag: str | Path, settings: ObserverSettings, topic: str = JOINT_STATE
         raise BagError(f"{bag}: topic {topic} not in bag; topics: "
                        f"{', '.join(sorted(topics)) or '(none)'}")
     wanted = [topic] + ([truth_topic] if truth_topic in topics else [])
-    pipeline = AdhesionPipeline(settings.estimator, settings.joints, settings.gate,
-                                settings.nominal_period)
+    pipeline = AdhesionPipeline(settings)
     outputs: list[SensorOutput] = []
     series: dict[str, Series] = {}
     truth: dict[int, tuple] = {}
@@ -178,8 +176,11 @@ def build_report(result: ReplayResult, bag: str | Path, settings: ObserverSettin
         "estimates_published": result.pipeline.published,
         "joints": gate.joints,
         "duration": max(durations, default=0.0),
-        "rejections": dict(gate.counts),
-        "rejection_reasons": {k: REASONS[k] for k in gate.counts},
+        "rejections": dict(result.pipeline.counts),
+        "rejection_reasons": {k: describe(k) for k in result.pipeline.counts},
+        "resets": {j: {"count": h.resets, "last_stamp": h.last_reset_stamp,
+                       "last_reason": h.last_reset_reason}
+                   for j, h in result.pipeline.health.items() if h.resets},
         "unknown_joints": sorted(gate.unknown_names),
         "replay_seconds": round(result.seconds, 3),
         "messages_per_second": round(result.messages / result.seconds, 1)

@@ -30,3 +30,68 @@ def start_observer(tmp_path: Path, params_file: Path, extra: list[str] = (), nam
     proc = start([executable("adhesion_observer"), "--ros-args", "--params-file",
                   str(params_file), *RELIABLE_OBSERVER, *extra], log, ros_env())
     return proc, log
+
+
+class Probe:
+    """In-process node that sends JointState messages to the observer and collects its
+    estimates and diagnostics (reliable QoS so nothing is lost on the way)."""
+
+    def __init__(self, context):
+        import rclpy
+        from adhesion_msgs.msg import AdhesionEstimate
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from sensor_msgs.msg import JointState
+
+        self.JointState = JointState
+        qos = QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE)
+        self.node = rclpy.create_node("fault_probe", context=context)
+        self.estimates, self.diagnostics = [], []
+        self.pub = self.node.create_publisher(JointState, "joint_states", qos)
+        self.node.create_subscription(AdhesionEstimate, "adhesion/estimate",
+                                      self.estimates.append, qos)
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self.diagnostics.append,
+                                      10)
+        self.executor = rclpy.executors.SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.node)
+        self.sent = 0
+
+    def wait_matched(self, timeout=30.0):
+        deadline = time.monotonic() + timeout
+        while (self.pub.get_subscription_count() == 0
+               or self.node.count_publishers("adhesion/estimate") == 0):
+            assert time.monotonic() < deadline, "observer did not match"
+            self.executor.spin_once(timeout_sec=0.05)
+        time.sleep(0.5)
+
+    def send(self, stamp, names, position, effort):
+        msg = self.JointState()
+        ns = round(stamp * 1e9)
+        msg.header.stamp.sec, msg.header.stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
+        msg.name = list(names)
+        msg.position = [float(x) for x in position]
+        msg.effort = [float(x) for x in effort]
+        self.pub.publish(msg)
+        self.sent += 1
+        if self.sent % 100 == 0:
+            self.spin(0.0)
+
+    def spin(self, seconds):
+        end = time.monotonic() + seconds
+        while True:
+            self.executor.spin_once(timeout_sec=0.01)
+            if time.monotonic() >= end:
+                return
+
+    def latest_diagnostics(self, wait=2.5):
+        """The first diagnostics published at least ``wait`` s from now (all input settled)."""
+        before = len(self.diagnostics)
+        self.spin(wait)
+        deadline = time.monotonic() + 10
+        while len(self.diagnostics) <= before and time.monotonic() < deadline:
+            self.spin(0.1)
+        return {st.name: (st.level, st.message, {kv.key: kv.value for kv in st.values})
+                for st in self.diagnostics[-1].status}
+
+    def close(self):
+        self.node.destroy_node()
