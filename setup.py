@@ -30,6 +30,7 @@ setup(
         "console_scripts": [
             "adhesion_observer = adhesion_sensor.observer_node:main",
             "plant_node = adhesion_sim.plant_node:main",
+            "traction_controller = adhesion_sensor.controller_node:main",
             "adhesion-replay = adhesion_sensor.replay:main",
             "adhesion-demo = adhesion_sensor.demo:main",
             "adhesion-make-bags = adhesion_sim.make_bags:main",

@@ -37,6 +37,8 @@ _FLAG_DOCS = {
     "steady_clear_time": "[s] steady operation that clears the flag",
     "reference_time_constant": "[s] time constant of the train-acceleration reference",
     "torque_rate_blanking": "[1/s] torque rate (mu units) above which clearing waits",
+    "relative_threshold": "[-] evidence also needs |d(mu)/dt| above this share of its recent peak",
+    "envelope_time_constant": "[s] decay time of that recent peak",
 }
 
 SPECS: tuple[ParamSpec, ...] = (

@@ -17,9 +17,12 @@ ramps, its error clipped so slip transients barely move it, frozen while the fla
   ``torque_rate_blanking``; e.g. a driver's or controller's torque cut): the d(mu)/dt estimate
   lags the torque by about 3/omega_o, so during such a transient the two signs are not
   comparable;
-* evidence needs |d(mu)/dt| > ``mu_rate_threshold`` and |creep acceleration| >
+* evidence needs |d(mu)/dt| > ``mu_rate_threshold`` and, for a falling (rising) mu, more than
+  ``relative_threshold`` x the recent peak of the rising (falling) rate, decaying with
+  ``envelope_time_constant``, and |creep acceleration| >
   ``creep_accel_threshold``: steady running with d(mu)/dt ~ 0 gives no evidence, so the flag does
-  not chatter.
+  not chatter, and the estimate's small overshoot after a fast torque ramp (the observer's
+  Butterworth dynamics overshoot a step of the rate by about 8 %) is not taken for a slip.
 """
 
 from __future__ import annotations
@@ -34,18 +37,21 @@ class PeakFlagConfig:
     """Thresholds and times of the peak flag."""
 
     mu_rate_threshold: float = 0.005       # [1/s]
-    creep_accel_threshold: float = 0.05    # [m/s^2]
+    creep_accel_threshold: float = 0.3     # [m/s^2]
     dwell: float = 0.01                    # [s]
     steady_clear_time: float = 0.3         # [s]
     reference_time_constant: float = 1.0   # [s] 1/bandwidth of the acceleration reference
     torque_rate_blanking: float = 0.2      # [1/s] torque rate R_g dT_m/dt / (W g r)
+    relative_threshold: float = 0.0        # [-] share of the recent |d(mu)/dt| peak (0: off)
+    envelope_time_constant: float = 0.3    # [s] decay of that peak
 
     def __post_init__(self) -> None:
         for name in ("mu_rate_threshold", "creep_accel_threshold", "dwell", "steady_clear_time",
-                     "reference_time_constant", "torque_rate_blanking"):
+                     "reference_time_constant", "torque_rate_blanking", "relative_threshold",
+                     "envelope_time_constant"):
             value = getattr(self, name)
             if not np.isfinite(value) or value < 0 or (value == 0 and name in (
-                    "reference_time_constant", "steady_clear_time")):
+                    "reference_time_constant", "steady_clear_time", "envelope_time_constant")):
                 raise ValueError(f"{name} must be a finite number >= 0 (> 0 for time "
                                  f"constants), got {value!r}")
 
@@ -59,6 +65,7 @@ class PeakFlag:
         self.flag = np.zeros(n_axles, bool)
         self.reference = np.zeros(n_axles)
         self.reference_rate = np.zeros(n_axles)
+        self.envelope = np.zeros((2, n_axles))   # recent peaks of +d(mu)/dt and -d(mu)/dt
         self.started = np.zeros(n_axles, bool)
         self.raise_time = np.zeros(n_axles)
         self.clear_time = np.zeros(n_axles)
@@ -70,6 +77,7 @@ class PeakFlag:
             arr[mask] = False
         for arr in (self.raise_time, self.clear_time, self.steady_time):
             arr[mask] = 0.0
+        self.envelope[:, mask] = 0.0
 
     def update(self, mu_dot: np.ndarray, motor_accel: np.ndarray, torque_rate: np.ndarray,
                dt: np.ndarray, active: np.ndarray) -> np.ndarray:
@@ -82,16 +90,21 @@ class PeakFlag:
         self.reference_rate[fresh] = 0.0
         self.started |= active
         creep_accel = accel - self.reference
+        h = np.where(active, dt, 0.0)
+        signed = np.stack([np.maximum(mu_dot, 0.0), np.maximum(-mu_dot, 0.0)]) * active
+        self.envelope = np.maximum(signed,
+                                   self.envelope * np.exp(-h / c.envelope_time_constant))
+        down_threshold, up_threshold = np.maximum(c.mu_rate_threshold,
+                                                  c.relative_threshold * self.envelope)
         rising = creep_accel > c.creep_accel_threshold
         falling = creep_accel < -c.creep_accel_threshold
-        mu_up = mu_dot > c.mu_rate_threshold
-        mu_down = mu_dot < -c.mu_rate_threshold
+        mu_up = mu_dot > up_threshold
+        mu_down = mu_dot < -down_threshold
         onset = mu_down & rising
         negative = onset | (mu_up & falling)
         positive = ((mu_up & rising) | (mu_down & falling)) & (
             torque_rate < c.torque_rate_blanking)
-        steady = ~(rising | falling) & ~(mu_up | mu_down)
-        h = np.where(active, dt, 0.0)
+        steady = ~(rising | falling) & (np.abs(mu_dot) < c.mu_rate_threshold)
         self.raise_time = np.where(onset, self.raise_time + h, 0.0)
         self.clear_time = np.where(positive & ~negative, self.clear_time + h, 0.0)
         self.steady_time = np.where(steady, self.steady_time + h, 0.0)

@@ -55,10 +55,14 @@ class PlantNode(Node):
         self.declare_parameter("torque_source", "scenario", describe(
             "'scenario' (the scenario's torque profile) or 'command' (plant/torque_command)"))
         self.declare_parameter("start_delay", 0.5, describe(
-            "[s] wall time to wait for subscribers before the first sample", 0.0, 60.0))
+            "[s] wall time to wait before the first sample", 0.0, 60.0))
+        self.declare_parameter("wait_for_subscribers", 0, ParameterDescriptor(
+            description="wait (up to 30 s) until joint_states has this many subscribers"))
+        self.declare_parameter("wait_for_truth_subscribers", 0, ParameterDescriptor(
+            description="wait (up to 30 s) until plant/truth has this many subscribers"))
         p = {name: self.get_parameter(name).value for name in
              ("scenario", "publish_rate", "speed_factor", "publish_clock", "torque_source",
-              "start_delay")}
+              "start_delay", "wait_for_subscribers", "wait_for_truth_subscribers")}
         if p["torque_source"] not in ("scenario", "command"):
             raise ValueError(f"torque_source must be 'scenario' or 'command', got "
                              f"{p['torque_source']!r}")
@@ -119,8 +123,24 @@ class PlantNode(Node):
         truth.train_speed = float(t.train_speed)
         self.pub_truth.publish(truth)
 
+    def _wait_for_peers(self, timeout: float = 30.0) -> None:
+        """Wait until the expected subscribers (and, in command mode, a commander) match."""
+        deadline = time.monotonic() + timeout
+        want = self.params["wait_for_subscribers"]
+        want_truth = self.params["wait_for_truth_subscribers"]
+        while time.monotonic() < deadline and (
+                self.pub_joints.get_subscription_count() < want
+                or self.pub_truth.get_subscription_count() < want_truth
+                or (self.command is not None and want
+                    and self.count_publishers("plant/torque_command") == 0)):
+            rclpy.spin_once(self, timeout_sec=0.05)
+        if self.pub_joints.get_subscription_count() < want:
+            self.get_logger().warning(f"starting with {self.pub_joints.get_subscription_count()}"
+                                      f" of {want} joint_states subscribers")
+
     def run(self) -> float:
         """Run the scenario to its end; returns the achieved real-time factor."""
+        self._wait_for_peers()
         time.sleep(self.params["start_delay"])
         if self.pub_clock:
             self.pub_clock.publish(Clock(clock=_time_msg(0.0)))

@@ -1,0 +1,110 @@
+"""ROS 2 node ``traction_controller``: the example re-adhesion law on the sensor's estimates.
+
+Subscribes ``adhesion/estimate`` and publishes ``plant/torque_command`` (sensor_msgs/JointState,
+effort = motor torque command [N m] per joint) once per estimate. The driver's demand is the
+torque profile of a scenario (parameter ``demand_scenario``) evaluated at the estimate's stamp,
+or the constant ``demand`` [N m]. The law lives in ``adhesion_sensor.traction_control``.
+"""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import fields
+
+import numpy as np
+import rclpy
+from adhesion_msgs.msg import AdhesionEstimate
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+from rclpy.exceptions import InvalidParameterValueException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import qos_profile_sensor_data
+from rclpy.qos_overriding_options import QoSOverridingOptions
+from sensor_msgs.msg import JointState
+
+from adhesion_sensor.traction_control import ControllerConfig, ReadhesionController
+from adhesion_sim.scenario import ScenarioError, load_scenario
+
+_DOCS = {
+    "cut_fraction": "[-] share of the torque removed when the peak flag rises",
+    "cut_rate": "[N m/s] how fast the command may fall",
+    "descent_rate": "[N m/s] further fall of the limit while the flag stays up",
+    "seek_rate": "[N m/s] rise of the limit after re-adhesion (peak seeking)",
+    "rise_rate": "[N m/s] how fast the command may follow the demand up",
+}
+
+
+class ControllerNode(Node):
+    """Thin rclpy shell around ``ReadhesionController``."""
+
+    def __init__(self):
+        super().__init__("traction_controller")
+        for f in fields(ControllerConfig):
+            high = 0.99 if f.name == "cut_fraction" else 1e7
+            self.declare_parameter(f.name, float(f.default), ParameterDescriptor(
+                description=_DOCS[f.name],
+                floating_point_range=[FloatingPointRange(from_value=0.0, to_value=high)]))
+        self.declare_parameter("demand", 0.0, ParameterDescriptor(
+            description="[N m] constant driver demand (when demand_scenario is empty)"))
+        self.declare_parameter("demand_scenario", "", ParameterDescriptor(
+            description="scenario whose torque profile is the driver's demand"))
+        self.config = ControllerConfig(**{f.name: self.get_parameter(f.name).value
+                                          for f in fields(ControllerConfig)})
+        scenario = self.get_parameter("demand_scenario").value
+        self.scenario = load_scenario(scenario) if scenario else None
+        self.demand = float(self.get_parameter("demand").value)
+        self.law: ReadhesionController | None = None
+        self.joints: list[str] = []
+        self.last_stamp: float | None = None
+        qos = QoSOverridingOptions.with_default_policies()
+        self.publisher = self.create_publisher(JointState, "plant/torque_command", 10,
+                                               qos_overriding_options=qos)
+        self.create_subscription(AdhesionEstimate, "adhesion/estimate", self._on_estimate,
+                                 qos_profile_sensor_data, qos_overriding_options=qos)
+        self.get_logger().info(f"traction controller ready: {self.config}")
+
+    def _demand(self, stamp: float, joints: list[str]) -> np.ndarray:
+        if self.scenario is None:
+            return np.full(len(joints), self.demand)
+        return np.array([self.scenario.torque[self.scenario.joints.index(j)](stamp)
+                         if j in self.scenario.joints else 0.0 for j in joints])
+
+    def _on_estimate(self, msg: AdhesionEstimate) -> None:
+        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        joints = list(msg.joint_names)
+        if self.law is None or joints != self.joints:
+            if self.law is not None:
+                return  # a partial estimate (an axle's sample was rejected): hold
+            self.joints = joints
+            self.law = ReadhesionController(self.config, len(joints))
+        dt = 0.0 if self.last_stamp is None else max(0.0, stamp - self.last_stamp)
+        self.last_stamp = stamp
+        command = self.law.update(self._demand(stamp, joints), np.array(msg.peak, bool),
+                                  np.array(msg.valid, bool), dt)
+        out = JointState()
+        out.header.stamp = msg.header.stamp
+        out.name = joints
+        out.effort = command.tolist()
+        self.publisher.publish(out)
+
+
+def main(argv: list[str] | None = None) -> int:
+    rclpy.init(args=argv)
+    try:
+        node = ControllerNode()
+    except (ValueError, ScenarioError, InvalidParameterValueException) as exc:
+        print(f"traction_controller: error: {exc}", file=sys.stderr)
+        rclpy.try_shutdown()
+        return 2
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
