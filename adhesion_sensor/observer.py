@@ -36,21 +36,13 @@ class ObserverState:
     z3: np.ndarray          # T_L estimate (30) [N m]
     load_torque: np.ndarray      # filtered equivalent control of (29) [N m]
     load_torque_dot: np.ndarray  # filtered equivalent control of (53) [N m/s]
-    wheel_accel: np.ndarray      # filtered motor acceleration (T_m - T_L)/J_m [rad/s^2]
-    accel_matched: np.ndarray    # the same, delayed to match d(mu)/dt's lag [rad/s^2]
-    torque_slow: np.ndarray      # T_m through a first-order lag of 3/w [N m]
     torque_prev: np.ndarray      # T_m of the previous sample [N m]
     terms: np.ndarray            # (5, n) switching terms v1..v5 of the previous sample
-    started: np.ndarray     # bool: initialised from a first sample
-    primed: np.ndarray      # bool: speed initialised from a second sample
-    age: np.ndarray         # time since (re)initialisation [s]
 
     @classmethod
     def empty(cls, n: int) -> ObserverState:
-        shapes = {"terms": (5, n)}
-        flags = ("started", "primed")
-        return cls(**{f.name: np.zeros(n, bool) if f.name in flags else
-                      np.zeros(shapes.get(f.name, n)) for f in fields(cls)})
+        return cls(**{f.name: np.zeros((5, n) if f.name == "terms" else n)
+                      for f in fields(cls)})
 
 
 @dataclass
@@ -68,7 +60,81 @@ class Estimate:
     converged: np.ndarray        # bool: settled after start-up
 
 
-class CascadedSMO:
+class ObserverBase:
+    """What every estimator of this package shares: per-axle start-up (the first sample sets
+    the angle, the second the speed by finite difference and the load torque to T_m), the
+    convergence age, and the signals the peak flag needs (the motor acceleration delayed like
+    d(mu)/dt, and the torque rate)."""
+
+    def __init__(self, params: AxleParameters, gains: SmoGains, n_axles: int):
+        self.params, self.gains, self.n = params, gains, n_axles
+        z = np.zeros
+        self.started, self.primed = z(n_axles, bool), z(n_axles, bool)
+        self.age, self.first_theta = z(n_axles), z(n_axles)
+        self.wheel_accel, self.accel_matched, self.torque_slow = z(n_axles), z(n_axles), \
+            z(n_axles)
+        self.settle_time = 8.0 / gains.filter_bandwidth
+
+    @property
+    def mu_per_load_torque(self) -> float:
+        return self.params.mu_per_load_torque
+
+    def reset(self, mask: np.ndarray | None = None) -> None:
+        """Forget the state of the masked axles (all by default); they restart at their next
+        sample."""
+        mask = np.ones(self.n, bool) if mask is None else np.asarray(mask, bool)
+        self.started[mask] = False
+        self.primed[mask] = False
+        self.age[mask] = 0.0
+
+    def _start(self, theta, torque, dt, act):
+        """Start-up bookkeeping; returns (new, run, h): axles (re)initialised by this sample,
+        axles to advance, and their step (0 elsewhere)."""
+        fresh = act & ~self.started
+        if fresh.any():
+            self.first_theta[fresh] = theta[fresh]
+            self.torque_slow[fresh] = torque[fresh]
+            self.wheel_accel[fresh] = self.accel_matched[fresh] = self.age[fresh] = 0.0
+            self.started[fresh] = True
+            self._on_first(fresh, theta, torque)
+        second = act & self.started & ~self.primed & ~fresh
+        if second.any():
+            speed = (theta - self.first_theta) / np.where(second, dt, 1.0)
+            self.primed[second] = True
+            self._on_second(second, theta, torque, speed)
+        run = act & self.primed & ~second
+        return fresh | second, run, np.where(run, dt, 0.0)
+
+    def _on_first(self, mask, theta, torque) -> None:
+        raise NotImplementedError
+
+    def _on_second(self, mask, theta, torque, speed) -> None:
+        raise NotImplementedError
+
+    def _estimate(self, torque, h, load, load_filtered, load_dot, speed, residual) -> Estimate:
+        """Flag signals and the Estimate; ``load_filtered`` is the torque estimate the
+        acceleration (T_m - T_L)/J_m is formed with."""
+        w = self.gains.filter_bandwidth
+        a = 1.0 - np.exp(-w * h)
+        self.wheel_accel = self.wheel_accel + a * (
+            (torque - load_filtered) / self.params.motor_inertia - self.wheel_accel)
+        # d(mu)/dt lags about 3/w (derivative observer 2/w, filter 1/w); the acceleration
+        # 1/w, so one more first-order lag of 2/w aligns the two for the peak flag.
+        b = 1.0 - np.exp(-0.5 * w * h)
+        self.accel_matched = self.accel_matched + b * (self.wheel_accel - self.accel_matched)
+        c = 1.0 - np.exp(-w / 3.0 * h)
+        self.torque_slow = self.torque_slow + c * (torque - self.torque_slow)
+        self.age = self.age + h
+        k = self.mu_per_load_torque
+        return Estimate(
+            mu=k * load, mu_dot=k * load_dot, load_torque=load,
+            load_torque_dot=np.array(load_dot, float), motor_speed=speed,
+            motor_accel=self.accel_matched.copy(),
+            torque_rate=np.abs(torque - self.torque_slow) * k * w / 3.0,
+            residual=residual, converged=self.primed & (self.age >= self.settle_time))
+
+
+class CascadedSMO(ObserverBase):
     """Load-torque observer (14)-(16), (24), (29) cascaded with the derivative observer
     (30)-(32), (43), (48), (53); mu and d(mu)/dt by (9)-(10).
 
@@ -76,23 +142,25 @@ class CascadedSMO:
     difference) and the load torque to T_m (no acceleration): from then on the observer runs.
     """
 
-    def __init__(self, params: AxleParameters, gains: SmoGains, n_axles: int,
-                 settle_time: float | None = None):
-        self.params = params
-        self.gains = gains
-        self.n = n_axles
+    def __init__(self, params: AxleParameters, gains: SmoGains, n_axles: int):
+        super().__init__(params, gains, n_axles)
         self.state = ObserverState.empty(n_axles)
-        self.settle_time = settle_time if settle_time is not None else 8.0 / gains.filter_bandwidth
-        self._inv_j = 1.0 / params.motor_inertia
-        self._mu_per_tl = params.mu_per_load_torque
 
-    def reset(self, mask: np.ndarray | None = None) -> None:
-        """Forget the state of the masked axles (all by default); they restart at their next
-        sample."""
-        mask = np.ones(self.n, bool) if mask is None else np.asarray(mask, bool)
-        self.state.started[mask] = False
-        self.state.primed[mask] = False
-        self.state.age[mask] = 0.0
+    def _on_first(self, mask, theta, torque) -> None:
+        s = self.state
+        s.x1[mask] = s.z1[mask] = theta[mask]
+        s.x2[mask] = s.z2[mask] = 0.0
+        s.z3[mask] = s.load_torque[mask] = torque[mask]
+        s.load_torque_dot[mask] = 0.0
+        s.terms[:, mask] = 0.0
+        s.torque_prev[mask] = torque[mask]
+
+    def _on_second(self, mask, theta, torque, speed) -> None:
+        s = self.state
+        s.x1[mask] = s.z1[mask] = theta[mask]
+        s.x2[mask] = s.z2[mask] = speed[mask]
+        s.terms[:, mask] = 0.0
+        s.torque_prev[mask] = torque[mask]
 
     def retune(self, params: AxleParameters, gains: SmoGains) -> None:
         """Switch parameters and gains between samples without a bump (bumpless transfer).
@@ -107,8 +175,6 @@ class CascadedSMO:
         lag_old = self._lag(v1o)
         theta = s.x1 + relay_inverse(v1o, old_g.k1, old_g.delta1)   # the last measured angle
         self.params, self.gains = params, gains
-        self._inv_j = 1.0 / params.motor_inertia
-        self._mu_per_tl = params.mu_per_load_torque
         self.settle_time = 8.0 / gains.filter_bandwidth
         g, j = gains, params.motor_inertia
         v2 = np.clip(v2o * old_j / j, -0.999 * g.k2, 0.999 * g.k2)
@@ -116,7 +182,7 @@ class CascadedSMO:
         v5 = np.clip(v5o, -0.999 * g.kappa3, 0.999 * g.kappa3)
         v4 = -relay_inverse(v5, g.kappa3, g.delta5) / j
         v3 = relay_inverse(v4, g.kappa2, g.delta4)
-        live = s.primed
+        live = self.primed
         s.x1 = np.where(live, theta - relay_inverse(v1, g.k1, g.delta1), s.x1)
         s.x2 = np.where(live, s.x2 + v1o - v1, s.x2)
         s.z1 = np.where(live, theta - relay_inverse(v3, g.kappa1, g.delta3), s.z1)
@@ -140,32 +206,14 @@ class CascadedSMO:
         s, g = self.state, self.gains
         act = np.ones(self.n, bool) if active is None else np.asarray(active, bool)
         dt = np.broadcast_to(np.asarray(dt, float), (self.n,))
-        j, inv_j = self.params.motor_inertia, self._inv_j
+        j = self.params.motor_inertia
+        inv_j = 1.0 / j
         theta = np.where(act, theta, s.z1)       # inactive axles: finite placeholders, h = 0
         torque = np.where(act, torque, s.z3)
-
-        fresh = act & ~s.started
-        if fresh.any():
-            s.x1[fresh] = s.z1[fresh] = theta[fresh]
-            s.x2[fresh] = s.z2[fresh] = 0.0
-            s.z3[fresh] = s.load_torque[fresh] = s.torque_slow[fresh] = torque[fresh]
-            s.load_torque_dot[fresh] = s.wheel_accel[fresh] = s.accel_matched[fresh] = 0.0
-            s.age[fresh] = 0.0
-            s.started[fresh] = True
-        second = act & s.started & ~s.primed & ~fresh
-        if second.any():
-            speed = (theta[second] - s.x1[second]) / dt[second]
-            s.x1[second] = s.z1[second] = theta[second]
-            s.x2[second] = s.z2[second] = speed
-            s.primed[second] = True
-        new = fresh | second
-        s.terms[:, new] = 0.0
-        s.torque_prev = np.where(new, torque, s.torque_prev)
-        run = act & s.primed & ~second
+        new, run, h = self._start(theta, torque, dt, act)
 
         # Predict from the previous sample to this one (dt = the interval between them) with the
         # previous torque and switching terms: observers (14) and (30)-(31), forward Euler.
-        h = np.where(run, dt, 0.0)
         v1p, v2p, v3p, v4p, v5p = s.terms
         tq = s.torque_prev
         s.x1 = s.x1 + h * (s.x2 + v1p)                           # (14)
@@ -195,23 +243,8 @@ class CascadedSMO:
         a_load = 1.0 - np.exp(-g.load_filter_bandwidth * h)
         s.load_torque = s.load_torque + a_load * (load_raw - s.load_torque)
         s.load_torque_dot = s.load_torque_dot + a * (v5 - s.load_torque_dot)
-        s.wheel_accel = s.wheel_accel + a * ((torque - s.load_torque) * inv_j - s.wheel_accel)
-        # d(mu)/dt lags about 3/w (derivative observer 2/w, filter 1/w); the acceleration
-        # 1/w, so one more first-order lag of 2/w aligns the two for the peak flag.
-        b = 1.0 - np.exp(-0.5 * g.filter_bandwidth * h)
-        s.accel_matched = s.accel_matched + b * (s.wheel_accel - s.accel_matched)
-        c = 1.0 - np.exp(-g.filter_bandwidth / 3.0 * h)
-        s.torque_slow = s.torque_slow + c * (torque - s.torque_slow)
-        s.age = s.age + h
-
         # Rule 5 of gains: add the DC group delay (1/l2' + 1/W) times dT_L/dt, with l2' the slope
         # of relay (16) at the operating point.
         load = s.load_torque + g.lag_compensation * self._lag(v1) * s.load_torque_dot
-        return Estimate(
-            mu=self._mu_per_tl * load, mu_dot=self._mu_per_tl * s.load_torque_dot,
-            load_torque=load, load_torque_dot=s.load_torque_dot.copy(),
-            motor_speed=s.z2 + np.where(run, v3, 0.0), motor_accel=s.accel_matched.copy(),
-            torque_rate=np.abs(torque - s.torque_slow) * self._mu_per_tl
-            * g.filter_bandwidth / 3.0,
-            residual=theta - s.z1, converged=s.primed & (s.age >= self.settle_time))
-
+        return self._estimate(torque, h, load, s.load_torque, s.load_torque_dot,
+                              s.z2 + np.where(run, v3, 0.0), theta - s.z1)
