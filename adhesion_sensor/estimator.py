@@ -30,6 +30,7 @@ class EstimatorConfig:
     bandwidth: float = 0.0                  # [rad/s] observer bandwidth; 0 = default rule
     gain_overrides: dict = field(default_factory=dict)
     flag: PeakFlagConfig = field(default_factory=PeakFlagConfig)
+    estimator: str = "smo"                  # key of ESTIMATORS
 
     @classmethod
     def from_parameters(cls, values: dict) -> EstimatorConfig:
@@ -37,7 +38,7 @@ class EstimatorConfig:
         gravity, max_load_torque, max_load_torque_rate, observer_bandwidth, gains.<name>,
         peak.<name>. Unknown names raise ValueError naming them."""
         known = {"motor_inertia", "gear_ratio", "wheel_radius", "axle_load", "gravity",
-                 "max_load_torque", "max_load_torque_rate", "observer_bandwidth"}
+                 "max_load_torque", "max_load_torque_rate", "observer_bandwidth", "estimator"}
         known |= {f"gains.{n}" for n in GAIN_NAMES} | {f"peak.{n}" for n in FLAG_NAMES}
         unknown = sorted(set(values) - known)
         if unknown:
@@ -67,7 +68,8 @@ class EstimatorConfig:
                    axle.default_max_load_torque(),
                    max_load_torque_rate=optional("max_load_torque_rate") or
                    axle.default_max_load_torque_rate(),
-                   bandwidth=optional("observer_bandwidth"), gain_overrides=gains, flag=flag)
+                   bandwidth=optional("observer_bandwidth"), gain_overrides=gains, flag=flag,
+                   estimator=estimator_name(values.get("estimator", "smo")))
 
     def gains(self, sample_period: float) -> SmoGains:
         """Default design for this sample period [s], with the user's overrides applied."""
@@ -81,6 +83,26 @@ class EstimatorConfig:
             return []
         return check_gains(self.gains(sample_period), self.axle, sample_period,
                            self.max_load_torque, self.max_load_torque_rate)
+
+
+def _estimators() -> dict:
+    from adhesion_sensor.baselines import (
+        DisturbanceObserver,
+        KalmanObserver,
+        SuperTwistingObserver,
+    )
+    return {"smo": CascadedSMO, "dob": DisturbanceObserver, "kalman": KalmanObserver,
+            "sto": SuperTwistingObserver}
+
+
+ESTIMATOR_NAMES = ("smo", "dob", "kalman", "sto")
+
+
+def estimator_name(name) -> str:
+    """A validated estimator key."""
+    if name not in ESTIMATOR_NAMES:
+        raise ValueError(f"estimator must be one of {', '.join(ESTIMATOR_NAMES)}, got {name!r}")
+    return name
 
 
 @dataclass
@@ -98,13 +120,16 @@ class AdhesionEstimator:
     def __init__(self, config: EstimatorConfig, n_axles: int, sample_period: float):
         self.config = config
         self.sample_period = sample_period
-        self.observer = CascadedSMO(config.axle, config.gains(sample_period), n_axles)
+        self.observer = _estimators()[config.estimator](config.axle, config.gains(sample_period),
+                                                        n_axles)
         self.flag = PeakFlag(config.flag, n_axles,
                              config.axle.wheel_radius / config.axle.gear_ratio)
         self.n = n_axles
 
     def retune(self, config: EstimatorConfig) -> None:
         """Apply a new configuration between samples, keeping the state (bumpless)."""
+        if config.estimator != self.config.estimator:
+            raise ValueError("estimator is read at start-up; restart the node to change it")
         self.config = config
         self.observer.retune(config.axle, config.gains(self.sample_period))
         self.flag.config = config.flag

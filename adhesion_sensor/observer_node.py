@@ -45,6 +45,9 @@ class ObserverNode(Node):
             if spec.name == "joints":
                 self.declare_parameter(spec.name, Parameter.Type.STRING_ARRAY,
                                        _descriptor(spec))
+            elif isinstance(spec.default, str):
+                self.declare_parameter(spec.name, spec.default,
+                                       ParameterDescriptor(description=spec.description))
             else:
                 self.declare_parameter(spec.name, float(spec.default), _descriptor(spec))
         values = {spec.name: self.get_parameter(spec.name).value for spec in SPECS

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import yaml
 
-from adhesion_sensor.estimator import EstimatorConfig
+from adhesion_sensor.estimator import EstimatorConfig, estimator_name
 from adhesion_sensor.gains import SmoGains
 from adhesion_sensor.input_gate import GateConfig
 from adhesion_sensor.paths import SOURCE_ROOT, share_candidates
@@ -43,6 +43,8 @@ _FLAG_DOCS = {
 
 SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("joints", [], "axle motor joints to observe (empty: those of the first message)"),
+    ParamSpec("estimator", "smo", "smo (the paper's cascaded SMO), or a baseline: dob, kalman, "
+              "sto"),
     ParamSpec("motor_inertia", 0.0, "[kg m^2] J_m at the motor shaft (rotor + reflected "
               "wheelset)", 1e-6, 1e6, required=True),
     ParamSpec("gear_ratio", 0.0, "[-] R_g, motor turns per wheel turn", 1e-3, 1e3,
@@ -100,6 +102,8 @@ def validate_value(name: str, value) -> object:
         if len(set(value)) != len(value):
             raise ValueError("joints must not repeat a name")
         return list(value)
+    if name == "estimator":
+        return estimator_name(value)
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
         raise ValueError(f"{name} must be a finite number, got {value!r}")
     value = float(value)
@@ -124,7 +128,8 @@ def settings_from(values: dict) -> ObserverSettings:
     estimator_values = {k: v for k, v in merged.items()
                         if k in ("motor_inertia", "gear_ratio", "wheel_radius", "axle_load",
                                  "gravity", "max_load_torque", "max_load_torque_rate",
-                                 "observer_bandwidth") or k.startswith(("gains.", "peak."))}
+                                 "observer_bandwidth", "estimator")
+                        or k.startswith(("gains.", "peak."))}
     gate = GateConfig(gap_threshold=merged["gap_threshold"],
                       time_reset_threshold=merged["time_reset_threshold"],
                       max_abs_torque=merged["max_abs_torque"],

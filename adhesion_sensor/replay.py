@@ -282,9 +282,13 @@ def plot_report(path: Path, series: dict[str, Series], truth: dict, title: str,
 
 def run_replay(bag: str | Path, params_file: str | Path, out_dir: str | Path,
                topic: str = JOINT_STATES_TOPIC, truth_topic: str = TRUTH_TOPIC,
-               storage: str = "sqlite3", plot: bool = True, progress: bool = False) -> dict:
+               storage: str = "sqlite3", plot: bool = True, progress: bool = False,
+               estimator: str | None = None) -> dict:
     """The whole tool: replay, then write every output atomically into ``out_dir``."""
-    settings = settings_from(load_params_file(params_file))
+    params = load_params_file(params_file)
+    if estimator:
+        params["estimator"] = estimator
+    settings = settings_from(params)
     result = replay(bag, settings, topic, truth_topic, progress=progress)
     out_dir = Path(out_dir)
     out_dir.parent.mkdir(parents=True, exist_ok=True)
@@ -316,10 +320,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--storage", default="sqlite3", choices=("sqlite3", "mcap"),
                         help="storage of DIR/estimates")
     parser.add_argument("--no-plot", action="store_true", help="skip report.png")
+    parser.add_argument("--estimator", default=None, choices=("smo", "dob", "kalman", "sto"),
+                        help="override the parameter file's estimator")
     args = parser.parse_args(argv)
     try:
         report = run_replay(args.bag, args.params_file, args.out, args.topic, args.truth_topic,
-                            args.storage, not args.no_plot, progress=sys.stderr.isatty())
+                            args.storage, not args.no_plot, progress=sys.stderr.isatty(),
+                            estimator=args.estimator)
     except (BagError, ValueError) as exc:
         print(f"adhesion-replay: error: {exc}", file=sys.stderr)
         return 2
