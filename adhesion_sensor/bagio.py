@@ -6,6 +6,7 @@ installed share directory (venv or ROS prefix) or, in a source tree, in ``msg_de
 
 from __future__ import annotations
 
+import struct
 from collections.abc import Iterator
 from dataclasses import dataclass
 from functools import lru_cache
@@ -175,6 +176,83 @@ def read_topics(path: str | Path, topics: list[str]) -> Iterator[BagMessage]:
             for connection, timestamp, raw in reader.messages(connections=connections):
                 yield BagMessage(connection.topic, timestamp,
                                  reader.deserialize(raw, connection.msgtype))
+        except BagError:
+            raise
+        except Exception as exc:
+            raise BagError(f"{path}: corrupt or truncated bag ({type(exc).__name__}: {exc})"
+                           ) from exc
+    finally:
+        reader.close()
+
+
+@dataclass
+class JointSample:
+    """The fields of a sensor_msgs/JointState the sensor uses."""
+
+    stamp: float
+    name: list[str]
+    position: np.ndarray
+    velocity: np.ndarray
+    effort: np.ndarray
+
+
+def decode_joint_state(raw: bytes | memoryview) -> JointSample:
+    """Decode a little-endian CDR sensor_msgs/JointState directly (fixed layout: header, name
+    sequence, three float64 sequences), several times faster than the generic deserialiser.
+    Raises ValueError on a truncated or malformed buffer."""
+    buf = memoryview(raw)
+    if len(buf) < 4 or buf[1] != 1:
+        raise ValueError("not a little-endian CDR buffer")
+    data = buf[4:]
+    unpack = struct.unpack_from
+    try:
+        sec, nanosec, size = unpack("<iII", data, 0)
+        pos = 12 + size
+        pos += -pos % 4
+        (count,) = unpack("<I", data, pos)
+        pos += 4
+        names = []
+        for _ in range(count):
+            pos += -pos % 4
+            (size,) = unpack("<I", data, pos)
+            names.append(bytes(data[pos + 4:pos + 3 + size]).decode())
+            pos += 4 + size
+        arrays = []
+        for _ in range(3):
+            pos += -pos % 4
+            (count,) = unpack("<I", data, pos)
+            pos += 4
+            if count:
+                pos += -pos % 8
+            end = pos + 8 * count
+            if end > len(data):
+                raise ValueError("truncated JointState")
+            arrays.append(np.frombuffer(data[pos:end], dtype="<f8"))
+            pos = end
+    except struct.error as exc:
+        raise ValueError(f"truncated JointState: {exc}") from exc
+    return JointSample(sec + nanosec * 1e-9, names, *arrays)
+
+
+def read_joint_states(path: str | Path, topic: str, extra_topics: list[str] = ()
+                      ) -> Iterator[BagMessage]:
+    """Like ``read_topics`` but the JointState ``topic`` is decoded by ``decode_joint_state``
+    (its messages are JointSample); ``extra_topics`` use the generic deserialiser."""
+    reader = open_reader(path)
+    try:
+        available = {c.topic for c in reader.connections}
+        for t in [topic, *extra_topics]:
+            if t not in available:
+                raise BagError(f"{path}: topic {t} not in bag; topics: "
+                               f"{', '.join(sorted(available)) or '(none)'}")
+        connections = [c for c in reader.connections if c.topic in (topic, *extra_topics)]
+        try:
+            for connection, timestamp, raw in reader.messages(connections=connections):
+                if connection.topic == topic:
+                    yield BagMessage(topic, timestamp, decode_joint_state(raw))
+                else:
+                    yield BagMessage(connection.topic, timestamp,
+                                     reader.deserialize(raw, connection.msgtype))
         except BagError:
             raise
         except Exception as exc:

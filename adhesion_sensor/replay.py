@@ -29,6 +29,7 @@ from adhesion_sensor.bagio import (
     BagWriter,
     bag_topics,
     estimate_message,
+    read_joint_states,
     read_topics,
     stamp_seconds,
 )
@@ -86,13 +87,19 @@ class Progress:
 
 def replay(bag: str | Path, settings: ObserverSettings, topic: str = JOINT_STATES_TOPIC,
            truth_topic: str = TRUTH_TOPIC, keep_outputs: bool = True,
-           progress: bool = False) -> ReplayResult:
-    """Run the pipeline over every JointState of ``topic`` in ``bag`` (log-time order)."""
+           progress: bool = False, sink=None, max_series: int = 200_000) -> ReplayResult:
+    """Run the pipeline over every JointState of ``topic`` in ``bag`` (log-time order).
+
+    Streaming: each output goes to ``sink(output)`` as it is made; ``keep_outputs`` also keeps
+    them in memory. The per-joint series (plots, metrics) keep every sample when the bag has the
+    simulator's truth, otherwise at most about ``max_series`` evenly spaced samples."""
     topics = bag_topics(bag)
     if topic not in topics:
         raise BagError(f"{bag}: topic {topic} not in bag; topics: "
                        f"{', '.join(sorted(topics)) or '(none)'}")
-    wanted = [topic] + ([truth_topic] if truth_topic in topics else [])
+    has_truth = truth_topic in topics
+    wanted = [topic] + ([truth_topic] if has_truth else [])
+    every = 1 if has_truth else max(1, topics[topic] // max_series)
     pipeline = AdhesionPipeline(settings)
     outputs: list[SensorOutput] = []
     series: dict[str, Series] = {}
@@ -100,20 +107,24 @@ def replay(bag: str | Path, settings: ObserverSettings, topic: str = JOINT_STATE
     bar = Progress(topics[topic], progress)
     count = 0
     t0 = time.perf_counter()
-    for item in read_topics(bag, wanted):
+    for item in read_joint_states(bag, topic, wanted[1:]):
         msg = item.message
-        stamp = stamp_seconds(msg.header.stamp)
         if item.topic == truth_topic:
-            truth[round(stamp * 1e9)] = _truth_row(msg)
+            truth[round(stamp_seconds(msg.header.stamp) * 1e9)] = _truth_row(msg)
             continue
+        stamp = msg.stamp
         count += 1
         out = pipeline.process(stamp, msg.name, msg.position, msg.effort)
         if count % 1000 == 0:
             bar.update(count)
         if out is None:
             continue
+        if sink is not None:
+            sink(out)
         if keep_outputs:
             outputs.append(out)
+        if count % every:
+            continue
         positions = dict(zip(msg.name, msg.position))
         e = out.output.estimate
         for k, joint in enumerate(out.joints):
@@ -218,26 +229,29 @@ def read_live_bag(bag: str | Path, estimate_topic: str = ESTIMATE_TOPIC,
     return series, truth
 
 
-def write_csv(path: Path, outputs: list[SensorOutput]) -> None:
-    """estimates.csv: one row per estimated joint sample."""
-    with path.open("w", newline="") as fh:
-        writer = csv.writer(fh)
-        writer.writerow(CSV_COLUMNS)
-        for out in outputs:
-            e = out.output.estimate
-            for k, joint in enumerate(out.joints):
-                writer.writerow((f"{out.stamp:.9f}", joint, repr(float(e.mu[k])),
-                                 repr(float(e.mu_dot[k])), repr(float(e.load_torque[k])),
-                                 repr(float(e.load_torque_dot[k])), int(out.output.peak[k])))
+class OutputWriter:
+    """Streams outputs to DIR/estimates.csv (one row per estimated joint sample) and the
+    DIR/estimates rosbag2 (AdhesionEstimate, log time = input stamp)."""
 
+    def __init__(self, directory: Path, storage: str):
+        self._csv_file = (directory / "estimates.csv").open("w", newline="")
+        self._csv = csv.writer(self._csv_file)
+        self._csv.writerow(CSV_COLUMNS)
+        self._bag = BagWriter(directory / "estimates", storage).__enter__()
 
-def write_estimate_bag(path: Path, outputs: list[SensorOutput], storage: str) -> None:
-    """DIR/estimates: AdhesionEstimate messages, log time = input stamp."""
-    with BagWriter(path, storage) as bag:
-        for out in outputs:
-            bag.write(ESTIMATE_TOPIC, ESTIMATE, estimate_message(out.stamp, out.joints,
-                                                                 out.output),
-                      round(out.stamp * 1e9))
+    def __call__(self, out: SensorOutput) -> None:
+        e = out.output.estimate
+        for k, joint in enumerate(out.joints):
+            self._csv.writerow((f"{out.stamp:.9f}", joint, repr(float(e.mu[k])),
+                                repr(float(e.mu_dot[k])), repr(float(e.load_torque[k])),
+                                repr(float(e.load_torque_dot[k])), int(out.output.peak[k])))
+        self._bag.write(ESTIMATE_TOPIC, ESTIMATE, estimate_message(out.stamp, out.joints,
+                                                                   out.output),
+                        round(out.stamp * 1e9))
+
+    def close(self) -> None:
+        self._csv_file.close()
+        self._bag.__exit__(None, None, None)
 
 
 def plot_report(path: Path, series: dict[str, Series], truth: dict, title: str,
@@ -289,13 +303,16 @@ def run_replay(bag: str | Path, params_file: str | Path, out_dir: str | Path,
     if estimator:
         params["estimator"] = estimator
     settings = settings_from(params)
-    result = replay(bag, settings, topic, truth_topic, progress=progress)
     out_dir = Path(out_dir)
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.partial.", dir=out_dir.parent))
     try:
-        write_csv(staging / "estimates.csv", result.outputs)
-        write_estimate_bag(staging / "estimates", result.outputs, storage)
+        writer = OutputWriter(staging, storage)
+        try:
+            result = replay(bag, settings, topic, truth_topic, keep_outputs=False,
+                            progress=progress, sink=writer)
+        finally:
+            writer.close()
         report = build_report(result, bag, settings)
         (staging / "report.json").write_text(json.dumps(report, indent=2, default=float))
         if plot:
