@@ -33,6 +33,7 @@ setup(
             "traction_controller = adhesion_sensor.controller_node:main",
             "adhesion-replay = adhesion_sensor.replay:main",
             "adhesion-demo = adhesion_sensor.demo:main",
+            "adhesion-benchmark = adhesion_sensor.benchmark:main",
             "adhesion-make-bags = adhesion_sim.make_bags:main",
             "adhesion-record = adhesion_sim.recorder:main",
         ],

@@ -1,0 +1,422 @@
+"""``adhesion-benchmark accuracy|performance``: the evidence behind the README's figures.
+
+accuracy     every estimator over every shipped scenario bag and over a sensor sweep
+             (encoder counts, torque noise, sample rate); writes results/accuracy.{md,csv,png}
+performance  core throughput, replay throughput, node latency and CPU, highest input rate
+             without drops, replay memory, soak; writes results/performance.md
+
+Both print their figures and the machine they ran on. They are benchmarks, not tests.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from adhesion_sensor.estimator import ESTIMATOR_NAMES, AdhesionEstimator
+from adhesion_sensor.metrics import axle_metrics, score_mask
+from adhesion_sensor.parameters import config_path, load_params_file, settings_from
+from adhesion_sensor.processes import executable, ros_env, start, stop
+from adhesion_sensor.replay import build_metrics, replay
+from adhesion_sim.scenario import list_scenarios, parse_scenario
+from adhesion_sim.simulation import Simulation
+
+BAGS = Path(__file__).resolve().parent.parent / "test" / "data" / "bags"
+
+
+def machine() -> str:
+    """One line describing this machine."""
+    cpu = "unknown CPU"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return (f"{platform.node()}: {os.cpu_count()} cores, {cpu}, Python "
+            f"{platform.python_version()}, numpy {np.__version__}, {platform.platform()}")
+
+
+def settings_for(estimator: str):
+    params = load_params_file(config_path("observer.yaml"))
+    params["estimator"] = estimator
+    return settings_from(params)
+
+
+# ------------------------------------------------------------------------------- accuracy
+
+SWEEP_BASE = {
+    "duration": 6.0, "n_axles": 1, "initial_speed": 10.0,
+    "torque": {"type": "ramp", "start": 10000.0, "rate": 2000.0},
+    "rail": {"initial": "dry"},
+}
+#: (label, publish rate [Hz], encoder counts, relative torque noise)
+SWEEP = [
+    ("enc 1024", 1000.0, 1024, 0.01), ("enc 4096", 1000.0, 4096, 0.01),
+    ("enc 16384", 1000.0, 16384, 0.01), ("enc 65536", 1000.0, 65536, 0.01),
+    ("noise 0%", 1000.0, 4096, 0.0), ("noise 3%", 1000.0, 4096, 0.03),
+    ("5 kHz", 5000.0, 4096, 0.01), ("20 kHz", 20000.0, 4096, 0.01),
+]
+
+
+def convergence_time(t, err, tol=0.005, hold=0.5) -> float:
+    """First time after which |mu error| stays below ``tol`` for ``hold`` seconds [s]."""
+    ok = np.abs(err) < tol
+    dt = t[1] - t[0]
+    need = max(1, int(hold / dt))
+    run = 0
+    for k, good in enumerate(ok):
+        run = run + 1 if good else 0
+        if run >= need:
+            return float(t[k - need + 1] - t[0])
+    return float("nan")
+
+
+def sweep_case(label, rate, counts, noise):
+    data = dict(SWEEP_BASE, publish_rate=rate,
+                sensors={"encoder_counts": counts, "torque_noise_relative": noise, "seed": 11})
+    sc = parse_scenario(data, f"<sweep {label}>")
+    samples = list(Simulation(sc).run())
+    t = np.array([s.time for s in samples])
+    truth = {k: np.array([getattr(s.truth, k)[0] for s in samples])
+             for k in ("mu", "mu_dot", "slope")}
+    theta = np.array([s.motor_angle for s in samples])
+    torque = np.array([s.motor_torque for s in samples])
+    rows = []
+    for name in ESTIMATOR_NAMES:
+        est = AdhesionEstimator(settings_for(name).estimator, 1, 1.0 / rate)
+        mu, md, flag = (np.empty(len(t)) for _ in range(3))
+        for k in range(len(t)):
+            out = est.step(theta[k], torque[k], np.array([1.0 / rate]))
+            mu[k], md[k], flag[k] = out.estimate.mu[0], out.estimate.mu_dot[0], out.peak[0]
+        m = axle_metrics(t, truth["mu"], truth["mu_dot"], truth["slope"], mu, md,
+                         flag.astype(bool), score_mask(t, None, 0))
+        rows.append(dict(case=label, estimator=name, mu_rmse=m.mu_rmse,
+                         mu_dot_rmse=m.mu_dot_rmse, mu_dot_rel=m.mu_dot_relative_error,
+                         flag_delay=m.flag_rise_delay, false_rises=m.false_rises,
+                         convergence=convergence_time(t, mu - truth["mu"])))
+    return rows
+
+
+def scenario_rows(name):
+    rows = []
+    for est in ESTIMATOR_NAMES:
+        result = replay(BAGS / name, settings_for(est), keep_outputs=False)
+        metrics = build_metrics(result.series, result.truth)
+        worst = max(metrics.values(), key=lambda m: m["mu_rmse"])
+        delays = [m["flag_rise_delay"] for m in metrics.values()
+                  if m["flag_rise_delay"] is not None]
+        first = next(iter(result.series.values()))
+        tr = np.array(first.mu)
+        t = np.array(first.stamp)
+        truth_mu = np.array([result.truth[round(x * 1e9)][1][0] for x in t])
+        rows.append(dict(case=name, estimator=est, mu_rmse=worst["mu_rmse"],
+                         mu_dot_rmse=worst["mu_dot_rmse"],
+                         mu_dot_rel=worst["mu_dot_relative_error"],
+                         flag_delay=max(delays) if delays else None,
+                         false_rises=sum(m["false_rises"] for m in metrics.values()),
+                         convergence=convergence_time(t, tr - truth_mu)))
+    return rows
+
+
+def fmt(value, spec):
+    if value is None or (isinstance(value, float) and not np.isfinite(value)):
+        return "-"
+    return format(value, spec)
+
+
+def write_accuracy(rows, out: Path, header: str) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    keys = list(rows[0])
+    with (out / "accuracy.csv").open("w", newline="") as fh:
+        w = csv.DictWriter(fh, keys)
+        w.writeheader()
+        w.writerows(rows)
+    lines = [header, "", "| case | estimator | μ RMSE | dμ/dt RMSE [1/s] | dμ/dt error | "
+             "flag delay | false rises | convergence |", "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(
+            f"| {r['case']} | {r['estimator']} | {fmt(r['mu_rmse'], '.5f')} | "
+            f"{fmt(r['mu_dot_rmse'], '.4f')} | "
+            f"{fmt(r['mu_dot_rel'] and 100 * r['mu_dot_rel'], '.1f')} % | "
+            f"{fmt(r['flag_delay'] and 1000 * r['flag_delay'], '.0f')} ms | {r['false_rises']} | "
+            f"{fmt(r['convergence'], '.2f')} s |")
+    (out / "accuracy.md").write_text("\n".join(lines) + "\n")
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    cases = list(dict.fromkeys(r["case"] for r in rows))
+    fig, ax = plt.subplots(2, 1, figsize=(11, 7), sharex=True)
+    width = 0.8 / len(ESTIMATOR_NAMES)
+    for i, est in enumerate(ESTIMATOR_NAMES):
+        sel = {r["case"]: r for r in rows if r["estimator"] == est}
+        x = np.arange(len(cases)) + i * width
+        ax[0].bar(x, [sel[c]["mu_rmse"] for c in cases], width, label=est)
+        ax[1].bar(x, [min(5.0, sel[c]["mu_dot_rmse"] or 0.0) for c in cases], width)
+    ax[0].set_ylabel("μ RMSE")
+    ax[0].set_yscale("log")
+    ax[1].set_ylabel("dμ/dt RMSE [1/s]")
+    ax[1].set_yscale("log")
+    ax[1].set_xticks(np.arange(len(cases)) + 0.4 - width / 2, cases, rotation=35, ha="right",
+                     fontsize=8)
+    ax[0].legend()
+    fig.tight_layout()
+    fig.savefig(out / "accuracy.png", dpi=80)
+    plt.close(fig)
+
+
+def run_accuracy(out: Path) -> None:
+    t0 = time.perf_counter()
+    rows = []
+    for name in list_scenarios():
+        rows += scenario_rows(name)
+        print(f"  scenario {name} done ({time.perf_counter() - t0:.0f} s)", flush=True)
+    for case in SWEEP:
+        rows += sweep_case(*case)
+        print(f"  sweep {case[0]} done ({time.perf_counter() - t0:.0f} s)", flush=True)
+    header = (f"# Accuracy benchmark\n\n`adhesion-benchmark accuracy` on {machine()}, "
+              f"{time.strftime('%Y-%m-%d')}, {time.perf_counter() - t0:.0f} s.\n\n"
+              "Shipped scenarios: 1 kHz bags, worst axle, scored after 0.5 s without the 0.2 s "
+              "after an abrupt rail change. Sweep: a dry-rail torque ramp from 10 kN·m at "
+              "2000 N·m/s through the adhesion peak (about 3.8 s), 1 % torque noise and a "
+              "4096-count encoder at 1 kHz unless the case says otherwise. dμ/dt error = mean "
+              "|error| / mean |true rate|. Convergence: time until the μ error stays below "
+              "0.005 for 0.5 s.")
+    write_accuracy(rows, out, header)
+    print((out / "accuracy.md").read_text())
+
+
+# ---------------------------------------------------------------------------- performance
+
+def core_throughput(n_axles: int, rate: float, seconds: float = 1.0) -> float:
+    """Axle-samples per second of AdhesionEstimator.step on synthetic data."""
+    est = AdhesionEstimator(settings_for("smo").estimator, n_axles, 1.0 / rate)
+    n = int(seconds * rate)
+    t = np.arange(n) / rate
+    theta = np.outer(40.0 * t, np.ones(n_axles))
+    torque = np.full(n_axles, 2000.0)
+    dt = np.full(n_axles, 1.0 / rate)
+    t0 = time.perf_counter()
+    for k in range(n):
+        est.step(theta[k], torque, dt)
+    return n * n_axles / (time.perf_counter() - t0)
+
+
+def write_long_bag(path: Path, seconds: float, n_axles: int = 6, rate: float = 1000.0) -> int:
+    """A synthetic JointState bag (constant-load axles) of ``seconds`` at ``rate``."""
+    from adhesion_sensor.bagio import (
+        JOINT_STATE,
+        JOINT_STATES_TOPIC,
+        BagWriter,
+        joint_state_message,
+    )
+    names = [f"axle_{i + 1}_motor_joint" for i in range(n_axles)]
+    n = int(seconds * rate)
+    with BagWriter(path, "sqlite3") as bag:
+        bag.open(JOINT_STATES_TOPIC, JOINT_STATE)
+        for k in range(1, n + 1):
+            t = k / rate
+            msg = joint_state_message(t, names, 40.0 * t + 0.01 * np.arange(n_axles),
+                                      np.full(n_axles, 2000.0))
+            bag.write(JOINT_STATES_TOPIC, JOINT_STATE, msg, round(t * 1e9))
+    return n
+
+
+def replay_throughput(bag: Path) -> tuple[float, float, float]:
+    """(decode-only msgs/s with rosbags, with the fast decoder, end-to-end replay msgs/s)."""
+    from adhesion_sensor.bagio import JOINT_STATES_TOPIC, read_joint_states, read_topics
+    t0 = time.perf_counter()
+    n = sum(1 for _ in read_topics(bag, [JOINT_STATES_TOPIC]))
+    generic = n / (time.perf_counter() - t0)
+    t0 = time.perf_counter()
+    n = sum(1 for _ in read_joint_states(bag, JOINT_STATES_TOPIC))
+    fast = n / (time.perf_counter() - t0)
+    result = replay(bag, settings_for("smo"), keep_outputs=False)
+    return generic, fast, result.messages / result.seconds
+
+
+def replay_memory(bag: Path) -> float:
+    """Peak RSS [MB] of a child process running the full replay tool on ``bag``."""
+    with tempfile.TemporaryDirectory() as tmp:
+        code = ("import resource, sys; from adhesion_sensor.replay import main; "
+                f"main([{str(bag)!r}, '--params-file', {str(config_path('observer.yaml'))!r}, "
+                f"'--out', {tmp + '/out'!r}, '--no-plot']); "
+                "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)")
+        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                             check=True)
+        return int(out.stdout.strip().splitlines()[-1]) / 1024.0
+
+
+def _cpu_seconds(pid: int) -> float:
+    fields_ = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields_[11]) + int(fields_[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _rss_mb(pid: int) -> float:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS"):
+            return int(line.split()[1]) / 1024.0
+    return float("nan")
+
+
+def node_run(rate: float, seconds: float, n_axles: int = 6, reliable: bool = False,
+             sample_rss_every: float = 0.0) -> dict:
+    """Feed the observer node JointState at ``rate`` for ``seconds`` (wall-clock stamps);
+    returns latency percentiles, CPU share, sent/received counts and RSS samples."""
+    import rclpy
+    from adhesion_msgs.msg import AdhesionEstimate
+    from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+    from sensor_msgs.msg import JointState
+
+    env = ros_env()
+    os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
+    tmp = Path(tempfile.mkdtemp())
+    args = [executable("adhesion_observer"), "--ros-args", "--params-file",
+            str(config_path("observer.yaml")), "-p", f"expected_rate:={rate}"]
+    if reliable:
+        args += ["-p", "qos_overrides./joint_states.subscription.reliability:=reliable",
+                 "-p", "qos_overrides./adhesion/estimate.publisher.reliability:=reliable"]
+    proc = start(args, tmp / "observer.log", env)
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node("bench_feeder", context=context)
+    qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE) if reliable \
+        else qos_profile_sensor_data
+    latencies, received = [], [0]
+
+    def on_estimate(msg):
+        now = time.time()
+        latencies.append(now - (msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9))
+        received[0] += 1
+
+    pub = node.create_publisher(JointState, "joint_states", qos)
+    node.create_subscription(AdhesionEstimate, "adhesion/estimate", on_estimate, qos)
+    executor = rclpy.executors.SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    deadline = time.monotonic() + 30
+    while (pub.get_subscription_count() == 0 or node.count_publishers("adhesion/estimate") == 0
+           ) and time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=0.05)
+    time.sleep(1.0)
+    names = [f"axle_{i + 1}_motor_joint" for i in range(n_axles)]
+    msg = JointState()
+    msg.name = names
+    cpu0, wall0 = _cpu_seconds(proc.pid), time.monotonic()
+    rss = [(0.0, _rss_mb(proc.pid))]
+    n = int(rate * seconds)
+    start_t = time.monotonic()
+    next_rss = sample_rss_every
+    for k in range(n):
+        target = start_t + k / rate
+        while time.monotonic() < target:
+            executor.spin_once(timeout_sec=0.0)
+        now = time.time()
+        ns = round(now * 1e9)
+        msg.header.stamp.sec, msg.header.stamp.nanosec = ns // 10 ** 9, ns % 10 ** 9
+        t = k / rate
+        msg.position = [40.0 * t + 0.01 * i for i in range(n_axles)]
+        msg.effort = [2000.0] * n_axles
+        pub.publish(msg)
+        if sample_rss_every and t >= next_rss:
+            rss.append((t, _rss_mb(proc.pid)))
+            next_rss += sample_rss_every
+    end = time.monotonic() + 2.0
+    while time.monotonic() < end:
+        executor.spin_once(timeout_sec=0.01)
+    cpu = (_cpu_seconds(proc.pid) - cpu0) / (time.monotonic() - wall0)
+    rss.append((seconds, _rss_mb(proc.pid)))
+    node.destroy_node()
+    rclpy.try_shutdown(context=context)
+    stop(proc)
+    shutil.rmtree(tmp, ignore_errors=True)
+    lat = np.array(latencies[n // 10:]) * 1000.0 if latencies else np.array([np.nan])
+    return {"sent": n, "received": received[0], "p50_ms": float(np.percentile(lat, 50)),
+            "p99_ms": float(np.percentile(lat, 99)), "cpu_share": cpu, "rss": rss}
+
+
+def run_performance(out: Path, soak_seconds: float, hold_seconds: float,
+                    memory_minutes: list[float]) -> None:
+    lines = [f"# Performance benchmark\n\n`adhesion-benchmark performance` on {machine()}, "
+             f"{time.strftime('%Y-%m-%d')}.\n"]
+
+    def say(text=""):
+        print(text, flush=True)
+        lines.append(text)
+
+    say("## Core (AdhesionEstimator.step, numpy, one call per sample)\n")
+    say("| axles | input rate | axle-samples/s | x real time | target |")
+    say("|---|---|---|---|---|")
+    for n_axles in (1, 6):
+        for rate in (1000.0, 20000.0):
+            tp = core_throughput(n_axles, rate)
+            say(f"| {n_axles} | {rate / 1000:.0f} kHz | {tp:,.0f} | {tp / n_axles / rate:.1f} | "
+                f"{'>= 1,000,000 (missed)' if n_axles == 1 and tp < 1e6 else ''} |")
+    say("\n## Replay throughput (JointState messages/s)\n")
+    with tempfile.TemporaryDirectory() as tmp:
+        bag = Path(tmp) / "bench"
+        n = write_long_bag(bag, 20.0)
+        generic, fast, e2e = replay_throughput(bag)
+        say(f"6 axles, {n} messages: rosbags deserialiser {generic:,.0f}/s, fast CDR decoder "
+            f"{fast:,.0f}/s, end-to-end replay (decode + pipeline) {e2e:,.0f}/s "
+            f"(target 500,000/s: missed, the per-sample numpy pipeline is the limit).")
+        say("\n## Replay memory (streaming, full tool incl. CSV and estimate bag)\n")
+        for minutes in memory_minutes:
+            mbag = Path(tmp) / f"mem{minutes}"
+            write_long_bag(mbag, 60.0 * minutes)
+            say(f"- {minutes:g} min of 1 kHz x 6 axles: peak RSS {replay_memory(mbag):.0f} MB")
+            shutil.rmtree(mbag)
+    say("\n## Observer node (real DDS, loopback; latency = publish stamp to estimate received)\n")
+    r = node_run(1000.0, 20.0)
+    say(f"1 kHz x 6 axles, 20 s: p50 {r['p50_ms']:.2f} ms, p99 {r['p99_ms']:.2f} ms, CPU "
+        f"{100 * r['cpu_share']:.1f} % of one core, {r['received']}/{r['sent']} estimates "
+        f"(targets: p99 <= 2 ms, <= 15 %)")
+    say(f"\n## Highest input rate without a dropped sample ({hold_seconds:g} s each, 6 axles, "
+        "default sensor-data QoS)\n")
+    for rate in (1000.0, 2000.0, 3000.0, 5000.0):
+        r = node_run(rate, hold_seconds)
+        dropped = r["sent"] - r["received"]
+        say(f"- {rate:.0f} Hz: {r['received']}/{r['sent']} estimates, {dropped} dropped, "
+            f"p99 {r['p99_ms']:.1f} ms, CPU {100 * r['cpu_share']:.0f} %")
+        if dropped:
+            break
+    if soak_seconds:
+        say(f"\n## Soak: {soak_seconds:g} s at 1 kHz x 6 axles\n")
+        r = node_run(1000.0, soak_seconds, sample_rss_every=soak_seconds / 10)
+        say(f"RSS (t s, MB): {', '.join(f'({t:.0f}, {m:.1f})' for t, m in r['rss'])}; "
+            f"{r['received']}/{r['sent']} estimates, p99 {r['p99_ms']:.2f} ms")
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "performance.md").write_text("\n".join(lines) + "\n")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="adhesion-benchmark", description=__doc__)
+    sub = parser.add_subparsers(dest="what", required=True)
+    acc = sub.add_parser("accuracy")
+    acc.add_argument("--out", type=Path, default=Path("results"))
+    perf = sub.add_parser("performance")
+    perf.add_argument("--out", type=Path, default=Path("results"))
+    perf.add_argument("--soak-seconds", type=float, default=600.0)
+    perf.add_argument("--hold-seconds", type=float, default=30.0)
+    perf.add_argument("--memory-minutes", type=float, nargs="*", default=[1.0, 5.0])
+    args = parser.parse_args(argv)
+    print(machine(), flush=True)
+    if args.what == "accuracy":
+        run_accuracy(args.out)
+    else:
+        run_performance(args.out, args.soak_seconds, args.hold_seconds, args.memory_minutes)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
