@@ -286,12 +286,14 @@ def node_run(rate: float, seconds: float, n_axles: int = 6, reliable: bool = Fal
             str(config_path("observer.yaml")), "-p", f"expected_rate:={rate}"]
     if reliable:
         args += ["-p", "qos_overrides./joint_states.subscription.reliability:=reliable",
-                 "-p", "qos_overrides./adhesion/estimate.publisher.reliability:=reliable"]
+                 "-p", "qos_overrides./joint_states.subscription.depth:=1000",
+                 "-p", "qos_overrides./adhesion/estimate.publisher.reliability:=reliable",
+                 "-p", "qos_overrides./adhesion/estimate.publisher.depth:=1000"]
     proc = start(args, tmp / "observer.log", env)
     context = rclpy.Context()
     rclpy.init(context=context)
     node = rclpy.create_node("bench_feeder", context=context)
-    qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE) if reliable \
+    qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE) if reliable \
         else qos_profile_sensor_data
     latencies, received = [], [0]
 
@@ -345,58 +347,74 @@ def node_run(rate: float, seconds: float, n_axles: int = 6, reliable: bool = Fal
             "p99_ms": float(np.percentile(lat, 99)), "cpu_share": cpu, "rss": rss}
 
 
+SECTIONS = ("core", "replay", "memory", "node", "hold", "soak")
+
+
 def run_performance(out: Path, soak_seconds: float, hold_seconds: float,
-                    memory_minutes: list[float]) -> None:
-    lines = [f"# Performance benchmark\n\n`adhesion-benchmark performance` on {machine()}, "
-             f"{time.strftime('%Y-%m-%d')}.\n"]
+                    memory_minutes: list[float], sections=SECTIONS, reliable: bool = False,
+                    append: bool = False) -> None:
+    lines = [] if append else [
+        f"# Performance benchmark\n\n`adhesion-benchmark performance` on {machine()}, "
+        f"{time.strftime('%Y-%m-%d')}.\n"]
 
     def say(text=""):
         print(text, flush=True)
         lines.append(text)
 
-    say("## Core (AdhesionEstimator.step, numpy, one call per sample)\n")
-    say("| axles | input rate | axle-samples/s | x real time | target |")
-    say("|---|---|---|---|---|")
-    for n_axles in (1, 6):
-        for rate in (1000.0, 20000.0):
-            tp = core_throughput(n_axles, rate)
-            say(f"| {n_axles} | {rate / 1000:.0f} kHz | {tp:,.0f} | {tp / n_axles / rate:.1f} | "
-                f"{'>= 1,000,000 (missed)' if n_axles == 1 and tp < 1e6 else ''} |")
-    say("\n## Replay throughput (JointState messages/s)\n")
+    if "core" in sections:
+        say("## Core (AdhesionEstimator.step, numpy, one call per sample)\n")
+        say("| axles | input rate | axle-samples/s | x real time | target |")
+        say("|---|---|---|---|---|")
+        for n_axles in (1, 6):
+            for rate in (1000.0, 20000.0):
+                tp = core_throughput(n_axles, rate)
+                say(f"| {n_axles} | {rate / 1000:.0f} kHz | {tp:,.0f} | "
+                    f"{tp / n_axles / rate:.1f} | "
+                    f"{'>= 1,000,000 (missed)' if n_axles == 1 and tp < 1e6 else ''} |")
     with tempfile.TemporaryDirectory() as tmp:
-        bag = Path(tmp) / "bench"
-        n = write_long_bag(bag, 20.0)
-        generic, fast, e2e = replay_throughput(bag)
-        say(f"6 axles, {n} messages: rosbags deserialiser {generic:,.0f}/s, fast CDR decoder "
-            f"{fast:,.0f}/s, end-to-end replay (decode + pipeline) {e2e:,.0f}/s "
-            f"(target 500,000/s: missed, the per-sample numpy pipeline is the limit).")
-        say("\n## Replay memory (streaming, full tool incl. CSV and estimate bag)\n")
-        for minutes in memory_minutes:
-            mbag = Path(tmp) / f"mem{minutes}"
-            write_long_bag(mbag, 60.0 * minutes)
-            say(f"- {minutes:g} min of 1 kHz x 6 axles: peak RSS {replay_memory(mbag):.0f} MB")
-            shutil.rmtree(mbag)
-    say("\n## Observer node (real DDS, loopback; latency = publish stamp to estimate received)\n")
-    r = node_run(1000.0, 20.0)
-    say(f"1 kHz x 6 axles, 20 s: p50 {r['p50_ms']:.2f} ms, p99 {r['p99_ms']:.2f} ms, CPU "
-        f"{100 * r['cpu_share']:.1f} % of one core, {r['received']}/{r['sent']} estimates "
-        f"(targets: p99 <= 2 ms, <= 15 %)")
-    say(f"\n## Highest input rate without a dropped sample ({hold_seconds:g} s each, 6 axles, "
-        "default sensor-data QoS)\n")
-    for rate in (1000.0, 2000.0, 3000.0, 5000.0):
-        r = node_run(rate, hold_seconds)
-        dropped = r["sent"] - r["received"]
-        say(f"- {rate:.0f} Hz: {r['received']}/{r['sent']} estimates, {dropped} dropped, "
-            f"p99 {r['p99_ms']:.1f} ms, CPU {100 * r['cpu_share']:.0f} %")
-        if dropped:
-            break
-    if soak_seconds:
+        if "replay" in sections:
+            say("\n## Replay throughput (JointState messages/s)\n")
+            bag = Path(tmp) / "bench"
+            n = write_long_bag(bag, 20.0)
+            generic, fast, e2e = replay_throughput(bag)
+            say(f"6 axles, {n} messages: rosbags deserialiser {generic:,.0f}/s, fast CDR "
+                f"decoder {fast:,.0f}/s, end-to-end replay (decode + pipeline) {e2e:,.0f}/s "
+                f"(target 500,000/s: missed, the per-sample numpy pipeline is the limit).")
+        if "memory" in sections:
+            say("\n## Replay memory (streaming, full tool incl. CSV and estimate bag)\n")
+            for minutes in memory_minutes:
+                mbag = Path(tmp) / f"mem{minutes}"
+                write_long_bag(mbag, 60.0 * minutes)
+                say(f"- {minutes:g} min of 1 kHz x 6 axles: peak RSS "
+                    f"{replay_memory(mbag):.0f} MB")
+                shutil.rmtree(mbag)
+    qos = "reliable" if reliable else "default sensor-data (best effort)"
+    if "node" in sections:
+        say("\n## Observer node (real DDS, loopback; latency = publish stamp to estimate "
+            "received)\n")
+        r = node_run(1000.0, 20.0, reliable=reliable)
+        say(f"1 kHz x 6 axles, 20 s, {qos} QoS: p50 {r['p50_ms']:.2f} ms, p99 "
+            f"{r['p99_ms']:.2f} ms, CPU {100 * r['cpu_share']:.1f} % of one core, "
+            f"{r['received']}/{r['sent']} estimates (targets: p99 <= 2 ms, <= 15 %)")
+    if "hold" in sections:
+        say(f"\n## Highest input rate without a dropped sample ({hold_seconds:g} s each, "
+            f"6 axles, {qos} QoS)\n")
+        for rate in (1000.0, 2000.0, 3000.0, 5000.0):
+            r = node_run(rate, hold_seconds, reliable=reliable)
+            dropped = r["sent"] - r["received"]
+            say(f"- {rate:.0f} Hz: {r['received']}/{r['sent']} estimates, {dropped} dropped, "
+                f"p99 {r['p99_ms']:.1f} ms, CPU {100 * r['cpu_share']:.0f} %")
+            if dropped:
+                break
+    if soak_seconds and "soak" in sections:
         say(f"\n## Soak: {soak_seconds:g} s at 1 kHz x 6 axles\n")
         r = node_run(1000.0, soak_seconds, sample_rss_every=soak_seconds / 10)
         say(f"RSS (t s, MB): {', '.join(f'({t:.0f}, {m:.1f})' for t, m in r['rss'])}; "
             f"{r['received']}/{r['sent']} estimates, p99 {r['p99_ms']:.2f} ms")
     out.mkdir(parents=True, exist_ok=True)
-    (out / "performance.md").write_text("\n".join(lines) + "\n")
+    path = out / "performance.md"
+    old = path.read_text() if append and path.exists() else ""
+    path.write_text(old + "\n".join(lines) + "\n")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -409,12 +427,17 @@ def main(argv: list[str] | None = None) -> int:
     perf.add_argument("--soak-seconds", type=float, default=600.0)
     perf.add_argument("--hold-seconds", type=float, default=30.0)
     perf.add_argument("--memory-minutes", type=float, nargs="*", default=[1.0, 5.0])
+    perf.add_argument("--sections", nargs="+", choices=SECTIONS, default=list(SECTIONS))
+    perf.add_argument("--reliable", action="store_true",
+                      help="node sections with reliable QoS on both ends")
+    perf.add_argument("--append", action="store_true", help="append to performance.md")
     args = parser.parse_args(argv)
     print(machine(), flush=True)
     if args.what == "accuracy":
         run_accuracy(args.out)
     else:
-        run_performance(args.out, args.soak_seconds, args.hold_seconds, args.memory_minutes)
+        run_performance(args.out, args.soak_seconds, args.hold_seconds, args.memory_minutes,
+                        args.sections, args.reliable, args.append)
     return 0
 
 

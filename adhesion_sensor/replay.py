@@ -87,7 +87,7 @@ class Progress:
 
 def replay(bag: str | Path, settings: ObserverSettings, topic: str = JOINT_STATES_TOPIC,
            truth_topic: str = TRUTH_TOPIC, keep_outputs: bool = True,
-           progress: bool = False, sink=None, max_series: int = 200_000) -> ReplayResult:
+           progress: bool = False, sink=None, max_series: int = 20_000) -> ReplayResult:
     """Run the pipeline over every JointState of ``topic`` in ``bag`` (log-time order).
 
     Streaming: each output goes to ``sink(output)`` as it is made; ``keep_outputs`` also keeps
@@ -99,7 +99,7 @@ def replay(bag: str | Path, settings: ObserverSettings, topic: str = JOINT_STATE
                        f"{', '.join(sorted(topics)) or '(none)'}")
     has_truth = truth_topic in topics
     wanted = [topic] + ([truth_topic] if has_truth else [])
-    every = 1 if has_truth else max(1, topics[topic] // max_series)
+    every = 1 if has_truth else max(1, -(-topics[topic] // max_series))
     pipeline = AdhesionPipeline(settings)
     outputs: list[SensorOutput] = []
     series: dict[str, Series] = {}
