@@ -26,6 +26,8 @@ from sensor_msgs.msg import JointState
 from adhesion_sensor.parameters import NODE_NAME, SPECS, settings_from, validate_value
 from adhesion_sensor.pipeline import AdhesionPipeline
 
+DIVERGENCE_HOLD = 5.0  # [s] an axle's diagnostic stays ERROR this long after a divergence
+
 
 def _descriptor(spec) -> ParameterDescriptor:
     d = ParameterDescriptor(description=spec.description)
@@ -73,7 +75,7 @@ class ObserverNode(Node):
         self._diag_last = self.get_clock().now()
         self._diag_received = 0
         self._diag_samples: dict[str, int] = {}
-        self._diag_divergence: dict[str, int] = {}
+        self._diag_divergence: dict[str, tuple] = {}
         self.create_timer(1.0, self._publish_diagnostics)
         g = self.settings.estimator.gains(self.settings.nominal_period)
         self.get_logger().info(
@@ -128,8 +130,11 @@ class ObserverNode(Node):
             samples = h.samples - self._diag_samples.get(joint, 0)
             self._diag_samples[joint] = h.samples
             axle_rate = samples / elapsed if elapsed > 0 else 0.0
-            recent_divergence = h.events["divergence"] > self._diag_divergence.get(joint, 0)
-            self._diag_divergence[joint] = h.events["divergence"]
+            if h.events["divergence"] > self._diag_divergence.get(joint, (0, None))[0]:
+                self._diag_divergence[joint] = (h.events["divergence"], now)
+            seen = self._diag_divergence.get(joint, (0, None))[1]
+            recent_divergence = seen is not None and \
+                (now - seen).nanoseconds * 1e-9 < DIVERGENCE_HOLD
             rejected = sum(self.pipeline.gate.axle_counts.get(joint, {}).values())
             if recent_divergence or samples == 0:
                 st.level = DiagnosticStatus.ERROR

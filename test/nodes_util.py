@@ -83,6 +83,13 @@ class Probe:
             if time.monotonic() >= end:
                 return
 
+    def wait_estimates(self, count, timeout=30.0):
+        """Spin until ``count`` estimates have arrived."""
+        deadline = time.monotonic() + timeout
+        while len(self.estimates) < count and time.monotonic() < deadline:
+            self.spin(0.01)
+        assert len(self.estimates) >= count, f"{len(self.estimates)} of {count} estimates"
+
     def latest_diagnostics(self, wait=2.5):
         """The first diagnostics published at least ``wait`` s from now (all input settled)."""
         before = len(self.diagnostics)
