@@ -164,6 +164,12 @@ def open_reader(path: str | Path) -> AnyReader:
 def read_topics(path: str | Path, topics: list[str]) -> Iterator[BagMessage]:
     """Decoded messages of ``topics`` in log-time order; BagError if a topic is absent or the
     bag is corrupt (naming the file and listing the topics that exist)."""
+    return _messages(path, topics, {})
+
+
+def _messages(path: str | Path, topics: list[str], decoders: dict) -> Iterator[BagMessage]:
+    """Messages of ``topics``; a topic in ``decoders`` is decoded by that function of the raw
+    CDR bytes, the others by rosbags' deserialiser."""
     reader = open_reader(path)
     try:
         available = {c.topic for c in reader.connections}
@@ -174,7 +180,9 @@ def read_topics(path: str | Path, topics: list[str]) -> Iterator[BagMessage]:
         connections = [c for c in reader.connections if c.topic in topics]
         try:
             for connection, timestamp, raw in reader.messages(connections=connections):
+                decode = decoders.get(connection.topic)
                 yield BagMessage(connection.topic, timestamp,
+                                 decode(raw) if decode else
                                  reader.deserialize(raw, connection.msgtype))
         except BagError:
             raise
@@ -238,28 +246,7 @@ def read_joint_states(path: str | Path, topic: str, extra_topics: list[str] = ()
                       ) -> Iterator[BagMessage]:
     """Like ``read_topics`` but the JointState ``topic`` is decoded by ``decode_joint_state``
     (its messages are JointSample); ``extra_topics`` use the generic deserialiser."""
-    reader = open_reader(path)
-    try:
-        available = {c.topic for c in reader.connections}
-        for t in [topic, *extra_topics]:
-            if t not in available:
-                raise BagError(f"{path}: topic {t} not in bag; topics: "
-                               f"{', '.join(sorted(available)) or '(none)'}")
-        connections = [c for c in reader.connections if c.topic in (topic, *extra_topics)]
-        try:
-            for connection, timestamp, raw in reader.messages(connections=connections):
-                if connection.topic == topic:
-                    yield BagMessage(topic, timestamp, decode_joint_state(raw))
-                else:
-                    yield BagMessage(connection.topic, timestamp,
-                                     reader.deserialize(raw, connection.msgtype))
-        except BagError:
-            raise
-        except Exception as exc:
-            raise BagError(f"{path}: corrupt or truncated bag ({type(exc).__name__}: {exc})"
-                           ) from exc
-    finally:
-        reader.close()
+    return _messages(path, [topic, *extra_topics], {topic: decode_joint_state})
 
 
 def bag_topics(path: str | Path) -> dict[str, int]:

@@ -8,20 +8,17 @@ or the constant ``demand`` [N m]. The law lives in ``adhesion_sensor.traction_co
 
 from __future__ import annotations
 
-import sys
 from dataclasses import fields
 
 import numpy as np
-import rclpy
 from adhesion_msgs.msg import AdhesionEstimate
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
-from rclpy.exceptions import InvalidParameterValueException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from rclpy.qos_overriding_options import QoSOverridingOptions
 from sensor_msgs.msg import JointState
 
+from adhesion_sensor.node_main import run_node
 from adhesion_sensor.traction_control import ControllerConfig, ReadhesionController
 from adhesion_sim.scenario import ScenarioError, load_scenario
 
@@ -89,22 +86,7 @@ class ControllerNode(Node):
 
 
 def main(argv: list[str] | None = None) -> int:
-    rclpy.init(args=argv)
-    try:
-        node = ControllerNode()
-    except (ValueError, ScenarioError, InvalidParameterValueException) as exc:
-        print(f"traction_controller: error: {exc}", file=sys.stderr)
-        rclpy.try_shutdown()
-        return 2
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
-
+    return run_node("traction_controller", ControllerNode, argv, (ValueError, ScenarioError))
 
 if __name__ == "__main__":
     raise SystemExit(main())

@@ -8,21 +8,18 @@ and parameters; all numerics live in ``adhesion_sensor.pipeline``.
 
 from __future__ import annotations
 
-import sys
-
 import numpy as np
-import rclpy
 from adhesion_msgs.msg import AdhesionEstimate
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
-from rclpy.exceptions import InvalidParameterValueException, ParameterUninitializedException
-from rclpy.executors import ExternalShutdownException
+from rclpy.exceptions import ParameterUninitializedException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import qos_profile_sensor_data
 from rclpy.qos_overriding_options import QoSOverridingOptions
 from sensor_msgs.msg import JointState
 
+from adhesion_sensor.node_main import run_node
 from adhesion_sensor.parameters import NODE_NAME, SPECS, settings_from, validate_value
 from adhesion_sensor.pipeline import AdhesionPipeline
 
@@ -182,22 +179,7 @@ class ObserverNode(Node):
 
 
 def main(argv: list[str] | None = None) -> int:
-    rclpy.init(args=argv)
-    try:
-        node = ObserverNode()
-    except (ValueError, InvalidParameterValueException) as exc:
-        print(f"{NODE_NAME}: error: {exc}", file=sys.stderr)
-        rclpy.try_shutdown()
-        return 2
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
-
+    return run_node(NODE_NAME, ObserverNode, argv)
 
 if __name__ == "__main__":
     raise SystemExit(main())

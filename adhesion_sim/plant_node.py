@@ -8,20 +8,19 @@ as the time source, ``/clock``. Torque follows the scenario, or with
 
 from __future__ import annotations
 
-import sys
 import time
 
 import numpy as np
 import rclpy
 from adhesion_msgs.msg import PlantState
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rclpy.qos_overriding_options import QoSOverridingOptions
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
+from adhesion_sensor.node_main import run_node
 from adhesion_sim.scenario import ScenarioError, load_scenario
 from adhesion_sim.simulation import Sample, Simulation
 
@@ -163,23 +162,10 @@ class PlantNode(Node):
 
 
 def main(argv: list[str] | None = None) -> int:
-    rclpy.init(args=argv)
-    try:
-        node = PlantNode()
-    except (ScenarioError, ValueError) as exc:
-        print(f"adhesion_plant: error: {exc}", file=sys.stderr)
-        rclpy.try_shutdown()
-        return 2
-    try:
+    def run(node: PlantNode) -> None:
         node.run()
         time.sleep(0.2)  # let the last messages leave
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
-
+    return run_node("adhesion_plant", PlantNode, argv, (ScenarioError, ValueError), run)
 
 if __name__ == "__main__":
     raise SystemExit(main())
