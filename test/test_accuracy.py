@@ -101,3 +101,31 @@ def test_same_figures_at_20_khz(settings, name, duration):
         assert 0.0 <= m.flag_rise_delay <= 0.1
     if name == "wet_recovery":
         assert m.flag_clear_delay <= 0.2
+
+
+def test_defaults_generalise_to_another_vehicle_and_curve():
+    """A lighter locomotive (20 t, r = 0.5 m, R_g = 4.5, J_m = 8 kg m^2) on Polach's curve at
+    2 kHz with an 8192-count encoder and 0.5 % torque noise: only the four physical parameters
+    are given to the estimator."""
+    from adhesion_sensor.parameters import settings_from
+    from adhesion_sim.scenario import parse_scenario
+
+    veh = {"axle_load": 20000.0, "wheel_radius": 0.5, "gear_ratio": 4.5, "motor_inertia": 8.0,
+           "train_mass_per_axle": 40000.0}
+    mu_per = veh["gear_ratio"] / (veh["axle_load"] * 9.81 * veh["wheel_radius"])
+    sc = parse_scenario({
+        "duration": 9.0, "vehicle": veh, "publish_rate": 2000.0, "adhesion_model": "polach",
+        "initial_speed": 20.0, "torque": {"type": "ramp", "rate": 0.05 / mu_per},
+        "sensors": {"encoder_counts": 8192, "torque_noise_relative": 0.005, "seed": 3}})
+    settings = settings_from({k: veh[k] for k in ("axle_load", "wheel_radius", "gear_ratio",
+                                                  "motor_inertia")})
+    est = AdhesionEstimator(settings.estimator, 1, 1.0 / 2000.0)
+    rows = []
+    for s in Simulation(sc).run():
+        out = est.step(s.motor_angle, s.motor_torque, np.full(1, 1.0 / 2000.0))
+        rows.append((s.time, s.truth.mu[0], s.truth.mu_dot[0], s.truth.slope[0],
+                     out.estimate.mu[0], out.estimate.mu_dot[0], out.peak[0]))
+    t, mu, md, sl, emu, emd, flag = (np.array(c) for c in zip(*rows))
+    m = axle_metrics(t, mu, md, sl, emu, emd, flag.astype(bool), score_mask(t, None, 0))
+    assert m.mu_rmse <= 0.003
+    assert m.slope_negative_at is not None and 0.0 <= m.flag_rise_delay <= 0.1
