@@ -27,12 +27,6 @@ def ros_env(base: dict | None = None) -> dict:
     return env
 
 
-def apply_ros_env() -> None:
-    """Set the loopback/private-domain variables in this process (before rclpy.init)."""
-    os.environ.update({k: v for k, v in ros_env().items()
-                       if k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID")})
-
-
 def executable(name: str) -> str:
     """Path of a console script of this environment (beside the interpreter)."""
     candidate = Path(sys.executable).parent / name
