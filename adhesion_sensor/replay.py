@@ -146,14 +146,18 @@ def _truth_row(msg) -> tuple:
 
 
 def truth_series(truth: dict, joint: str, stamps: np.ndarray) -> dict | None:
-    """Truth arrays of ``joint`` at ``stamps`` (None when the bag has no matching truth)."""
-    rows = []
-    for t in stamps:
+    """Truth arrays of ``joint`` at those ``stamps`` that have a truth sample (their mask under
+    'matched'); None when none has."""
+    rows, matched = [], np.zeros(len(stamps), bool)
+    for k, t in enumerate(stamps):
         row = truth.get(round(t * 1e9))
-        if row is None or joint not in row[0]:
-            return None
-        rows.append((row, row[0].index(joint)))
+        if row is not None and joint in row[0]:
+            rows.append((row, row[0].index(joint)))
+            matched[k] = True
+    if not rows:
+        return None
     return {
+        "matched": matched,
         "mu": np.array([r[1][i] for r, i in rows]),
         "mu_dot": np.array([r[2][i] for r, i in rows]),
         "slope": np.array([r[3][i] for r, i in rows]),
@@ -171,9 +175,11 @@ def build_metrics(series: dict[str, Series], truth: dict) -> dict:
         tr = truth_series(truth, joint, t) if t.size else None
         if tr is None:
             continue
+        m, t = tr["matched"], t[tr["matched"]]
         metrics[joint] = axle_metrics(
-            t, tr["mu"], tr["mu_dot"], tr["slope"], np.array(s.mu), np.array(s.mu_dot),
-            np.array(s.peak), score_mask(t, tr["labels"], 0)).as_dict()
+            t, tr["mu"], tr["mu_dot"], tr["slope"], np.array(s.mu)[m], np.array(s.mu_dot)[m],
+            np.array(s.peak)[m], score_mask(t, tr["labels"], 0)).as_dict()
+        metrics[joint]["samples_without_truth"] = int((~m).sum())
     return metrics
 
 
@@ -270,10 +276,11 @@ def plot_report(path: Path, series: dict[str, Series], truth: dict, title: str,
         tr = truth_series(truth, joint, t)
         ax = axes[:, col]
         if tr is not None:
-            ax[0].plot(t, tr["mu"], "r-", lw=1.5, label="actual")
-            ax[1].plot(t, tr["mu_dot"], "r-", lw=1.5, label="actual")
-            ax[2].plot(t, tr["motor_angle"], "r-", lw=1.5, label="actual")
-            ax[3].plot(t, tr["motor_speed"], "r-", lw=1.5, label="actual")
+            tt = t[tr["matched"]]
+            ax[0].plot(tt, tr["mu"], "r-", lw=1.5, label="actual")
+            ax[1].plot(tt, tr["mu_dot"], "r-", lw=1.5, label="actual")
+            ax[2].plot(tt, tr["motor_angle"], "r-", lw=1.5, label="actual")
+            ax[3].plot(tt, tr["motor_speed"], "r-", lw=1.5, label="actual")
         ax[0].plot(t, s.mu, "k--", lw=1, label="observed")
         ax[1].plot(t, s.mu_dot, "k--", lw=1, label="observed")
         ax[2].plot(t, s.theta, "b:", lw=1, label="measured")

@@ -74,7 +74,7 @@ class PlantNode(Node):
                                                 qos_profile_sensor_data,
                                                 qos_overriding_options=qos)
         self.pub_truth = self.create_publisher(PlantState, "plant/truth",
-                                               QoSProfile(depth=100,
+                                               QoSProfile(depth=2000,
                                                           reliability=ReliabilityPolicy.RELIABLE),
                                                qos_overriding_options=qos)
         self.pub_clock = self.create_publisher(Clock, "/clock", 10) if p["publish_clock"] \

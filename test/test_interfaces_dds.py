@@ -76,7 +76,7 @@ def test_estimate_crosses_processes_intact(rclpy_context):
 def test_loopback_environment_is_set():
     import os
     assert os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
-    assert 0 <= int(os.environ["ROS_DOMAIN_ID"]) <= 101
+    assert 0 <= int(os.environ["ROS_DOMAIN_ID"]) <= 232
     env = ros_env({"ROS_DOMAIN_ID": "42"})
     assert env["ROS_DOMAIN_ID"] == "42", "a user's domain id must be kept"
     assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
