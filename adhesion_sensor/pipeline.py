@@ -91,12 +91,14 @@ class AdhesionPipeline:
                 self._note_reset(self.gate.joints[i], stamp, reason)
         out = self.estimator.step(result.theta, result.torque, result.dt, result.active)
         self._watch(out, result.active, stamp)
+        self.published += 1
+        if result.active.all():       # the usual case: every axle advanced, no subset to build
+            return SensorOutput(stamp, list(self.gate.joints), out)
         idx = np.flatnonzero(result.active)
         e = out.estimate
         sub = AxleOutput(
             estimate=type(e)(**{k: v[idx] for k, v in vars(e).items()}),
             peak=out.peak[idx], valid=out.valid[idx])
-        self.published += 1
         return SensorOutput(stamp, [self.gate.joints[i] for i in idx], sub)
 
     def _note_reset(self, joint: str, stamp: float, reason: str) -> None:

@@ -212,14 +212,19 @@ def _parse_axles(data: dict, source: str) -> tuple[str, ...]:
     return default_joint_names(n)
 
 
-def _parse_vehicle(raw, source: str) -> Vehicle:
+def _check_fields(raw, source: str, key: str, cls) -> None:
+    """``raw`` must be a mapping whose keys are fields of the dataclass ``cls``."""
     if not isinstance(raw, dict):
-        raise ScenarioError(source, "vehicle", "must be a mapping of vehicle parameters")
-    allowed = [f.name for f in fields(Vehicle)]
-    for key in raw:
-        if key not in allowed:
-            raise ScenarioError(source, f"vehicle.{key}", f"unknown; allowed: "
+        raise ScenarioError(source, key, f"must be a mapping of {key} parameters")
+    allowed = [f.name for f in fields(cls)]
+    for name in raw:
+        if name not in allowed:
+            raise ScenarioError(source, f"{key}.{name}", f"unknown; allowed: "
                                 f"{', '.join(allowed)}")
+
+
+def _parse_vehicle(raw, source: str) -> Vehicle:
+    _check_fields(raw, source, "vehicle", Vehicle)
     try:
         return Vehicle(**raw)
     except ValueError as exc:
@@ -313,13 +318,7 @@ def _parse_change(i: int, raw, source: str, allowed: tuple[str, ...], joints) ->
 
 
 def _parse_sensors(raw, source: str, number) -> SensorModel:
-    if not isinstance(raw, dict):
-        raise ScenarioError(source, "sensors", "must be a mapping")
-    allowed = [f.name for f in fields(SensorModel)]
-    for key in raw:
-        if key not in allowed:
-            raise ScenarioError(source, f"sensors.{key}", f"unknown; allowed: "
-                                f"{', '.join(allowed)}")
+    _check_fields(raw, source, "sensors", SensorModel)
     counts = raw.get("encoder_counts", 0)
     if isinstance(counts, bool) or not isinstance(counts, int) or counts < 0:
         raise ScenarioError(source, "sensors.encoder_counts",
