@@ -90,15 +90,28 @@ class Probe:
             self.spin(0.01)
         assert len(self.estimates) >= count, f"{len(self.estimates)} of {count} estimates"
 
-    def latest_diagnostics(self, wait=2.5):
-        """The first diagnostics published at least ``wait`` s from now (all input settled)."""
-        before = len(self.diagnostics)
-        self.spin(wait)
-        deadline = time.monotonic() + 10
-        while len(self.diagnostics) <= before and time.monotonic() < deadline:
-            self.spin(0.1)
+    def latest_diagnostics(self, timeout=15.0):
+        """The first diagnostics that account for every message sent and every estimate
+        received so far (the node has settled all input), as {name: (level, message, values)}.
+        After ``timeout`` s the latest diagnostics are returned as they are."""
+        deadline = time.monotonic() + timeout
+        seen = 0
+        while time.monotonic() < deadline:
+            self.spin(0.05)
+            for array in self.diagnostics[seen:]:
+                status = self._as_dict(array)
+                values = status.get("adhesion_observer: input", (0, "", {}))[2]
+                if (values.get("messages_received") == str(self.sent)
+                        and values.get("estimates_published") == str(len(self.estimates))):
+                    return status
+            seen = len(self.diagnostics)
+        assert self.diagnostics, "no diagnostics published"
+        return self._as_dict(self.diagnostics[-1])
+
+    @staticmethod
+    def _as_dict(array):
         return {st.name: (st.level, st.message, {kv.key: kv.value for kv in st.values})
-                for st in self.diagnostics[-1].status}
+                for st in array.status}
 
     def close(self):
         self.node.destroy_node()

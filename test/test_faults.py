@@ -130,7 +130,7 @@ def test_wrapped_encoder_is_unwrapped(observer):
     for k in range(600):
         wrapped = [(angle(k, a) + math.pi) % (2 * math.pi) - math.pi for a in (0, 1)]
         probe.send(T0 + k * 1e-3, JOINTS, wrapped, [2000.0, 2000.0])
-    probe.latest_diagnostics(wait=1.0)
+    probe.latest_diagnostics()
     last = probe.estimates[-1]
     assert last.motor_speed[0] == pytest.approx(40.0, abs=0.01)
     assert last.load_torque[0] == pytest.approx(2000.0, abs=5.0)
@@ -141,7 +141,7 @@ def test_encoder_fault_is_detected_as_divergence(observer):
     clean(probe, 0, 400)
     for k in range(400, 700):  # the axle-1 encoder sticks at a wrong value
         probe.send(T0 + k * 1e-3, JOINTS, [angle(400) + 50.0, angle(k, 1)], [2000.0, 2000.0])
-    diag = probe.latest_diagnostics(wait=0.2)
+    diag = probe.latest_diagnostics()
     level, message, values = diag["adhesion_observer: axle_1_motor_joint"]
     assert values["last_reset_reason"] == "divergence"
     assert level == DiagnosticStatus.ERROR and "diverged" in message
@@ -179,7 +179,7 @@ def test_runtime_parameters_validated_and_applied_without_glitch(observer, rclpy
     assert good.successful, good.reason
     for k in range(1000, 2000):
         probe.send(T0 + k * 1e-3, JOINTS, [angle(k), angle(k, 1)], [ramp[k], ramp[k]])
-    probe.latest_diagnostics(wait=1.0)
+    probe.latest_diagnostics()
     load = np.array([m.load_torque[0] for m in probe.estimates[900:1100]])
     steps = np.abs(np.diff(load))
     assert steps.max() < 5 * 5.2 + 5.0, f"glitch of {steps.max():.1f} N m at the change"
