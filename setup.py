@@ -18,7 +18,7 @@ setup(
         (f"share/{PACKAGE}/config", glob("config/*.yaml")),
         (f"share/{PACKAGE}/launch", glob("launch/*.launch.py")),
     ],
-    install_requires=["numpy", "rosbags", "PyYAML"],
+    install_requires=["numpy", "numba", "rosbags", "PyYAML"],
     extras_require={"plots": ["matplotlib"]},
     python_requires=">=3.10",
     zip_safe=True,

@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 from adhesion_sensor.gains import AxleParameters, SmoGains
-from adhesion_sensor.observer import Estimate, ObserverBase
+from adhesion_sensor.observer import Estimate, ObserverBase, as_axles
 
 ENCODER_BITS = 16            # assumed encoder resolution of the Kalman filter's noise model
 STO_GAINS = (2.0, 2.12, 1.1)  # Levant's non-recursive 2nd-order differentiator gains
@@ -54,7 +54,7 @@ class DisturbanceObserver(ObserverBase):
 
     def step(self, theta, torque, dt, active=None) -> Estimate:
         act = np.ones(self.n, bool) if active is None else np.asarray(active, bool)
-        dt = np.broadcast_to(np.asarray(dt, float), (self.n,))
+        dt = as_axles(dt, self.n)
         theta = np.where(act, theta, self.last_theta)
         torque = np.where(act, torque, self.load)
         _, run, h = self._start(theta, torque, dt, act)
@@ -73,7 +73,7 @@ class DisturbanceObserver(ObserverBase):
         b = 1.0 - np.exp(-self.gains.filter_bandwidth * h)
         self.load_dot = self.load_dot + b * (np.where(run, rate, 0.0) - self.load_dot)
         return self._estimate(torque, h, self.load.copy(), self.load, self.load_dot,
-                              speed.copy(), np.zeros(self.n))
+                              speed.copy(), np.zeros(self.n), act)
 
 
 class KalmanObserver(ObserverBase):
@@ -127,7 +127,7 @@ class KalmanObserver(ObserverBase):
 
     def step(self, theta, torque, dt, active=None) -> Estimate:
         act = np.ones(self.n, bool) if active is None else np.asarray(active, bool)
-        dt = np.broadcast_to(np.asarray(dt, float), (self.n,))
+        dt = as_axles(dt, self.n)
         theta = np.where(act, theta, self.x[:, 0])
         torque = np.where(act, torque, self.x[:, 2])
         _, run, h = self._start(theta, torque, dt, act)
@@ -143,7 +143,7 @@ class KalmanObserver(ObserverBase):
         self.torque_prev = np.where(act, torque, self.torque_prev)
         load = self.x[:, 2].copy()
         return self._estimate(torque, h, load, load, self.x[:, 3].copy(), self.x[:, 1].copy(),
-                              theta - self.x[:, 0])
+                              theta - self.x[:, 0], act)
 
 
 class SuperTwistingObserver(ObserverBase):
@@ -172,7 +172,7 @@ class SuperTwistingObserver(ObserverBase):
 
     def step(self, theta, torque, dt, active=None) -> Estimate:
         act = np.ones(self.n, bool) if active is None else np.asarray(active, bool)
-        dt = np.broadcast_to(np.asarray(dt, float), (self.n,))
+        dt = as_axles(dt, self.n)
         theta = np.where(act, theta, self.z0)
         torque = np.where(act, torque, self.load)
         h = self._start(theta, torque, dt, act)[2]
@@ -191,7 +191,7 @@ class SuperTwistingObserver(ObserverBase):
         self.load = self.load + a * (-j * self.z2 - self.load)
         self.rate = self.rate + b * (-j * v2 - self.rate)
         return self._estimate(torque, h, self.load.copy(), self.load, self.rate.copy(),
-                              self.z1.copy(), e)
+                              self.z1.copy(), e, act)
 
 
 def _expm(m: np.ndarray) -> np.ndarray:

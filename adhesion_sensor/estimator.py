@@ -12,8 +12,10 @@ from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
+from adhesion_sensor import kernels as kn
 from adhesion_sensor.gains import AxleParameters, SmoGains, check_gains, design_gains
-from adhesion_sensor.observer import CascadedSMO, Estimate
+from adhesion_sensor.kernels import CONVERGED, DIVERGED, OUT_ROWS, PEAK, RESIDUAL
+from adhesion_sensor.observer import CascadedSMO, Estimate, as_axles
 from adhesion_sensor.peak import PeakFlag, PeakFlagConfig
 
 GAIN_NAMES = tuple(f.name for f in fields(SmoGains))
@@ -107,17 +109,28 @@ def estimator_name(name) -> str:
 
 @dataclass
 class AxleOutput:
-    """Estimate of every axle plus the peak flag and validity."""
+    """Estimate of every axle plus the peak flag, validity and divergence resets."""
 
     estimate: Estimate
     peak: np.ndarray
     valid: np.ndarray
+    diverged: np.ndarray       # the axle's residual diverged: it was reset on this sample
+
+
+@dataclass
+class DivergenceWatch:
+    """Per axle, the samples in a row its residual theta - z1 has been beyond the relay boundary
+    layer delta3; an axle reaching ``samples`` (0: off) is reset (``kernels.diverged``)."""
+
+    over: np.ndarray
+    samples: int
 
 
 class AdhesionEstimator:
     """Cascaded SMO and peak flag for ``n_axles`` axles sampled at about ``sample_period``."""
 
-    def __init__(self, config: EstimatorConfig, n_axles: int, sample_period: float):
+    def __init__(self, config: EstimatorConfig, n_axles: int, sample_period: float,
+                 divergence_samples: int = 0):
         self.config = config
         self.sample_period = sample_period
         self.observer = _estimators()[config.estimator](config.axle, config.gains(sample_period),
@@ -125,6 +138,7 @@ class AdhesionEstimator:
         self.flag = PeakFlag(config.flag, n_axles,
                              config.axle.wheel_radius / config.axle.gear_ratio)
         self.n = n_axles
+        self.watch = DivergenceWatch(np.zeros(n_axles), divergence_samples)
 
     def retune(self, config: EstimatorConfig) -> None:
         """Apply a new configuration between samples, keeping the state (bumpless)."""
@@ -132,8 +146,7 @@ class AdhesionEstimator:
             raise ValueError("estimator is read at start-up; restart the node to change it")
         self.config = config
         self.observer.retune(config.axle, config.gains(self.sample_period))
-        self.flag.config = config.flag
-        self.flag.k = config.axle.wheel_radius / config.axle.gear_ratio
+        self.flag.configure(config.flag, config.axle.wheel_radius / config.axle.gear_ratio)
 
     def reset(self, mask: np.ndarray | None = None) -> None:
         """Restart the masked axles (all by default) from their next sample."""
@@ -144,8 +157,42 @@ class AdhesionEstimator:
     def step(self, theta: np.ndarray, torque: np.ndarray, dt: np.ndarray,
              active: np.ndarray | None = None) -> AxleOutput:
         """One sample of every active axle: motor angle [rad], motor torque [N m], dt [s]."""
-        act = np.ones(self.n, bool) if active is None else np.asarray(active, bool)
-        est = self.observer.step(theta, torque, dt, act)
-        peak = self.flag.update(est.mu_dot, est.motor_accel, est.torque_rate,
-                                np.broadcast_to(dt, (self.n,)), act & est.converged)
-        return AxleOutput(est, peak & est.converged, est.converged.copy())
+        n = self.n
+        rows = self.run(np.asarray(theta, float)[None], np.asarray(torque, float)[None],
+                        as_axles(dt, n)[None],
+                        None if active is None else as_axles(active, n, bool)[None])[0]
+        return AxleOutput(Estimate.from_rows(rows), rows[PEAK] == 1.0, rows[CONVERGED] == 1.0,
+                          rows[DIVERGED] == 1.0)
+
+    def run(self, theta: np.ndarray, torque: np.ndarray, dt: np.ndarray,
+            active: np.ndarray | None = None) -> np.ndarray:
+        """A block of samples, arrays of shape (m, n_axles) (motor angle [rad], motor torque
+        [N m], dt [s], active); returns the outputs, shape (m, len(kernels.OUT_ROWS), n): the
+        Estimate fields, the peak flag (only on converged axles), diverged."""
+        if isinstance(self.observer, CascadedSMO):
+            return self.observer.run(theta, torque, dt, active, flag=self.flag, watch=self.watch)
+        m = len(theta)
+        shape = (m, self.n)
+        torque, dt = np.broadcast_to(torque, shape), np.broadcast_to(dt, shape)
+        active = np.ones(shape, bool) if active is None else \
+            np.ascontiguousarray(np.broadcast_to(active, shape), bool)
+        out = np.empty((m, len(OUT_ROWS), self.n))
+        bound = self.observer.gains.delta3
+        for k in range(m):
+            est = self.observer.step(theta[k], torque[k], dt[k], active[k])
+            peak = self.flag.update(est.mu_dot, est.motor_accel, est.torque_rate, dt[k],
+                                    active[k] & est.converged)
+            out[k, :CONVERGED] = [getattr(est, name) for name in OUT_ROWS[:CONVERGED]]
+            out[k, CONVERGED] = est.converged
+            out[k, PEAK] = peak & est.converged
+            kn.watch_axles(self.observer.base, self.flag.state, self.watch.over,
+                           out[k, RESIDUAL], active[k], bound, self.watch.samples, out[k])
+        return out
+
+
+def warm_up(config: EstimatorConfig) -> None:
+    """Compile (or load from numba's cache) the kernels ``config`` runs, on a throw-away
+    estimator: the first real sample then costs no compile time (about 2 s cold)."""
+    est = AdhesionEstimator(config, 1, 1e-3)
+    for k in range(3):
+        est.step(np.array([0.04 * k]), np.zeros(1), np.full(1, 1e-3))

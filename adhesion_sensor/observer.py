@@ -1,22 +1,28 @@
 """Cascaded sliding-mode observer of load torque, adhesion and their derivatives (paper §3).
 
-Pure numpy, vectorised over axles: one ``step`` advances every axle by its own sample
-interval. Explicit state (``ObserverState``) so the node, the replay tool and offline sweeps
-share one implementation.
+Vectorised over axles: one ``step`` advances every axle by its own sample interval, ``run`` a
+block of samples. The per-sample equations are in ``kernels`` (compiled by numba); this module
+holds their state (2-D arrays, one row per variable, one column per axle) so the node, the
+replay tool and offline sweeps share one implementation.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
 
+from adhesion_sensor import kernels as kn
 from adhesion_sensor.gains import AxleParameters, SmoGains
 
 
-def relay(error: np.ndarray, height: float, layer: float) -> np.ndarray:
-    """k sgn(e) with the paper's relay approximation sgn(e) ~ e / (|e| + delta)."""
-    return height * error / (np.abs(error) + layer)
+def python(function):
+    """The plain-Python form of a kernel (for numpy arrays), compiled or not."""
+    return getattr(function, "py_func", function)
+
+
+relay = python(kn.relay)
+lag = python(kn.lag)
 
 
 def relay_inverse(value: np.ndarray, height: float, layer: float) -> np.ndarray:
@@ -25,24 +31,9 @@ def relay_inverse(value: np.ndarray, height: float, layer: float) -> np.ndarray:
     return layer * v / (height - np.abs(v))
 
 
-@dataclass
-class ObserverState:
-    """Observer state of every axle (arrays of length n_axles)."""
-
-    x1: np.ndarray          # theta estimate of the load-torque observer (14) [rad]
-    x2: np.ndarray          # omega estimate (14) [rad/s]
-    z1: np.ndarray          # theta estimate of the derivative observer (30) [rad]
-    z2: np.ndarray          # omega estimate (30) [rad/s]
-    z3: np.ndarray          # T_L estimate (30) [N m]
-    load_torque: np.ndarray      # filtered equivalent control of (29) [N m]
-    load_torque_dot: np.ndarray  # filtered equivalent control of (53) [N m/s]
-    torque_prev: np.ndarray      # T_m of the previous sample [N m]
-    terms: np.ndarray            # (5, n) switching terms v1..v5 of the previous sample
-
-    @classmethod
-    def empty(cls, n: int) -> ObserverState:
-        return cls(**{f.name: np.zeros((5, n) if f.name == "terms" else n)
-                      for f in fields(cls)})
+def as_axles(value, n: int, dtype=float) -> np.ndarray:
+    """A contiguous length-n array of ``value`` (a scalar or per-axle values)."""
+    return np.ascontiguousarray(np.broadcast_to(np.asarray(value, dtype), (n,)))
 
 
 @dataclass
@@ -59,50 +50,50 @@ class Estimate:
     residual: np.ndarray         # output error theta - z1 [rad]
     converged: np.ndarray        # bool: settled after start-up
 
+    @classmethod
+    def from_rows(cls, rows: np.ndarray) -> Estimate:
+        """From one sample of kernel output, shape (len(kernels.OUT_ROWS), n)."""
+        return cls(*rows[:kn.CONVERGED], converged=rows[kn.CONVERGED] == 1.0)
+
 
 class ObserverBase:
-    """What every estimator of this package shares: per-axle start-up (the first sample sets
-    the angle, the second the speed by finite difference and the load torque to T_m), the
-    convergence age, and the signals the peak flag needs (the motor acceleration delayed like
-    d(mu)/dt, and the torque rate)."""
+    """What every estimator of this package shares (``kernels.start_axle``,
+    ``kernels.flag_signals``): per-axle start-up (the first sample sets the angle, the second
+    the speed by finite difference and the load torque to T_m), the convergence age, and the
+    signals the peak flag needs (the motor acceleration delayed like d(mu)/dt, and the torque
+    rate). ``base`` holds that state, rows ``kernels.BASE_ROWS``."""
 
     def __init__(self, params: AxleParameters, gains: SmoGains, n_axles: int):
         self.params, self.gains, self.n = params, gains, n_axles
-        z = np.zeros
-        self.started, self.primed = z(n_axles, bool), z(n_axles, bool)
-        self.age, self.first_theta = z(n_axles), z(n_axles)
-        self.wheel_accel, self.accel_matched, self.torque_slow = z(n_axles), z(n_axles), \
-            z(n_axles)
+        self.base = np.zeros((len(kn.BASE_ROWS), n_axles))
         self.settle_time = 8.0 / gains.filter_bandwidth
 
     @property
     def mu_per_load_torque(self) -> float:
         return self.params.mu_per_load_torque
 
+    @property
+    def primed(self) -> np.ndarray:
+        """Axles past their second sample."""
+        return self.base[kn.PRIMED] == 1.0
+
     def reset(self, mask: np.ndarray | None = None) -> None:
         """Forget the state of the masked axles (all by default); they restart at their next
         sample."""
         mask = np.ones(self.n, bool) if mask is None else np.asarray(mask, bool)
-        self.started[mask] = False
-        self.primed[mask] = False
-        self.age[mask] = 0.0
+        for i in np.flatnonzero(mask):
+            kn.reset_start(self.base, i)
 
     def _start(self, theta, torque, dt, act):
         """Start-up bookkeeping; returns (new, run, h): axles (re)initialised by this sample,
         axles to advance, and their step (0 elsewhere)."""
-        fresh = act & ~self.started
+        phase, speed = np.zeros(self.n, np.int64), np.zeros(self.n)
+        kn.start_axles(self.base, theta, torque, dt, act, phase, speed)
+        fresh, second, run = phase == kn.FRESH, phase == kn.SECOND, phase == kn.RUN
         if fresh.any():
-            self.first_theta[fresh] = theta[fresh]
-            self.torque_slow[fresh] = torque[fresh]
-            self.wheel_accel[fresh] = self.accel_matched[fresh] = self.age[fresh] = 0.0
-            self.started[fresh] = True
             self._on_first(fresh, theta, torque)
-        second = act & self.started & ~self.primed & ~fresh
         if second.any():
-            speed = (theta - self.first_theta) / np.where(second, dt, 1.0)
-            self.primed[second] = True
             self._on_second(second, theta, torque, speed)
-        run = act & self.primed & ~second
         return fresh | second, run, np.where(run, dt, 0.0)
 
     def _on_first(self, mask, theta, torque) -> None:
@@ -111,56 +102,41 @@ class ObserverBase:
     def _on_second(self, mask, theta, torque, speed) -> None:
         raise NotImplementedError
 
-    def _estimate(self, torque, h, load, load_filtered, load_dot, speed, residual) -> Estimate:
+    def _estimate(self, torque, h, load, load_filtered, load_dot, speed, residual,
+                  act) -> Estimate:
         """Flag signals and the Estimate; ``load_filtered`` is the torque estimate the
         acceleration (T_m - T_L)/J_m is formed with."""
-        w = self.gains.filter_bandwidth
-        a = 1.0 - np.exp(-w * h)
-        self.wheel_accel = self.wheel_accel + a * (
-            (torque - load_filtered) / self.params.motor_inertia - self.wheel_accel)
-        # d(mu)/dt lags about 3/w (derivative observer 2/w, filter 1/w); the acceleration
-        # 1/w, so one more first-order lag of 2/w aligns the two for the peak flag.
-        b = 1.0 - np.exp(-0.5 * w * h)
-        self.accel_matched = self.accel_matched + b * (self.wheel_accel - self.accel_matched)
-        c = 1.0 - np.exp(-w / 3.0 * h)
-        self.torque_slow = self.torque_slow + c * (torque - self.torque_slow)
-        self.age = self.age + h
+        accel, rate, converged = np.zeros(self.n), np.zeros(self.n), np.zeros(self.n, bool)
         k = self.mu_per_load_torque
-        return Estimate(
-            mu=k * load, mu_dot=k * load_dot, load_torque=load,
-            load_torque_dot=np.array(load_dot, float), motor_speed=speed,
-            motor_accel=self.accel_matched.copy(),
-            torque_rate=np.abs(torque - self.torque_slow) * k * w / 3.0,
-            residual=residual, converged=self.primed & (self.age >= self.settle_time))
+        kn.flag_signals_axles(self.base, torque, h, np.ascontiguousarray(load_filtered), act,
+                              self.params.motor_inertia, self.gains.filter_bandwidth,
+                              self.settle_time, k, accel, rate, converged)
+        return Estimate(mu=k * load, mu_dot=k * load_dot, load_torque=load,
+                        load_torque_dot=np.array(load_dot, float), motor_speed=speed,
+                        motor_accel=accel, torque_rate=rate, residual=residual,
+                        converged=converged)
 
 
 class CascadedSMO(ObserverBase):
     """Load-torque observer (14)-(16), (24), (29) cascaded with the derivative observer
-    (30)-(32), (43), (48), (53); mu and d(mu)/dt by (9)-(10).
+    (30)-(32), (43), (48), (53); mu and d(mu)/dt by (9)-(10) (``kernels.smo_axle``).
 
     The first sample of an axle sets the angle estimates, the second its speed (finite
     difference) and the load torque to T_m (no acceleration): from then on the observer runs.
+    ``state`` rows are ``kernels.SMO_ROWS``.
     """
 
     def __init__(self, params: AxleParameters, gains: SmoGains, n_axles: int):
         super().__init__(params, gains, n_axles)
-        self.state = ObserverState.empty(n_axles)
+        self.state = np.zeros((len(kn.SMO_ROWS), n_axles))
+        self._set_gain_vector()
 
-    def _on_first(self, mask, theta, torque) -> None:
-        s = self.state
-        s.x1[mask] = s.z1[mask] = theta[mask]
-        s.x2[mask] = s.z2[mask] = 0.0
-        s.z3[mask] = s.load_torque[mask] = torque[mask]
-        s.load_torque_dot[mask] = 0.0
-        s.terms[:, mask] = 0.0
-        s.torque_prev[mask] = torque[mask]
-
-    def _on_second(self, mask, theta, torque, speed) -> None:
-        s = self.state
-        s.x1[mask] = s.z1[mask] = theta[mask]
-        s.x2[mask] = s.z2[mask] = speed[mask]
-        s.terms[:, mask] = 0.0
-        s.torque_prev[mask] = torque[mask]
+    def _set_gain_vector(self) -> None:
+        g = self.gains
+        values = {**vars(g), "motor_inertia": self.params.motor_inertia,
+                  "settle_time": self.settle_time,
+                  "mu_per_load_torque": self.mu_per_load_torque}
+        self.gain_vector = np.array([float(values[name]) for name in kn.SMO_GAINS])
 
     def retune(self, params: AxleParameters, gains: SmoGains) -> None:
         """Switch parameters and gains between samples without a bump (bumpless transfer).
@@ -171,11 +147,12 @@ class CascadedSMO(ObserverBase):
         that reproduce them and the angle and speed estimates are moved accordingly.
         """
         s, old_g, old_j = self.state, self.gains, self.params.motor_inertia
-        v1o, v2o, v3o, v4o, v5o = s.terms
-        lag_old = self._lag(v1o)
-        theta = s.x1 + relay_inverse(v1o, old_g.k1, old_g.delta1)   # the last measured angle
+        v1o, v2o, v3o, v4o, v5o = s[kn.V1:kn.V5 + 1].copy()
+        lag_old = lag(v1o, old_g.k2, old_g.delta2, old_g.load_filter_bandwidth)
+        theta = s[kn.X1] + relay_inverse(v1o, old_g.k1, old_g.delta1)  # the last measured angle
         self.params, self.gains = params, gains
         self.settle_time = 8.0 / gains.filter_bandwidth
+        self._set_gain_vector()
         g, j = gains, params.motor_inertia
         v2 = np.clip(v2o * old_j / j, -0.999 * g.k2, 0.999 * g.k2)
         v1 = relay_inverse(v2, g.k2, g.delta2)
@@ -183,68 +160,47 @@ class CascadedSMO(ObserverBase):
         v4 = -relay_inverse(v5, g.kappa3, g.delta5) / j
         v3 = relay_inverse(v4, g.kappa2, g.delta4)
         live = self.primed
-        s.x1 = np.where(live, theta - relay_inverse(v1, g.k1, g.delta1), s.x1)
-        s.x2 = np.where(live, s.x2 + v1o - v1, s.x2)
-        s.z1 = np.where(live, theta - relay_inverse(v3, g.kappa1, g.delta3), s.z1)
-        s.z2 = np.where(live, s.z2 + v3o - v3, s.z2)
-        s.z3 = np.where(live, s.z3 + j * v4 - old_j * v4o, s.z3)
-        s.terms = np.where(live, np.stack([v1, v2, v3, v4, v5]), s.terms)
-        # keep the lag-compensated output (rule 5 of gains) continuous as well
-        shift = (lag_old - self._lag(v1)) * g.lag_compensation * s.load_torque_dot
-        s.load_torque = np.where(live, s.load_torque + shift, s.load_torque)
+        new = {kn.X1: theta - relay_inverse(v1, g.k1, g.delta1), kn.X2: s[kn.X2] + v1o - v1,
+               kn.Z1: theta - relay_inverse(v3, g.kappa1, g.delta3), kn.Z2: s[kn.Z2] + v3o - v3,
+               kn.Z3: s[kn.Z3] + j * v4 - old_j * v4o,
+               kn.V1: v1, kn.V2: v2, kn.V3: v3, kn.V4: v4, kn.V5: v5,
+               # keep the lag-compensated output (rule 5 of gains) continuous as well
+               kn.LOAD: s[kn.LOAD] + (lag_old - lag(v1, g.k2, g.delta2, g.load_filter_bandwidth))
+               * g.lag_compensation * s[kn.LOAD_DOT]}
+        for row, value in new.items():
+            s[row] = np.where(live, value, s[row])
 
-    def _lag(self, v1: np.ndarray) -> np.ndarray:
-        """DC group delay of the filtered load torque at the operating point v1 (gains rule 5)."""
-        g = self.gains
-        slope2 = g.k2 * g.delta2 / (np.abs(v1) + g.delta2) ** 2
-        return 1.0 / slope2 + 1.0 / g.load_filter_bandwidth
+    def run(self, theta: np.ndarray, torque: np.ndarray, dt: np.ndarray,
+            active: np.ndarray | None = None, flag=None, watch=None) -> np.ndarray:
+        """Advance the axles over a block of samples, arrays of shape (m, n_axles): measured
+        motor angle theta [rad], motor torque T_m [N m], interval from the previous sample
+        dt [s], active (inactive axles keep their state). With a ``PeakFlag``, it is advanced on
+        the converged axles too; with a ``DivergenceWatch``, diverged axles are reset. Returns
+        the outputs, shape (m, len(kernels.OUT_ROWS), n)."""
+        theta = np.ascontiguousarray(theta, float)
+        m = theta.shape[0]
+        shape = (m, self.n)
+        torque = np.ascontiguousarray(np.broadcast_to(torque, shape), float)
+        dt = np.ascontiguousarray(np.broadcast_to(dt, shape), float)
+        active = np.ones(shape, bool) if active is None else \
+            np.ascontiguousarray(np.broadcast_to(active, shape), bool)
+        out = np.empty((m, len(kn.OUT_ROWS), self.n))
+        f, c = (_NO_FLAG, _NO_FLAG_CONFIG) if flag is None else (flag.state, flag.config_vector)
+        over, bound, needed = (np.zeros(self.n), 0.0, 0) if watch is None else \
+            (watch.over, self.gains.delta3, watch.samples)
+        kn.smo_run(self.state, self.base, self.gain_vector, f, c, over, bound, needed, theta,
+                   torque, dt, active, flag is not None, out)
+        return out
 
     def step(self, theta: np.ndarray, torque: np.ndarray, dt: np.ndarray,
              active: np.ndarray | None = None) -> Estimate:
         """Advance the ``active`` axles (all by default) by dt [s] with the measured motor angle
         theta [rad] and motor torque T_m [N m]; inactive axles keep their state."""
-        s, g = self.state, self.gains
-        act = np.ones(self.n, bool) if active is None else np.asarray(active, bool)
-        dt = np.broadcast_to(np.asarray(dt, float), (self.n,))
-        j = self.params.motor_inertia
-        inv_j = 1.0 / j
-        theta = np.where(act, theta, s.z1)       # inactive axles: finite placeholders, h = 0
-        torque = np.where(act, torque, s.z3)
-        new, run, h = self._start(theta, torque, dt, act)
+        act = None if active is None else np.asarray(active, bool)[None]
+        out = self.run(np.asarray(theta, float)[None], np.asarray(torque, float)[None],
+                       np.broadcast_to(np.asarray(dt, float), (self.n,))[None], act)
+        return Estimate.from_rows(out[0])
 
-        # Predict from the previous sample to this one (dt = the interval between them) with the
-        # previous torque and switching terms: observers (14) and (30)-(31), forward Euler.
-        v1p, v2p, v3p, v4p, v5p = s.terms
-        tq = s.torque_prev
-        s.x1 = s.x1 + h * (s.x2 + v1p)                           # (14)
-        s.x2 = s.x2 + h * (tq * inv_j + v2p)                     # (14)
-        s.z1 = s.z1 + h * (s.z2 + v3p)                           # (30)
-        s.z2 = s.z2 + h * ((tq - s.z3) * inv_j + v4p)            # (30)
-        s.z3 = s.z3 + h * v5p                                    # (31)
 
-        # Correct with this sample's angle.
-        # Load-torque observer: e1 (17), v1 (16), e2 by (24), v2 (16), T_L by (29).
-        e1 = theta - s.x1
-        v1 = relay(e1, g.k1, g.delta1)
-        v2 = relay(v1, g.k2, g.delta2)
-        load_raw = -j * v2
-        # Derivative observer: E1 (33), v3 (32), E2 by (43), v4, E3 by (48), v5, dT_L/dt (53).
-        big_e1 = theta - s.z1
-        v3 = relay(big_e1, g.kappa1, g.delta3)
-        v4 = relay(v3, g.kappa2, g.delta4)
-        big_e3 = -j * v4
-        v5 = relay(big_e3, g.kappa3, g.delta5)
-        keep = run | new
-        s.terms = np.where(keep, np.stack([v1, v2, v3, v4, v5]), s.terms)
-        s.torque_prev = np.where(act, torque, s.torque_prev)
-
-        # Equivalent control through a first-order filter (exact discretisation per dt).
-        a = 1.0 - np.exp(-g.filter_bandwidth * h)
-        a_load = 1.0 - np.exp(-g.load_filter_bandwidth * h)
-        s.load_torque = s.load_torque + a_load * (load_raw - s.load_torque)
-        s.load_torque_dot = s.load_torque_dot + a * (v5 - s.load_torque_dot)
-        # Rule 5 of gains: add the DC group delay (1/l2' + 1/W) times dT_L/dt, with l2' the slope
-        # of relay (16) at the operating point.
-        load = s.load_torque + g.lag_compensation * self._lag(v1) * s.load_torque_dot
-        return self._estimate(torque, h, load, s.load_torque, s.load_torque_dot,
-                              s.z2 + np.where(run, v3, 0.0), theta - s.z1)
+_NO_FLAG = np.zeros((len(kn.FLAG_ROWS), 0))
+_NO_FLAG_CONFIG = np.ones(len(kn.FLAG_CONFIG))

@@ -19,6 +19,7 @@ from rclpy.qos import qos_profile_sensor_data
 from rclpy.qos_overriding_options import QoSOverridingOptions
 from sensor_msgs.msg import JointState
 
+from adhesion_sensor.estimator import warm_up
 from adhesion_sensor.node_main import run_node
 from adhesion_sensor.parameters import NODE_NAME, SPECS, settings_from, validate_value
 from adhesion_sensor.pipeline import AdhesionPipeline
@@ -60,6 +61,7 @@ class ObserverNode(Node):
             self.get_logger().warning(warning)
         self.values = values
         self.pipeline = AdhesionPipeline(self.settings)
+        warm_up(self.settings.estimator)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         qos = QoSOverridingOptions.with_default_policies()
         self.publisher = self.create_publisher(AdhesionEstimate, "adhesion/estimate",

@@ -31,6 +31,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from adhesion_sensor import kernels as kn
+from adhesion_sensor.observer import as_axles
+
 
 @dataclass(frozen=True)
 class PeakFlagConfig:
@@ -57,68 +60,34 @@ class PeakFlagConfig:
 
 
 class PeakFlag:
-    """Per-axle peak-adhesion flag with hysteresis (evidence thresholds) and a minimum dwell."""
+    """Per-axle peak-adhesion flag with hysteresis (evidence thresholds) and a minimum dwell
+    (``kernels.peak_axle``); ``state`` rows are ``kernels.FLAG_ROWS``."""
 
     def __init__(self, config: PeakFlagConfig, n_axles: int, speed_per_motor_speed: float):
-        self.config = config
-        self.k = speed_per_motor_speed    # r / R_g [m/rad]
-        self.flag = np.zeros(n_axles, bool)
-        self.reference = np.zeros(n_axles)
-        self.reference_rate = np.zeros(n_axles)
-        self.envelope = np.zeros((2, n_axles))   # recent peaks of +d(mu)/dt and -d(mu)/dt
-        self.started = np.zeros(n_axles, bool)
-        self.raise_time = np.zeros(n_axles)
-        self.clear_time = np.zeros(n_axles)
-        self.steady_time = np.zeros(n_axles)
+        self.state = np.zeros((len(kn.FLAG_ROWS), n_axles))
+        self.configure(config, speed_per_motor_speed)
+
+    def configure(self, config: PeakFlagConfig, speed_per_motor_speed: float) -> None:
+        """New thresholds and r / R_g [m/rad], keeping the state."""
+        self.config, self.k = config, speed_per_motor_speed
+        values = {**vars(config), "speed_per_motor_speed": speed_per_motor_speed}
+        self.config_vector = np.array([float(values[name]) for name in kn.FLAG_CONFIG])
+
+    @property
+    def flag(self) -> np.ndarray:
+        return self.state[kn.FLAG] == 1.0
 
     def reset(self, mask: np.ndarray) -> None:
         """Forget the masked axles' history (flag down)."""
-        for arr in (self.flag, self.started):
-            arr[mask] = False
-        for arr in (self.raise_time, self.clear_time, self.steady_time):
-            arr[mask] = 0.0
-        self.envelope[:, mask] = 0.0
+        for i in np.flatnonzero(mask):
+            kn.reset_flag(self.state, i)
 
     def update(self, mu_dot: np.ndarray, motor_accel: np.ndarray, torque_rate: np.ndarray,
                dt: np.ndarray, active: np.ndarray) -> np.ndarray:
         """Advance the active axles by dt [s] with the estimated d(mu)/dt [1/s], motor
         acceleration [rad/s^2] and torque rate in mu units [1/s]; returns the flags."""
-        c = self.config
-        accel = self.k * motor_accel
-        fresh = active & ~self.started
-        self.reference[fresh] = 0.0
-        self.reference_rate[fresh] = 0.0
-        self.started |= active
-        creep_accel = accel - self.reference
-        h = np.where(active, dt, 0.0)
-        signed = np.stack([np.maximum(mu_dot, 0.0), np.maximum(-mu_dot, 0.0)]) * active
-        self.envelope = np.maximum(signed,
-                                   self.envelope * np.exp(-h / c.envelope_time_constant))
-        down_threshold, up_threshold = np.maximum(c.mu_rate_threshold,
-                                                  c.relative_threshold * self.envelope)
-        rising = creep_accel > c.creep_accel_threshold
-        falling = creep_accel < -c.creep_accel_threshold
-        mu_up = mu_dot > up_threshold
-        mu_down = mu_dot < -down_threshold
-        onset = mu_down & rising
-        negative = onset | (mu_up & falling)
-        positive = ((mu_up & rising) | (mu_down & falling)) & (
-            torque_rate < c.torque_rate_blanking)
-        steady = ~(rising | falling) & (np.abs(mu_dot) < c.mu_rate_threshold)
-        self.raise_time = np.where(onset, self.raise_time + h, 0.0)
-        self.clear_time = np.where(positive & ~negative, self.clear_time + h, 0.0)
-        self.steady_time = np.where(steady, self.steady_time + h, 0.0)
-        up = active & ~self.flag & (self.raise_time >= c.dwell) & (self.raise_time > 0)
-        down = active & self.flag & (((self.clear_time >= c.dwell) & (self.clear_time > 0))
-                                     | (self.steady_time >= c.steady_clear_time))
-        self.flag = (self.flag | up) & ~down
-        follow = active & ~self.flag
-        w = 1.0 / c.reference_time_constant
-        # Clipped error: a slip transient moves the reference by little, while a change of
-        # the train's acceleration is followed. It starts at 0 (a train at rest or cruising).
-        limit = 5.0 * c.creep_accel_threshold
-        error = np.clip(accel - self.reference, -limit, limit)
-        hf = np.where(follow, h, 0.0)
-        self.reference = self.reference + hf * (self.reference_rate + 2.0 * w * error)
-        self.reference_rate = self.reference_rate + hf * w * w * error
-        return self.flag.copy()
+        n = self.state.shape[1]
+        flags = np.zeros(n, bool)
+        kn.peak_axles(self.state, self.config_vector, *(as_axles(x, n) for x in (
+            mu_dot, motor_accel, torque_rate, dt)), as_axles(active, n, bool), flags)
+        return flags

@@ -33,7 +33,6 @@ class AxleHealth:
 
     samples: int = 0
     residual: float = 0.0
-    over_bound: int = 0
     resets: int = 0
     last_reset_stamp: float | None = None
     last_reset_reason: str = ""
@@ -45,7 +44,8 @@ class AxleHealth:
 class AdhesionPipeline:
     """Validates JointState-like samples, runs the estimator on the observed axles and watches
     its health: an axle whose residual theta - z1 stays beyond the relay boundary layer delta3
-    for ``divergence_samples`` samples is reset (valid = false until it converges again)."""
+    for ``divergence_samples`` samples is reset by the estimator (valid = false until it
+    converges again)."""
 
     def __init__(self, settings: ObserverSettings, divergence_samples: int = 50):
         self.settings = settings
@@ -82,7 +82,8 @@ class AdhesionPipeline:
             return None
         if self.estimator is None:
             self.estimator = AdhesionEstimator(self.settings.estimator, len(self.gate.joints),
-                                               self.settings.nominal_period)
+                                               self.settings.nominal_period,
+                                               self.divergence_samples)
             self.health = {j: AxleHealth() for j in self.gate.joints}
         if result.reset.any():
             self.estimator.reset(result.reset)
@@ -98,7 +99,7 @@ class AdhesionPipeline:
         e = out.estimate
         sub = AxleOutput(
             estimate=type(e)(**{k: v[idx] for k, v in vars(e).items()}),
-            peak=out.peak[idx], valid=out.valid[idx])
+            peak=out.peak[idx], valid=out.valid[idx], diverged=out.diverged[idx])
         return SensorOutput(stamp, [self.gate.joints[i] for i in idx], sub)
 
     def _note_reset(self, joint: str, stamp: float, reason: str) -> None:
@@ -107,24 +108,16 @@ class AdhesionPipeline:
         h.last_reset_stamp, h.last_reset_reason = stamp, reason
 
     def _watch(self, out: AxleOutput, active: np.ndarray, stamp: float) -> None:
-        bound = self.estimator.observer.gains.delta3
+        """Health figures of the advanced axles; the estimator reset the diverged ones."""
         residual = out.estimate.residual
-        diverged = np.zeros(len(active), bool)
         for i in np.flatnonzero(active):
             h = self.health[self.gate.joints[i]]
             h.samples += 1
             h.residual = float(residual[i])
             h.converged, h.peak = bool(out.valid[i]), bool(out.peak[i])
-            h.over_bound = h.over_bound + 1 if abs(residual[i]) > bound else 0
-            if h.over_bound >= self.divergence_samples:
-                diverged[i] = True
-                h.over_bound = 0
+            if out.diverged[i]:
                 h.events["divergence"] += 1
                 self._note_reset(self.gate.joints[i], stamp, "divergence")
-        if diverged.any():
-            self.estimator.reset(diverged)
-            out.valid[diverged] = False
-            out.peak[diverged] = False
 
 
 def describe(reason: str) -> str:

@@ -5,7 +5,8 @@
 #   3. msg_defs (adhesion_msgs) built with CMake and installed into .venv (rebuilt when a file
 #      under msg_defs/ changes),
 #   4. this package installed editable (re-installed when setup.py/setup.cfg/package.xml change),
-#   5. a check that the interfaces import.
+#   5. a check that the interfaces import,
+#   6. the estimator kernels compiled into numba's cache (loaded from it on later runs).
 # A re-run with nothing changed only compares stamps and takes a second or two.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -77,4 +78,9 @@ fi
 
 "$py" -c "from adhesion_msgs.msg import AdhesionEstimate, PlantState" \
   || { echo "[bootstrap] adhesion_msgs does not import" >&2; exit 1; }
+# compile the estimator kernels into numba's cache once (about 2 s), not in every node
+"$py" -c "from adhesion_sensor.estimator import warm_up
+from adhesion_sensor.parameters import config_path, load_params_file, settings_from
+warm_up(settings_from(load_params_file(config_path('observer.yaml'))).estimator)" \
+  || { echo "[bootstrap] the estimator kernels do not compile" >&2; exit 1; }
 echo "[bootstrap] ready in $((SECONDS - t0)) s"

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from adhesion_sensor import kernels as kn
 from adhesion_sensor.gains import AxleParameters, design_gains
 from adhesion_sensor.observer import CascadedSMO, relay
 
@@ -67,10 +68,10 @@ def test_converges_from_wrong_initial_values():
     obs.step(np.array([theta[0]]), np.array([torque[0]]), np.array([1e-3]))
     obs.step(np.array([theta[1]]), np.array([torque[1]]), np.array([1e-3]))
     s = obs.state
-    s.x2 += 8.0
-    s.z2 -= 6.0
-    s.z3 -= 2500.0
-    s.x1 -= 0.05
+    s[kn.X2] += 8.0
+    s[kn.Z2] -= 6.0
+    s[kn.Z3] -= 2500.0
+    s[kn.X1] -= 0.05
     errors = []
     for k in range(2, len(t)):
         est = obs.step(np.array([theta[k]]), np.array([torque[k]]), np.array([1e-3]))
@@ -98,11 +99,11 @@ def test_inactive_axles_keep_state():
     obs = observer(2)
     for k in range(300):
         obs.step(np.array([0.03 * k, 0.04 * k]), np.array([1000.0, 1000.0]), np.full(2, 1e-3))
-    frozen = obs.state.z3[1]
+    frozen = obs.state[kn.Z3, 1]
     for k in range(300, 400):
         obs.step(np.array([0.03 * k, np.nan]), np.array([1000.0, np.nan]), np.full(2, 1e-3),
                  active=np.array([True, False]))
-    assert obs.state.z3[1] == frozen and np.isfinite(obs.state.z3[0])
+    assert obs.state[kn.Z3, 1] == frozen and np.isfinite(obs.state[kn.Z3, 0])
 
 
 @pytest.mark.parametrize("rate", [500.0, 20000.0])

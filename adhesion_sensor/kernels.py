@@ -1,0 +1,338 @@
+"""Per-sample equations of the estimators as scalar loops over (samples, axles).
+
+The one implementation of the cascaded SMO's step, the shared start-up, the peak-flag signals
+and the peak flag. numba compiles these functions to machine code (issue #5: numpy's per-call
+overhead limits one axle to about 10 k samples/s); without numba, or with ``ADHESION_NO_JIT=1``,
+the very same Python runs (same results, about 100 times slower). State lives in 2-D float
+arrays, one row per variable (the ``*_ROWS`` names), one column per axle; booleans are 0/1.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+
+try:
+    if os.environ.get("ADHESION_NO_JIT", "") not in ("", "0"):
+        raise ImportError("ADHESION_NO_JIT set")
+    import numba
+
+    jit = numba.njit(cache=True, nogil=True)
+    COMPILED = True
+except ImportError:
+    def jit(function):
+        return function
+
+    COMPILED = False
+
+#: ObserverBase state rows: start-up and the peak flag's input signals.
+BASE_ROWS = ("started", "primed", "age", "first_theta", "wheel_accel", "accel_matched",
+             "torque_slow")
+STARTED, PRIMED, AGE, FIRST_THETA, WHEEL_ACCEL, ACCEL_MATCHED, TORQUE_SLOW = range(7)
+
+#: CascadedSMO state rows: (14) x1, x2; (30)-(31) z1, z2, z3; filtered (29), (53); T_m of the
+#: previous sample; switching terms v1..v5 of the previous sample.
+SMO_ROWS = ("x1", "x2", "z1", "z2", "z3", "load_torque", "load_torque_dot", "torque_prev",
+            "v1", "v2", "v3", "v4", "v5")
+X1, X2, Z1, Z2, Z3, LOAD, LOAD_DOT, TORQUE_PREV, V1, V2, V3, V4, V5 = range(13)
+
+#: Gain vector of the SMO kernel (see ``smo_gain_vector``).
+SMO_GAINS = ("k1", "delta1", "k2", "delta2", "kappa1", "delta3", "kappa2", "delta4", "kappa3",
+             "delta5", "filter_bandwidth", "load_filter_bandwidth", "lag_compensation",
+             "motor_inertia", "settle_time", "mu_per_load_torque")
+
+#: PeakFlag state rows.
+FLAG_ROWS = ("flag", "started", "reference", "reference_rate", "envelope_up", "envelope_down",
+             "raise_time", "clear_time", "steady_time")
+FLAG, F_STARTED, REFERENCE, REFERENCE_RATE, ENV_UP, ENV_DOWN, RAISE_T, CLEAR_T, STEADY_T = \
+    range(9)
+
+#: Flag configuration vector (PeakFlagConfig fields plus r / R_g).
+FLAG_CONFIG = ("mu_rate_threshold", "creep_accel_threshold", "dwell", "steady_clear_time",
+               "reference_time_constant", "torque_rate_blanking", "relative_threshold",
+               "envelope_time_constant", "speed_per_motor_speed")
+
+#: Output rows of one sample (``Estimate`` fields, then the flag).
+OUT_ROWS = ("mu", "mu_dot", "load_torque", "load_torque_dot", "motor_speed", "motor_accel",
+            "torque_rate", "residual", "converged", "peak", "diverged")
+MU, MU_DOT, OUT_LOAD, OUT_LOAD_DOT, SPEED, ACCEL, TORQUE_RATE, RESIDUAL, CONVERGED, PEAK, \
+    DIVERGED = range(11)
+
+# start-up phases returned by ``start_axle``
+FRESH, SECOND, RUN = 1, 2, 3
+
+
+@jit
+def relay(error, height, layer):
+    """k sgn(e) with the paper's relay approximation sgn(e) ~ e / (|e| + delta) (after (53))."""
+    return height * error / (abs(error) + layer)
+
+
+@jit
+def lag(v1, k2, delta2, load_filter_bandwidth):
+    """DC group delay [s] of the filtered load torque at the operating point v1 (gains rule 5):
+    1 / l2' + 1 / W, l2' the slope of relay (16) at v1."""
+    slope2 = k2 * delta2 / (abs(v1) + delta2) ** 2
+    return 1.0 / slope2 + 1.0 / load_filter_bandwidth
+
+
+@jit
+def reset_start(base, i):
+    """Forget axle i's start-up: it restarts at its next sample."""
+    base[STARTED, i] = 0.0
+    base[PRIMED, i] = 0.0
+    base[AGE, i] = 0.0
+
+
+@jit
+def reset_flag(f, i):
+    """Forget axle i's peak-flag history (flag down)."""
+    for row in (FLAG, F_STARTED, RAISE_T, CLEAR_T, STEADY_T, ENV_UP, ENV_DOWN):
+        f[row, i] = 0.0
+
+
+@jit
+def diverged(over, i, residual, bound, needed):
+    """Divergence watch of axle i: True when |residual| [rad] has stayed beyond ``bound`` (the
+    relay boundary layer delta3) for ``needed`` samples in a row (0: watch off); the count
+    then restarts."""
+    over[i] = over[i] + 1.0 if abs(residual) > bound else 0.0
+    if needed > 0 and over[i] >= needed:
+        over[i] = 0.0
+        return True
+    return False
+
+
+@jit
+def start_axle(base, i, theta, torque, dt):
+    """Start-up of axle i on an active sample: the first sample (FRESH) sets the angle, the
+    second (SECOND) the speed by finite difference; RUN afterwards. Returns (phase, speed)."""
+    if base[STARTED, i] == 0.0:
+        base[FIRST_THETA, i] = theta
+        base[TORQUE_SLOW, i] = torque
+        base[WHEEL_ACCEL, i] = 0.0
+        base[ACCEL_MATCHED, i] = 0.0
+        base[AGE, i] = 0.0
+        base[STARTED, i] = 1.0
+        return FRESH, 0.0
+    if base[PRIMED, i] == 0.0:
+        base[PRIMED, i] = 1.0
+        return SECOND, (theta - base[FIRST_THETA, i]) / dt
+    return RUN, 0.0
+
+
+@jit
+def flag_signals(base, i, torque, h, load_filtered, motor_inertia, bandwidth, settle_time,
+                 mu_per_load_torque):
+    """Advance the peak flag's inputs of axle i by h [s]; returns (motor acceleration delayed
+    like d(mu)/dt [rad/s^2], torque rate in mu units [1/s], converged).
+
+    The acceleration (T_m - T_L)/J_m through a lag of 1/w; d(mu)/dt lags about 3/w (derivative
+    observer 2/w, filter 1/w), so one more first-order lag of 2/w aligns the two. The torque
+    rate is |T_m - T_m delayed 3/w| / (3/w)."""
+    w = bandwidth
+    a = 1.0 - math.exp(-w * h)
+    base[WHEEL_ACCEL, i] += a * ((torque - load_filtered) / motor_inertia - base[WHEEL_ACCEL, i])
+    b = 1.0 - math.exp(-0.5 * w * h)
+    base[ACCEL_MATCHED, i] += b * (base[WHEEL_ACCEL, i] - base[ACCEL_MATCHED, i])
+    c = 1.0 - math.exp(-w / 3.0 * h)
+    base[TORQUE_SLOW, i] += c * (torque - base[TORQUE_SLOW, i])
+    base[AGE, i] += h
+    rate = abs(torque - base[TORQUE_SLOW, i]) * mu_per_load_torque * w / 3.0
+    converged = base[PRIMED, i] == 1.0 and base[AGE, i] >= settle_time
+    return base[ACCEL_MATCHED, i], rate, converged
+
+
+@jit
+def start_axles(base, theta, torque, dt, active, phase, speed):
+    """``start_axle`` over the axles of one sample (baselines): fills phase (0 = inactive) and
+    speed (set on SECOND)."""
+    for i in range(base.shape[1]):
+        phase[i], speed[i] = start_axle(base, i, theta[i], torque[i], dt[i]) if active[i] \
+            else (0, 0.0)
+
+
+@jit
+def flag_signals_axles(base, torque, h, load_filtered, active, motor_inertia, bandwidth,
+                       settle_time, mu_per_load_torque, accel, rate, converged):
+    """``flag_signals`` over the active axles of one sample (baselines)."""
+    for i in range(base.shape[1]):
+        if active[i]:
+            accel[i], rate[i], converged[i] = flag_signals(
+                base, i, torque[i], h[i], load_filtered[i], motor_inertia, bandwidth,
+                settle_time, mu_per_load_torque)
+        else:
+            accel[i] = base[ACCEL_MATCHED, i]
+            rate[i] = 0.0
+            converged[i] = base[PRIMED, i] == 1.0 and base[AGE, i] >= settle_time
+
+
+@jit
+def smo_axle(s, base, g, i, theta, torque, dt, out):
+    """One sample of axle i of the cascaded SMO: load-torque observer (14)-(16), (24), (29),
+    derivative observer (30)-(32), (43), (48), (53), mu and d(mu)/dt by (9)-(10); fills out[:8]
+    (``OUT_ROWS``) and out[CONVERGED]."""
+    k1, d1, k2, d2, kappa1, d3, kappa2, d4, kappa3, d5 = g[0], g[1], g[2], g[3], g[4], g[5], \
+        g[6], g[7], g[8], g[9]
+    w, w_load, lag_comp, j, settle, k_mu = g[10], g[11], g[12], g[13], g[14], g[15]
+    phase, speed = start_axle(base, i, theta, torque, dt)
+    if phase == FRESH:
+        s[X1, i] = s[Z1, i] = theta
+        s[X2, i] = s[Z2, i] = 0.0
+        s[Z3, i] = s[LOAD, i] = torque
+        s[LOAD_DOT, i] = 0.0
+        s[TORQUE_PREV, i] = torque
+    elif phase == SECOND:
+        s[X1, i] = s[Z1, i] = theta
+        s[X2, i] = s[Z2, i] = speed
+        s[TORQUE_PREV, i] = torque
+    h = dt if phase == RUN else 0.0
+    # Predict from the previous sample to this one with the previous torque and switching
+    # terms: observers (14) and (30)-(31), forward Euler.
+    tq = s[TORQUE_PREV, i]
+    s[X1, i] += h * (s[X2, i] + s[V1, i])                       # (14)
+    s[X2, i] += h * (tq / j + s[V2, i])                          # (14)
+    s[Z1, i] += h * (s[Z2, i] + s[V3, i])                       # (30)
+    s[Z2, i] += h * ((tq - s[Z3, i]) / j + s[V4, i])             # (30)
+    s[Z3, i] += h * s[V5, i]                                      # (31)
+    # Correct with this sample's angle.
+    # Load-torque observer: e1 (17), v1 (16), e2 by (24), v2 (16), T_L by (29).
+    v1 = relay(theta - s[X1, i], k1, d1)
+    v2 = relay(v1, k2, d2)
+    load_raw = -j * v2
+    # Derivative observer: E1 (33), v3 (32), E2 by (43), v4, E3 by (48), v5, dT_L/dt (53).
+    residual = theta - s[Z1, i]
+    v3 = relay(residual, kappa1, d3)
+    v4 = relay(v3, kappa2, d4)
+    v5 = relay(-j * v4, kappa3, d5)
+    s[V1, i], s[V2, i], s[V3, i], s[V4, i], s[V5, i] = v1, v2, v3, v4, v5
+    s[TORQUE_PREV, i] = torque
+    # Equivalent control through a first-order filter (exact discretisation per dt).
+    s[LOAD, i] += (1.0 - math.exp(-w_load * h)) * (load_raw - s[LOAD, i])
+    s[LOAD_DOT, i] += (1.0 - math.exp(-w * h)) * (v5 - s[LOAD_DOT, i])
+    # Rule 5 of gains: add the DC group delay times dT_L/dt.
+    load = s[LOAD, i] + lag_comp * lag(v1, k2, d2, w_load) * s[LOAD_DOT, i]
+    out[MU] = k_mu * load
+    out[MU_DOT] = k_mu * s[LOAD_DOT, i]
+    out[OUT_LOAD] = load
+    out[OUT_LOAD_DOT] = s[LOAD_DOT, i]
+    out[SPEED] = s[Z2, i] + (v3 if phase == RUN else 0.0)
+    out[ACCEL], out[TORQUE_RATE], converged = flag_signals(base, i, torque, h, s[LOAD, i], j, w,
+                                                           settle, k_mu)
+    out[RESIDUAL] = residual
+    out[CONVERGED] = 1.0 if converged else 0.0
+
+
+@jit
+def smo_hold(s, base, g, i, out):
+    """Outputs of an axle that this sample does not advance (its state as it is)."""
+    load = s[LOAD, i] + g[12] * lag(s[V1, i], g[2], g[3], g[11]) * s[LOAD_DOT, i]
+    out[MU] = g[15] * load
+    out[MU_DOT] = g[15] * s[LOAD_DOT, i]
+    out[OUT_LOAD] = load
+    out[OUT_LOAD_DOT] = s[LOAD_DOT, i]
+    out[SPEED] = s[Z2, i] + s[V3, i]
+    out[ACCEL] = base[ACCEL_MATCHED, i]
+    out[TORQUE_RATE] = 0.0
+    out[RESIDUAL] = 0.0
+    out[CONVERGED] = 1.0 if base[PRIMED, i] == 1.0 and base[AGE, i] >= g[14] else 0.0
+
+
+@jit
+def peak_axle(f, c, i, mu_dot, motor_accel, torque_rate, h):
+    """Advance the peak flag of axle i by h [s] (module ``peak``, eqs. (7)-(8)); returns it."""
+    mu_rate_thr, accel_thr, dwell, steady_clear = c[0], c[1], c[2], c[3]
+    w = 1.0 / c[4]
+    blanking, relative, envelope_tc, speed_per_motor_speed = c[5], c[6], c[7], c[8]
+    accel = speed_per_motor_speed * motor_accel
+    if f[F_STARTED, i] == 0.0:
+        f[REFERENCE, i] = 0.0
+        f[REFERENCE_RATE, i] = 0.0
+        f[F_STARTED, i] = 1.0
+    creep_accel = accel - f[REFERENCE, i]
+    decay = math.exp(-h / envelope_tc)
+    f[ENV_UP, i] = max(max(mu_dot, 0.0), f[ENV_UP, i] * decay)
+    f[ENV_DOWN, i] = max(max(-mu_dot, 0.0), f[ENV_DOWN, i] * decay)
+    down_threshold = max(mu_rate_thr, relative * f[ENV_UP, i])
+    up_threshold = max(mu_rate_thr, relative * f[ENV_DOWN, i])
+    rising = creep_accel > accel_thr
+    falling = creep_accel < -accel_thr
+    mu_up = mu_dot > up_threshold
+    mu_down = mu_dot < -down_threshold
+    onset = mu_down and rising
+    negative = onset or (mu_up and falling)
+    positive = ((mu_up and rising) or (mu_down and falling)) and torque_rate < blanking
+    steady = not (rising or falling) and abs(mu_dot) < mu_rate_thr
+    f[RAISE_T, i] = f[RAISE_T, i] + h if onset else 0.0
+    f[CLEAR_T, i] = f[CLEAR_T, i] + h if positive and not negative else 0.0
+    f[STEADY_T, i] = f[STEADY_T, i] + h if steady else 0.0
+    flag = f[FLAG, i] == 1.0
+    if not flag and f[RAISE_T, i] >= dwell and f[RAISE_T, i] > 0.0:
+        flag = True
+    elif flag and ((f[CLEAR_T, i] >= dwell and f[CLEAR_T, i] > 0.0)
+                   or f[STEADY_T, i] >= steady_clear):
+        flag = False
+    f[FLAG, i] = 1.0 if flag else 0.0
+    if not flag:
+        # Clipped error: a slip transient moves the reference by little, while a change of
+        # the train's acceleration is followed. It starts at 0 (a train at rest or cruising).
+        limit = 5.0 * accel_thr
+        error = min(max(accel - f[REFERENCE, i], -limit), limit)
+        f[REFERENCE, i] += h * (f[REFERENCE_RATE, i] + 2.0 * w * error)
+        f[REFERENCE_RATE, i] += h * w * w * error
+    return flag
+
+
+@jit
+def peak_axles(f, c, mu_dot, motor_accel, torque_rate, dt, active, flags):
+    """``peak_axle`` over the active axles of one sample; inactive axles keep their state."""
+    for i in range(f.shape[1]):
+        if active[i]:
+            peak_axle(f, c, i, mu_dot[i], motor_accel[i], torque_rate[i], dt[i])
+        flags[i] = f[FLAG, i] == 1.0
+
+
+@jit
+def smo_run(s, base, g, f, c, over, bound, needed, theta, torque, dt, active, with_flag, out):
+    """Cascaded SMO (and, if ``with_flag``, the peak flag on converged axles) over a block of
+    samples: theta, torque, dt, active of shape (m, n); out (m, len(OUT_ROWS), n). An axle
+    whose residual diverges (``diverged``: over, bound, needed) is reset: not converged, no
+    flag, DIVERGED set on that sample."""
+    m, n = theta.shape
+    row = np.empty(len(OUT_ROWS))
+    for k in range(m):
+        for i in range(n):
+            if active[k, i]:
+                smo_axle(s, base, g, i, theta[k, i], torque[k, i], dt[k, i], row)
+            else:
+                smo_hold(s, base, g, i, row)
+            if with_flag:
+                if active[k, i] and row[CONVERGED] == 1.0:
+                    peak_axle(f, c, i, row[MU_DOT], row[ACCEL], row[TORQUE_RATE], dt[k, i])
+                row[PEAK] = 1.0 if f[FLAG, i] == 1.0 and row[CONVERGED] == 1.0 else 0.0
+            else:
+                row[PEAK] = 0.0
+            row[DIVERGED] = 0.0
+            if active[k, i] and diverged(over, i, row[RESIDUAL], bound, needed):
+                reset_start(base, i)
+                if with_flag:
+                    reset_flag(f, i)
+                row[CONVERGED] = row[PEAK] = 0.0
+                row[DIVERGED] = 1.0
+            for r in range(len(OUT_ROWS)):
+                out[k, r, i] = row[r]
+
+
+@jit
+def watch_axles(base, f, over, residual, active, bound, needed, out):
+    """``diverged`` over the active axles of one sample (baselines): resets the diverged axles
+    and marks them in the sample's output rows ``out``."""
+    for i in range(base.shape[1]):
+        out[DIVERGED, i] = 0.0
+        if active[i] and diverged(over, i, residual[i], bound, needed):
+            reset_start(base, i)
+            reset_flag(f, i)
+            out[CONVERGED, i] = out[PEAK, i] = 0.0
+            out[DIVERGED, i] = 1.0

@@ -1,0 +1,81 @@
+"""The compiled kernels (issue #5): the same results as their plain-Python source, and the
+per-sample path (node) equal to the block path (replay, sweeps)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from adhesion_sensor import kernels as kn
+from adhesion_sensor.bagio import JOINT_STATES_TOPIC, read_joint_states
+from adhesion_sensor.estimator import AdhesionEstimator
+
+SCENARIO = "ramp_past_peak"
+
+
+def bag_arrays(bag, seconds=11.0):
+    """(theta, torque, dt) of shape (m, n) from the first ``seconds`` of a shipped bag."""
+    stamps, theta, torque = [], [], []
+    for item in read_joint_states(bag, JOINT_STATES_TOPIC):
+        msg = item.message
+        if stamps and msg.stamp - stamps[0] > seconds:
+            break
+        stamps.append(msg.stamp)
+        theta.append(np.asarray(msg.position, float))
+        torque.append(np.asarray(msg.effort, float))
+    theta, torque = np.array(theta), np.array(torque)
+    dt = np.diff(np.array(stamps), prepend=stamps[0] - 1e-3)[:, None] * np.ones(theta.shape[1])
+    return theta, torque, dt
+
+
+def run_block(settings, bag) -> np.ndarray:
+    theta, torque, dt = bag_arrays(bag)
+    est = AdhesionEstimator(settings.estimator, theta.shape[1], settings.nominal_period)
+    return est.run(theta, torque, dt)
+
+
+@pytest.mark.skipif(not kn.COMPILED, reason="numba not installed: nothing to compare")
+def test_compiled_equals_plain_python(bags, settings, params_file, tmp_path):
+    compiled = run_block(settings, bags / SCENARIO)
+    assert compiled[:, kn.PEAK].any(), "the comparison covers a raised flag"
+    code = ("import sys, numpy as np; sys.path.insert(0, sys.argv[1]); "
+            "from test_kernels import run_block; from adhesion_sensor import kernels; "
+            "from adhesion_sensor.parameters import load_params_file, settings_from; "
+            "assert not kernels.COMPILED; "
+            "s = settings_from(load_params_file(sys.argv[2])); "
+            "np.save(sys.argv[4], run_block(s, sys.argv[3]))")
+    out = tmp_path / "python.npy"
+    subprocess.run([sys.executable, "-c", code, str(bags.parent.parent), str(params_file),
+                    str(bags / SCENARIO), str(out)], check=True,
+                   env={**os.environ, "ADHESION_NO_JIT": "1"})
+    python = np.load(out)
+    np.testing.assert_allclose(compiled, python, rtol=1e-12, atol=1e-12)
+    assert np.array_equal(compiled[:, kn.PEAK], python[:, kn.PEAK])
+
+
+@pytest.mark.parametrize("name", ["smo", "kalman"])
+def test_step_equals_block(bags, settings, name):
+    """Sample for sample, with a stuck encoder from 9.5 s on (divergence reset) as well."""
+    from dataclasses import replace
+    config = replace(settings.estimator, estimator=name)
+    theta, torque, dt = bag_arrays(bags / SCENARIO)
+    theta[9500:] = theta[9500] + 50.0
+
+    def estimator():
+        return AdhesionEstimator(config, theta.shape[1], settings.nominal_period, 50)
+
+    block = estimator().run(theta, torque, dt)
+    assert block[:, kn.PEAK].any()
+    assert block[9500:, kn.DIVERGED].sum() >= 1 and not block[:9500, kn.DIVERGED].any()
+    single = estimator()
+    for k in range(len(theta)):
+        out = single.step(theta[k], torque[k], dt[k])
+        assert np.array_equal(out.estimate.mu, block[k, kn.MU])
+        assert np.array_equal(out.estimate.mu_dot, block[k, kn.MU_DOT])
+        assert np.array_equal(out.peak, block[k, kn.PEAK] == 1.0)
+        assert np.array_equal(out.valid, block[k, kn.CONVERGED] == 1.0)
+        assert np.array_equal(out.diverged, block[k, kn.DIVERGED] == 1.0)
