@@ -204,10 +204,10 @@ class JointSample:
     effort: np.ndarray
 
 
-def decode_joint_state(raw: bytes | memoryview) -> JointSample:
-    """Decode a little-endian CDR sensor_msgs/JointState directly (fixed layout: header, name
-    sequence, three float64 sequences), several times faster than the generic deserialiser.
-    Raises ValueError on a truncated or malformed buffer."""
+def _joint_state_layout(raw: bytes | memoryview) -> tuple[int, int, list[str], list[tuple]]:
+    """(sec, nanosec, names, [(offset, count)] of position, velocity, effort) of a
+    little-endian CDR sensor_msgs/JointState (fixed layout: header, name sequence, three float64
+    sequences); offsets in bytes from the start of ``raw``. ValueError if truncated/malformed."""
     buf = memoryview(raw)
     if len(buf) < 4 or buf[1] != 1:
         raise ValueError("not a little-endian CDR buffer")
@@ -235,11 +235,58 @@ def decode_joint_state(raw: bytes | memoryview) -> JointSample:
             end = pos + 8 * count
             if end > len(data):
                 raise ValueError("truncated JointState")
-            arrays.append(np.frombuffer(data[pos:end], dtype="<f8"))
+            arrays.append((4 + pos, count))
             pos = end
     except struct.error as exc:
         raise ValueError(f"truncated JointState: {exc}") from exc
-    return JointSample(sec + nanosec * 1e-9, names, *arrays)
+    return sec, nanosec, names, arrays
+
+
+def decode_joint_state(raw: bytes | memoryview) -> JointSample:
+    """Decode a CDR sensor_msgs/JointState directly, several times faster than the generic
+    deserialiser. Raises ValueError on a truncated or malformed buffer."""
+    sec, nanosec, names, arrays = _joint_state_layout(raw)
+    return JointSample(sec + nanosec * 1e-9, names,
+                       *(np.frombuffer(raw, "<f8", count, offset) for offset, count in arrays))
+
+
+@dataclass
+class JointBlock:
+    """Consecutive JointState messages with the same joints and layout, as arrays (m, n)."""
+
+    stamp: np.ndarray
+    name: list[str]
+    position: np.ndarray
+    velocity: np.ndarray
+    effort: np.ndarray
+
+    def samples(self) -> Iterator[JointSample]:
+        """The messages one by one."""
+        for k in range(len(self.stamp)):
+            yield JointSample(float(self.stamp[k]), self.name, self.position[k],
+                              self.velocity[k], self.effort[k])
+
+
+def decode_joint_state_block(raws: list) -> JointBlock | None:
+    """Decode many JointState buffers at once with numpy when they share one layout (same size,
+    same bytes outside the stamp and the float64 data: same frame_id and joint names); None
+    when they do not (decode them one by one)."""
+    size = len(raws[0])
+    if any(len(r) != size for r in raws):
+        return None
+    _, _, names, arrays = _joint_state_layout(raws[0])
+    table = np.frombuffer(b"".join(raws), np.uint8).reshape(len(raws), size)
+    fixed = np.ones(size, bool)
+    fixed[4:12] = False                                  # header.stamp
+    for offset, count in arrays:
+        fixed[offset:offset + 8 * count] = False
+    if not (table[:, fixed] == table[0, fixed]).all():
+        return None
+    sec = table[:, 4:8].copy().view("<i4")[:, 0].astype(float)
+    nanosec = table[:, 8:12].copy().view("<u4")[:, 0].astype(float)
+    values = [table[:, offset:offset + 8 * count].copy().view("<f8")
+              for offset, count in arrays]
+    return JointBlock(sec + nanosec * 1e-9, names, *values)
 
 
 def read_joint_states(path: str | Path, topic: str, extra_topics: list[str] = ()
@@ -247,6 +294,34 @@ def read_joint_states(path: str | Path, topic: str, extra_topics: list[str] = ()
     """Like ``read_topics`` but the JointState ``topic`` is decoded by ``decode_joint_state``
     (its messages are JointSample); ``extra_topics`` use the generic deserialiser."""
     return _messages(path, [topic, *extra_topics], {topic: decode_joint_state})
+
+
+def read_joint_state_blocks(path: str | Path, topic: str, extra_topics: list[str] = (),
+                            block: int = 4096) -> Iterator[BagMessage]:
+    """Like ``read_joint_states``, but runs of up to ``block`` JointState messages of one
+    layout come as one ``JointBlock`` (log time of its first message); the others as
+    JointSample. Messages of ``extra_topics`` are yielded as they are read."""
+    pending: list[tuple[int, bytes]] = []
+
+    def flush():
+        try:
+            decoded = decode_joint_state_block([raw for _, raw in pending])
+            items = [BagMessage(topic, pending[0][0], decoded)] if decoded is not None else \
+                [BagMessage(topic, t, decode_joint_state(raw)) for t, raw in pending]
+        except ValueError as exc:
+            raise BagError(f"{path}: corrupt or truncated bag (ValueError: {exc})") from exc
+        pending.clear()
+        return items
+
+    for item in _messages(path, [topic, *extra_topics], {topic: bytes}):
+        if item.topic != topic:
+            yield item
+            continue
+        pending.append((item.log_time_ns, item.message))
+        if len(pending) >= block:
+            yield from flush()
+    if pending:
+        yield from flush()
 
 
 def bag_topics(path: str | Path) -> dict[str, int]:

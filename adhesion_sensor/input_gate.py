@@ -167,6 +167,37 @@ class InputGate:
             return None
         return result
 
+    def process_block(self, stamp: np.ndarray, names: list[str], position: np.ndarray,
+                      effort: np.ndarray) -> GateResult | None:
+        """Validate m messages at once: stamps (m,) [s], the joint names shared by all of them,
+        positions and efforts (m, n). Only the clean case is taken: the observed joints in
+        order, every axle already started, stamps finite and increasing with no gap, values
+        finite and plausible, no unwrapping. Then it is exactly what ``process`` gives message
+        by message, as arrays (m, n), and the GateResult's stamp is the last one; otherwise
+        None and nothing changed (validate those messages one by one)."""
+        c = self.config
+        n = len(self.joints)
+        if not (self.locked and list(names) == self.joints and c.unwrap_period == 0.0
+                and position.shape == effort.shape == (len(stamp), n) and len(stamp)):
+            return None
+        first = stamp[0] - self.last_joint_stamp
+        steps = np.diff(stamp)
+        if not (np.isfinite(stamp).all() and stamp[0] > self.last_stamp
+                and (steps > 0).all() and (steps <= c.gap_threshold).all()
+                and np.isfinite(first).all() and (first <= c.gap_threshold).all()
+                and np.isfinite(position).all() and np.isfinite(effort).all()
+                and (np.abs(effort) <= c.max_abs_torque).all()):
+            return None
+        self.received += len(stamp)
+        dt = np.empty_like(position)
+        dt[0] = first
+        dt[1:] = steps[:, None]
+        self.last_stamp = float(stamp[-1])
+        self.last_joint_stamp[:] = stamp[-1]
+        shape = position.shape
+        return GateResult(float(stamp[-1]), position, effort, dt, np.ones(shape, bool),
+                          np.zeros(shape, bool))
+
     def _unwrap(self, i: int, raw: float, first: bool) -> float:
         period = self.config.unwrap_period
         if period <= 0.0:

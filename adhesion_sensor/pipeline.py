@@ -10,6 +10,8 @@ import numpy as np
 
 from adhesion_sensor.estimator import AdhesionEstimator, AxleOutput
 from adhesion_sensor.input_gate import REASONS, InputGate
+from adhesion_sensor.kernels import CONVERGED, DIVERGED, PEAK, RESIDUAL
+from adhesion_sensor.observer import Estimate
 from adhesion_sensor.parameters import ObserverSettings
 
 #: Reasons of an observer re-initialisation, beside the gate's ``gap`` and ``time_reset``.
@@ -25,6 +27,21 @@ class SensorOutput:
     stamp: float
     joints: list[str]
     output: AxleOutput          # arrays restricted to ``joints``
+
+
+@dataclass
+class BlockOutput:
+    """Estimates of m messages that each advanced every axle: rows (m, len(OUT_ROWS), n)."""
+
+    stamp: np.ndarray
+    joints: list[str]
+    rows: np.ndarray
+
+    def output(self, k: int) -> SensorOutput:
+        """Message k as ``process`` returns it."""
+        r = self.rows[k]
+        return SensorOutput(float(self.stamp[k]), self.joints, AxleOutput(
+            Estimate.from_rows(r), r[PEAK] == 1.0, r[CONVERGED] == 1.0, r[DIVERGED] == 1.0))
 
 
 @dataclass
@@ -101,6 +118,30 @@ class AdhesionPipeline:
             estimate=type(e)(**{k: v[idx] for k, v in vars(e).items()}),
             peak=out.peak[idx], valid=out.valid[idx], diverged=out.diverged[idx])
         return SensorOutput(stamp, [self.gate.joints[i] for i in idx], sub)
+
+    def process_block(self, stamp: np.ndarray, names: list[str], position: np.ndarray,
+                      effort: np.ndarray) -> BlockOutput | None:
+        """m messages at once (stamps (m,), shared joint names, positions and efforts (m, n)):
+        the same results as ``process`` message by message when the gate takes the block
+        (``InputGate.process_block``); None (nothing done) when the messages need validating one
+        by one."""
+        if self.estimator is None:
+            return None
+        result = self.gate.process_block(stamp, names, position, effort)
+        if result is None:
+            return None
+        rows = self.estimator.run(result.theta, result.torque, result.dt)
+        last = rows[-1]
+        for i, joint in enumerate(self.gate.joints):
+            h = self.health[joint]
+            h.samples += len(stamp)
+            h.residual = float(last[RESIDUAL, i])
+            h.converged, h.peak = bool(last[CONVERGED, i]), bool(last[PEAK, i])
+        for k, i in np.argwhere(rows[:, DIVERGED] == 1.0):
+            self.health[self.gate.joints[i]].events["divergence"] += 1
+            self._note_reset(self.gate.joints[i], float(stamp[k]), "divergence")
+        self.published += len(stamp)
+        return BlockOutput(stamp, list(self.gate.joints), rows)
 
     def _note_reset(self, joint: str, stamp: float, reason: str) -> None:
         h = self.health[joint]

@@ -27,12 +27,14 @@ from adhesion_sensor.bagio import (
     TRUTH_TOPIC,
     BagError,
     BagWriter,
+    JointBlock,
     bag_topics,
     estimate_message,
-    read_joint_states,
+    read_joint_state_blocks,
     read_topics,
     stamp_seconds,
 )
+from adhesion_sensor.kernels import MU, MU_DOT, PEAK, SPEED
 from adhesion_sensor.metrics import axle_metrics, score_mask
 from adhesion_sensor.parameters import ObserverSettings, load_params_file, settings_from
 from adhesion_sensor.pipeline import AdhesionPipeline, SensorOutput, describe
@@ -100,44 +102,101 @@ def replay(bag: str | Path, settings: ObserverSettings, topic: str = JOINT_STATE
     has_truth = truth_topic in topics
     wanted = [topic] + ([truth_topic] if has_truth else [])
     every = 1 if has_truth else max(1, -(-topics[topic] // max_series))
-    pipeline = AdhesionPipeline(settings)
-    outputs: list[SensorOutput] = []
-    series: dict[str, Series] = {}
+    run = _Run(AdhesionPipeline(settings), every, keep_outputs, sink,
+               Progress(topics[topic], progress))
     truth: dict[int, tuple] = {}
-    bar = Progress(topics[topic], progress)
-    count = 0
     t0 = time.perf_counter()
-    for item in read_joint_states(bag, topic, wanted[1:]):
+    for item in read_joint_state_blocks(bag, topic, wanted[1:]):
         msg = item.message
         if item.topic == truth_topic:
             truth[round(stamp_seconds(msg.header.stamp) * 1e9)] = _truth_row(msg)
-            continue
-        stamp = msg.stamp
-        count += 1
-        out = pipeline.process(stamp, msg.name, msg.position, msg.effort)
-        if count % 1000 == 0:
-            bar.update(count)
+        elif isinstance(msg, JointBlock):
+            run.block(msg)
+        else:
+            run.sample(msg)
+    run.bar.update(run.count)
+    run.bar.close()
+    return ReplayResult(run.outputs, run.series, truth, run.pipeline, run.count,
+                        time.perf_counter() - t0)
+
+
+@dataclass
+class _Run:
+    """The state of one replay: outputs go to the sink, the kept list and the series."""
+
+    pipeline: AdhesionPipeline
+    every: int
+    keep_outputs: bool
+    sink: object
+    bar: Progress
+    count: int = 0
+    outputs: list = field(default_factory=list)
+    series: dict = field(default_factory=dict)
+
+    def _emit(self, out: SensorOutput) -> None:
+        if self.sink is not None:
+            self.sink(out)
+        if self.keep_outputs:
+            self.outputs.append(out)
+
+    def sample(self, sample) -> None:
+        """One message, validated on its own."""
+        self.count += 1
+        out = self.pipeline.process(sample.stamp, sample.name, sample.position, sample.effort)
+        if self.count % 1000 == 0:
+            self.bar.update(self.count)
         if out is None:
-            continue
-        if sink is not None:
-            sink(out)
-        if keep_outputs:
-            outputs.append(out)
-        if count % every:
-            continue
-        positions = dict(zip(msg.name, msg.position))
+            return
+        self._emit(out)
+        if self.count % self.every:
+            return
+        positions = dict(zip(sample.name, sample.position))
         e = out.output.estimate
         for k, joint in enumerate(out.joints):
-            s = series.setdefault(joint, Series())
-            s.stamp.append(stamp)
+            s = self.series.setdefault(joint, Series())
+            s.stamp.append(sample.stamp)
             s.mu.append(e.mu[k])
             s.mu_dot.append(e.mu_dot[k])
             s.motor_speed.append(e.motor_speed[k])
             s.peak.append(bool(out.output.peak[k]))
             s.theta.append(positions[joint])
-    bar.update(count)
-    bar.close()
-    return ReplayResult(outputs, series, truth, pipeline, count, time.perf_counter() - t0)
+
+    def block(self, msg: JointBlock) -> None:
+        """Messages of one layout: at once when the pipeline takes them as a block (the first
+        message of a bag, which sets up the joints, goes alone), else one by one."""
+        samples = msg.samples()
+        start = 0
+        if self.pipeline.estimator is None:
+            self.sample(next(samples))
+            start = 1
+        stamp, position = msg.stamp[start:], msg.position[start:]
+        block = self.pipeline.process_block(stamp, msg.name, position, msg.effort[start:]) \
+            if len(stamp) else None
+        if block is None:
+            for sample in samples:
+                self.sample(sample)
+            return
+        m = len(stamp)
+        if self.sink is not None or self.keep_outputs:
+            for k in range(m):
+                self._emit(block.output(k))
+        kept = np.flatnonzero((self.count + 1 + np.arange(m)) % self.every == 0)
+        self.count += m
+        self.bar.update(self.count)
+        for i, joint in enumerate(block.joints):
+            _extend(self.series.setdefault(joint, Series()), stamp[kept], block.rows[kept, :, i],
+                    position[kept, i])
+
+
+def _extend(s: Series, stamp: np.ndarray, rows: np.ndarray, theta: np.ndarray) -> None:
+    """Append samples of one joint from a block: stamps, kernel output rows (k, OUT_ROWS),
+    measured angles."""
+    s.stamp.extend(stamp.tolist())
+    s.mu.extend(rows[:, MU].tolist())
+    s.mu_dot.extend(rows[:, MU_DOT].tolist())
+    s.motor_speed.extend(rows[:, SPEED].tolist())
+    s.peak.extend((rows[:, PEAK] == 1.0).tolist())
+    s.theta.extend(theta.tolist())
 
 
 def _truth_row(msg) -> tuple:

@@ -43,3 +43,25 @@ def test_truncated_buffer_is_an_error():
     for cut in (3, 10, len(raw) - 5):
         with pytest.raises(ValueError):
             decode_joint_state(raw[:cut])
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, 2 ** 31 - 1), st.integers(0, 999_999_999),
+                          st.lists(st.floats(allow_nan=True), min_size=2, max_size=2),
+                          st.lists(st.floats(allow_nan=True), min_size=2, max_size=2)),
+                min_size=1, max_size=20),
+       st.booleans())
+def test_block_decoder_matches_one_by_one(rows, vary_names):
+    """Same layout: the bulk decode equals the single decode; any other byte differs: None."""
+    from adhesion_sensor.bagio import decode_joint_state_block
+    raws = [serialize(sec, ns, "base", ["a", "b" if not (vary_names and k % 2) else "c"],
+                      pos, [], eff) for k, (sec, ns, pos, eff) in enumerate(rows)]
+    block = decode_joint_state_block(raws)
+    if vary_names and len(rows) > 1:
+        assert block is None
+        return
+    for k, sample in enumerate(block.samples()):
+        one = decode_joint_state(raws[k])
+        assert sample.stamp == one.stamp and sample.name == one.name
+        for a, b in ((sample.position, one.position), (sample.effort, one.effort)):
+            np.testing.assert_array_equal(a, b)

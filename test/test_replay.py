@@ -94,3 +94,65 @@ def test_missing_bag_and_bad_params(bags, tmp_path, capsys):
     assert main([str(bags / "case1_dry_to_wet"), "--params-file", str(params), "--out",
                  str(tmp_path / "o")]) == 2
     assert "no 'adhesion_observer: ros__parameters:' section" in capsys.readouterr().err
+
+
+def test_block_replay_equals_message_by_message(tmp_path, settings, monkeypatch):
+    """Blocks with faults in them (NaN, gap, unknown joint, time going back) fall back to the
+    message path; the results and the counts equal a message-by-message run."""
+    import numpy as np
+
+    from adhesion_sensor.bagio import (
+        JOINT_STATE,
+        JOINT_STATES_TOPIC,
+        BagWriter,
+        joint_state_message,
+        read_joint_states,
+    )
+    from adhesion_sensor.pipeline import AdhesionPipeline
+    from adhesion_sensor.replay import replay
+
+    names = ["axle_1_motor_joint", "axle_2_motor_joint"]
+    with BagWriter(tmp_path / "faults", "sqlite3") as bag:
+        bag.open(JOINT_STATES_TOPIC, JOINT_STATE)
+        for k in range(1, 14000):
+            t = k * 1e-3 + (0.3 if k > 7000 else 0.0) - (2.0 if k > 11000 else 0.0)
+            pos = [40.0 * t, 41.0 * t]
+            eff = [2000.0 + 5000.0 * t, 2000.0]
+            joints = names
+            if k == 5000:
+                pos[0] = float("nan")
+            if k == 9000:
+                joints = [names[0], "pantograph_joint"]
+            msg = joint_state_message(t, joints, pos, eff)
+            bag.write(JOINT_STATES_TOPIC, JOINT_STATE, msg, k * 1_000_000)
+    taken = []
+    original = AdhesionPipeline.process_block
+
+    def counted(self, *args):
+        out = original(self, *args)
+        taken.append(out is not None)
+        return out
+
+    monkeypatch.setattr(AdhesionPipeline, "process_block", counted)
+    result = replay(tmp_path / "faults", settings)
+    assert any(taken) and not all(taken), "both paths are exercised"
+    monkeypatch.undo()
+    pipeline = AdhesionPipeline(settings)
+    reference = []
+    for item in read_joint_states(tmp_path / "faults", JOINT_STATES_TOPIC):
+        m = item.message
+        out = pipeline.process(m.stamp, m.name, m.position, m.effort)
+        if out is not None:
+            reference.append(out)
+    assert pipeline.counts == result.pipeline.counts
+    assert {"non_finite", "gap", "unknown_joint", "time_reset"} <= set(pipeline.counts)
+    assert len(reference) == len(result.outputs) == pipeline.published
+    for a, b in zip(reference, result.outputs):
+        assert a.stamp == b.stamp and a.joints == b.joints
+        for name, value in vars(a.output.estimate).items():
+            assert np.array_equal(value, getattr(b.output.estimate, name)), name
+        assert np.array_equal(a.output.peak, b.output.peak)
+        assert np.array_equal(a.output.valid, b.output.valid)
+    health = {j: (h.samples, h.resets, h.last_reset_reason) for j, h in pipeline.health.items()}
+    assert health == {j: (h.samples, h.resets, h.last_reset_reason)
+                      for j, h in result.pipeline.health.items()}
