@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from adhesion_sensor import kernels
 from adhesion_sensor.estimator import ESTIMATOR_NAMES, AdhesionEstimator
 from adhesion_sensor.metrics import axle_metrics, score_mask
 from adhesion_sensor.parameters import config_path, load_params_file, settings_from
@@ -199,18 +200,27 @@ def run_accuracy(out: Path) -> None:
 
 # ---------------------------------------------------------------------------- performance
 
-def core_throughput(n_axles: int, rate: float, seconds: float = 1.0) -> float:
-    """Axle-samples per second of AdhesionEstimator.step on synthetic data."""
-    est = AdhesionEstimator(settings_for("smo").estimator, n_axles, 1.0 / rate)
+def core_throughput(n_axles: int, rate: float, seconds: float = 1.0) -> tuple[float, float]:
+    """Axle-samples per second of AdhesionEstimator on synthetic data: (``step``, one call per
+    sample as in the node; ``run``, blocks of 4096 samples as in the replay tool)."""
     n = int(seconds * rate)
     t = np.arange(n) / rate
     theta = np.outer(40.0 * t, np.ones(n_axles))
-    torque = np.full(n_axles, 2000.0)
-    dt = np.full(n_axles, 1.0 / rate)
+    torque = np.full((n, n_axles), 2000.0)
+    dt = np.full((n, n_axles), 1.0 / rate)
+    config = settings_for("smo").estimator
+    est = AdhesionEstimator(config, n_axles, 1.0 / rate)
+    est.step(theta[0], torque[0], dt[0])          # compile or load the kernels first
     t0 = time.perf_counter()
-    for k in range(n):
-        est.step(theta[k], torque, dt)
-    return n * n_axles / (time.perf_counter() - t0)
+    for k in range(1, n):
+        est.step(theta[k], torque[k], dt[k])
+    per_sample = (n - 1) * n_axles / (time.perf_counter() - t0)
+    est = AdhesionEstimator(config, n_axles, 1.0 / rate)
+    est.run(theta[:1], torque[:1], dt[:1])
+    t0 = time.perf_counter()
+    for k in range(1, n, 4096):
+        est.run(theta[k:k + 4096], torque[k:k + 4096], dt[k:k + 4096])
+    return per_sample, (n - 1) * n_axles / (time.perf_counter() - t0)
 
 
 def write_long_bag(path: Path, seconds: float, n_axles: int = 6, rate: float = 1000.0) -> int:
@@ -233,17 +243,24 @@ def write_long_bag(path: Path, seconds: float, n_axles: int = 6, rate: float = 1
     return n
 
 
-def replay_throughput(bag: Path) -> tuple[float, float, float]:
-    """(decode-only msgs/s with rosbags, with the fast decoder, end-to-end replay msgs/s)."""
-    from adhesion_sensor.bagio import JOINT_STATES_TOPIC, read_joint_states, read_topics
-    t0 = time.perf_counter()
-    n = sum(1 for _ in read_topics(bag, [JOINT_STATES_TOPIC]))
-    generic = n / (time.perf_counter() - t0)
-    t0 = time.perf_counter()
-    n = sum(1 for _ in read_joint_states(bag, JOINT_STATES_TOPIC))
-    fast = n / (time.perf_counter() - t0)
+def replay_throughput(bag: Path) -> tuple[float, float, float, float]:
+    """Messages/s of: the rosbags reader alone (raw bytes), decoding with rosbags, decoding with
+    the fast decoder, the end-to-end replay (no output files)."""
+    from adhesion_sensor.bagio import (
+        JOINT_STATES_TOPIC,
+        _messages,
+        read_joint_states,
+        read_topics,
+    )
+    rates = []
+    for reader in (lambda: _messages(bag, [JOINT_STATES_TOPIC], {JOINT_STATES_TOPIC: len}),
+                   lambda: read_topics(bag, [JOINT_STATES_TOPIC]),
+                   lambda: read_joint_states(bag, JOINT_STATES_TOPIC)):
+        t0 = time.perf_counter()
+        n = sum(1 for _ in reader())
+        rates.append(n / (time.perf_counter() - t0))
     result = replay(bag, settings_for("smo"), keep_outputs=False)
-    return generic, fast, result.messages / result.seconds
+    return (*rates, result.messages / result.seconds)
 
 
 def replay_memory(bag: Path) -> float:
@@ -321,8 +338,10 @@ def node_run(rate: float, seconds: float, n_axles: int = 6, reliable: bool = Fal
     next_rss = sample_rss_every
     for k in range(n):
         target = start_t + k / rate
-        while time.monotonic() < target:
-            executor.spin_once(timeout_sec=0.0)
+        # sleep in the wait set until 0.3 ms before the send time, then poll: the feeder
+        # leaves the node most of a core and still sends on time
+        while (wait := target - time.monotonic()) > 0:
+            executor.spin_once(timeout_sec=wait - 3e-4 if wait > 3e-4 else 0.0)
         now = time.time()
         ns = round(now * 1e9)
         msg.header.stamp.sec, msg.header.stamp.nanosec = ns // 10 ** 9, ns % 10 ** 9
@@ -362,24 +381,28 @@ def run_performance(out: Path, soak_seconds: float, hold_seconds: float,
         lines.append(text)
 
     if "core" in sections:
-        say("## Core (AdhesionEstimator.step, numpy, one call per sample)\n")
-        say("| axles | input rate | axle-samples/s | x real time | target |")
-        say("|---|---|---|---|---|")
+        say(f"## Core (AdhesionEstimator, numba kernels compiled: {kernels.COMPILED})\n")
+        say("`step`: one call per sample (the node); `run`: blocks of 4096 samples (replay, "
+            "sweeps). Target: >= 1,000,000 axle-samples/s for one axle.\n")
+        say("| axles | input rate | step axle-samples/s | x real time | run axle-samples/s | "
+            "x real time |")
+        say("|---|---|---|---|---|---|")
         for n_axles in (1, 6):
             for rate in (1000.0, 20000.0):
-                tp = core_throughput(n_axles, rate)
-                say(f"| {n_axles} | {rate / 1000:.0f} kHz | {tp:,.0f} | "
-                    f"{tp / n_axles / rate:.1f} | "
-                    f"{'>= 1,000,000 (missed)' if n_axles == 1 and tp < 1e6 else ''} |")
+                step, block = core_throughput(n_axles, rate, seconds=200000.0 / rate)
+                say(f"| {n_axles} | {rate / 1000:.0f} kHz | {step:,.0f} | "
+                    f"{step / n_axles / rate:.1f} | {block:,.0f} | {block / n_axles / rate:.0f} |")
     with tempfile.TemporaryDirectory() as tmp:
         if "replay" in sections:
             say("\n## Replay throughput (JointState messages/s)\n")
             bag = Path(tmp) / "bench"
             n = write_long_bag(bag, 20.0)
-            generic, fast, e2e = replay_throughput(bag)
-            say(f"6 axles, {n} messages: rosbags deserialiser {generic:,.0f}/s, fast CDR "
-                f"decoder {fast:,.0f}/s, end-to-end replay (decode + pipeline) {e2e:,.0f}/s "
-                f"(target 500,000/s: missed, the per-sample numpy pipeline is the limit).")
+            reader, generic, fast, e2e = replay_throughput(bag)
+            say(f"6 axles, {n} messages: rosbags reader alone (raw bytes, no decoding) "
+                f"{reader:,.0f}/s; decoding one by one: rosbags deserialiser {generic:,.0f}/s, "
+                f"fast CDR decoder {fast:,.0f}/s; end-to-end replay (read, bulk decode, "
+                f"validate, estimate; no output files) {e2e:,.0f}/s. Target 500,000/s: "
+                f"{'met' if e2e >= 5e5 else 'missed, the rosbags reader is the limit'}.")
         if "memory" in sections:
             say("\n## Replay memory (streaming, full tool incl. CSV and estimate bag)\n")
             for minutes in memory_minutes:

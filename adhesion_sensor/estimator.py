@@ -15,7 +15,7 @@ import numpy as np
 from adhesion_sensor import kernels as kn
 from adhesion_sensor.gains import AxleParameters, SmoGains, check_gains, design_gains
 from adhesion_sensor.kernels import CONVERGED, DIVERGED, OUT_ROWS, PEAK, RESIDUAL
-from adhesion_sensor.observer import CascadedSMO, Estimate, as_axles
+from adhesion_sensor.observer import CascadedSMO, Estimate, as_block
 from adhesion_sensor.peak import PeakFlag, PeakFlagConfig
 
 GAIN_NAMES = tuple(f.name for f in fields(SmoGains))
@@ -157,10 +157,9 @@ class AdhesionEstimator:
     def step(self, theta: np.ndarray, torque: np.ndarray, dt: np.ndarray,
              active: np.ndarray | None = None) -> AxleOutput:
         """One sample of every active axle: motor angle [rad], motor torque [N m], dt [s]."""
-        n = self.n
-        rows = self.run(np.asarray(theta, float)[None], np.asarray(torque, float)[None],
-                        as_axles(dt, n)[None],
-                        None if active is None else as_axles(active, n, bool)[None])[0]
+        shape = (1, self.n)
+        rows = self.run(as_block(theta, shape), as_block(torque, shape), as_block(dt, shape),
+                        None if active is None else as_block(active, shape, bool))[0]
         return AxleOutput(Estimate.from_rows(rows), rows[PEAK] == 1.0, rows[CONVERGED] == 1.0,
                           rows[DIVERGED] == 1.0)
 

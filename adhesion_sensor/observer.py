@@ -31,9 +31,19 @@ def relay_inverse(value: np.ndarray, height: float, layer: float) -> np.ndarray:
     return layer * v / (height - np.abs(v))
 
 
+def as_block(value, shape: tuple, dtype=float) -> np.ndarray:
+    """A C-contiguous array of ``shape`` holding ``value`` (broadcast when it is smaller)."""
+    array = np.asarray(value, dtype)
+    if array.shape == shape:
+        return np.ascontiguousarray(array)
+    if shape[0] == 1 and array.shape == shape[1:]:      # one sample of every axle
+        return np.ascontiguousarray(array).reshape(shape)
+    return np.ascontiguousarray(np.broadcast_to(array, shape))
+
+
 def as_axles(value, n: int, dtype=float) -> np.ndarray:
     """A contiguous length-n array of ``value`` (a scalar or per-axle values)."""
-    return np.ascontiguousarray(np.broadcast_to(np.asarray(value, dtype), (n,)))
+    return as_block(value, (n,), dtype)
 
 
 @dataclass
@@ -177,14 +187,10 @@ class CascadedSMO(ObserverBase):
         dt [s], active (inactive axles keep their state). With a ``PeakFlag``, it is advanced on
         the converged axles too; with a ``DivergenceWatch``, diverged axles are reset. Returns
         the outputs, shape (m, len(kernels.OUT_ROWS), n)."""
-        theta = np.ascontiguousarray(theta, float)
-        m = theta.shape[0]
-        shape = (m, self.n)
-        torque = np.ascontiguousarray(np.broadcast_to(torque, shape), float)
-        dt = np.ascontiguousarray(np.broadcast_to(dt, shape), float)
-        active = np.ones(shape, bool) if active is None else \
-            np.ascontiguousarray(np.broadcast_to(active, shape), bool)
-        out = np.empty((m, len(kn.OUT_ROWS), self.n))
+        shape = (len(theta), self.n)
+        theta, torque, dt = (as_block(x, shape) for x in (theta, torque, dt))
+        active = np.ones(shape, bool) if active is None else as_block(active, shape, bool)
+        out = np.empty((shape[0], len(kn.OUT_ROWS), self.n))
         f, c = (_NO_FLAG, _NO_FLAG_CONFIG) if flag is None else (flag.state, flag.config_vector)
         over, bound, needed = (np.zeros(self.n), 0.0, 0) if watch is None else \
             (watch.over, self.gains.delta3, watch.samples)
@@ -196,9 +202,9 @@ class CascadedSMO(ObserverBase):
              active: np.ndarray | None = None) -> Estimate:
         """Advance the ``active`` axles (all by default) by dt [s] with the measured motor angle
         theta [rad] and motor torque T_m [N m]; inactive axles keep their state."""
-        act = None if active is None else np.asarray(active, bool)[None]
-        out = self.run(np.asarray(theta, float)[None], np.asarray(torque, float)[None],
-                       np.broadcast_to(np.asarray(dt, float), (self.n,))[None], act)
+        shape = (1, self.n)
+        out = self.run(as_block(theta, shape), as_block(torque, shape), as_block(dt, shape),
+                       None if active is None else as_block(active, shape, bool))
         return Estimate.from_rows(out[0])
 
 

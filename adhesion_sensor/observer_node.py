@@ -8,6 +8,8 @@ and parameters; all numerics live in ``adhesion_sensor.pipeline``.
 
 from __future__ import annotations
 
+import gc
+
 import numpy as np
 from adhesion_msgs.msg import AdhesionEstimate
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -62,6 +64,9 @@ class ObserverNode(Node):
         self.values = values
         self.pipeline = AdhesionPipeline(self.settings)
         warm_up(self.settings.estimator)
+        # Everything loaded so far (rclpy, numba, numpy) lives as long as the node: keep it out
+        # of the garbage collector's full passes, which otherwise stall a callback for ms.
+        gc.freeze()
         self.add_on_set_parameters_callback(self._on_set_parameters)
         qos = QoSOverridingOptions.with_default_policies()
         self.publisher = self.create_publisher(AdhesionEstimate, "adhesion/estimate",
