@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import json
 import os
 import platform
 import shutil
@@ -287,13 +288,42 @@ def _rss_mb(pid: int) -> float:
     return float("nan")
 
 
-def node_run(rate: float, seconds: float, n_axles: int = 6, reliable: bool = False,
-             sample_rss_every: float = 0.0) -> dict:
-    """Feed the observer node JointState at ``rate`` for ``seconds`` (wall-clock stamps);
-    returns latency percentiles, CPU share, sent/received counts and RSS samples."""
+def _qos(reliable: bool):
+    from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+    return QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE) if reliable \
+        else qos_profile_sensor_data
+
+
+def estimate_sink(seconds: float, reliable: bool) -> None:
+    """A separate consumer of the estimates (as a traction controller is): for ``seconds``
+    after its first estimate, counts them and prints JSON {received, p50_ms, p99_ms} of the
+    delay input stamp -> estimate received."""
     import rclpy
     from adhesion_msgs.msg import AdhesionEstimate
-    from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+    rclpy.init()
+    node = rclpy.create_node("bench_estimate_sink")
+    delays = []
+    node.create_subscription(AdhesionEstimate, "adhesion/estimate", lambda msg: delays.append(
+        time.time() - msg.header.stamp.sec - msg.header.stamp.nanosec * 1e-9), _qos(reliable))
+    print("ready", flush=True)
+    end = None
+    while end is None or time.monotonic() < end:
+        rclpy.spin_once(node, timeout_sec=0.1)
+        if end is None and delays:
+            end = time.monotonic() + seconds
+    lat = np.array(delays[len(delays) // 10:] or [np.nan]) * 1e3
+    print(json.dumps({"received": len(delays), "p50_ms": float(np.percentile(lat, 50)),
+                      "p99_ms": float(np.percentile(lat, 99))}), flush=True)
+
+
+def node_run(rate: float, seconds: float, n_axles: int = 6, reliable: bool = False,
+             sample_rss_every: float = 0.0) -> dict:
+    """Feed the observer node JointState at ``rate`` for ``seconds`` (wall-clock stamps) from
+    this process (publishing only, sleeping between sends), with the estimates taken by a
+    separate sink process; returns the node's own latency percentiles and input counts (from
+    its /diagnostics), the sink's, the node's CPU share and RSS samples."""
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
     from sensor_msgs.msg import JointState
 
     env = ros_env()
@@ -307,43 +337,39 @@ def node_run(rate: float, seconds: float, n_axles: int = 6, reliable: bool = Fal
                  "-p", "qos_overrides./adhesion/estimate.publisher.reliability:=reliable",
                  "-p", "qos_overrides./adhesion/estimate.publisher.depth:=1000"]
     proc = start(args, tmp / "observer.log", env)
+    sink = subprocess.Popen(
+        [sys.executable, "-c", "import sys; from adhesion_sensor.benchmark import "
+         f"estimate_sink; estimate_sink({seconds + 1.0}, {reliable})"],
+        stdout=subprocess.PIPE, text=True, env=env)
+    assert sink.stdout.readline().strip() == "ready"
     context = rclpy.Context()
     rclpy.init(context=context)
     node = rclpy.create_node("bench_feeder", context=context)
-    qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE) if reliable \
-        else qos_profile_sensor_data
-    latencies, received = [], [0]
-
-    def on_estimate(msg):
-        now = time.time()
-        latencies.append(now - (msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9))
-        received[0] += 1
-
-    pub = node.create_publisher(JointState, "joint_states", qos)
-    node.create_subscription(AdhesionEstimate, "adhesion/estimate", on_estimate, qos)
+    pub = node.create_publisher(JointState, "joint_states", _qos(reliable))
+    diagnostics = []
+    node.create_subscription(DiagnosticArray, "/diagnostics", diagnostics.append, 10)
     executor = rclpy.executors.SingleThreadedExecutor(context=context)
     executor.add_node(node)
     deadline = time.monotonic() + 30
     while (pub.get_subscription_count() == 0 or node.count_publishers("adhesion/estimate") == 0
-           ) and time.monotonic() < deadline:
+           or node.count_subscribers("adhesion/estimate") == 0) and time.monotonic() < deadline:
         executor.spin_once(timeout_sec=0.05)
     time.sleep(1.0)
-    names = [f"axle_{i + 1}_motor_joint" for i in range(n_axles)]
     msg = JointState()
-    msg.name = names
+    msg.name = [f"axle_{i + 1}_motor_joint" for i in range(n_axles)]
     cpu0, wall0 = _cpu_seconds(proc.pid), time.monotonic()
     rss = [(0.0, _rss_mb(proc.pid))]
     n = int(rate * seconds)
+    lateness = []
     start_t = time.monotonic()
     next_rss = sample_rss_every
     for k in range(n):
         target = start_t + k / rate
-        # sleep in the wait set until 0.3 ms before the send time, then poll: the feeder
-        # leaves the node most of a core and still sends on time
-        while (wait := target - time.monotonic()) > 0:
-            executor.spin_once(timeout_sec=wait - 3e-4 if wait > 3e-4 else 0.0)
-        now = time.time()
-        ns = round(now * 1e9)
+        wait = target - time.monotonic()
+        if wait > 0:
+            time.sleep(wait)
+        lateness.append(time.monotonic() - target)
+        ns = time.time_ns()
         msg.header.stamp.sec, msg.header.stamp.nanosec = ns // 10 ** 9, ns % 10 ** 9
         t = k / rate
         msg.position = [40.0 * t + 0.01 * i for i in range(n_axles)]
@@ -352,18 +378,29 @@ def node_run(rate: float, seconds: float, n_axles: int = 6, reliable: bool = Fal
         if sample_rss_every and t >= next_rss:
             rss.append((t, _rss_mb(proc.pid)))
             next_rss += sample_rss_every
-    end = time.monotonic() + 2.0
-    while time.monotonic() < end:
-        executor.spin_once(timeout_sec=0.01)
+    time.sleep(0.2)
     cpu = (_cpu_seconds(proc.pid) - cpu0) / (time.monotonic() - wall0)
     rss.append((seconds, _rss_mb(proc.pid)))
+    own = {}
+    end = time.monotonic() + 5.0
+    while time.monotonic() < end and not own.get("messages_received", 0) >= n:
+        executor.spin_once(timeout_sec=0.05)
+        for status in (diagnostics[-1].status if diagnostics else []):
+            if status.name == "adhesion_observer: input":
+                own = {kv.key: float(kv.value) for kv in status.values
+                       if kv.key.startswith(("latency_", "messages_", "estimates_"))}
     node.destroy_node()
     rclpy.try_shutdown(context=context)
+    sink_out = json.loads(sink.communicate(timeout=seconds + 60)[0].strip().splitlines()[-1])
     stop(proc)
     shutil.rmtree(tmp, ignore_errors=True)
-    lat = np.array(latencies[n // 10:]) * 1000.0 if latencies else np.array([np.nan])
-    return {"sent": n, "received": received[0], "p50_ms": float(np.percentile(lat, 50)),
-            "p99_ms": float(np.percentile(lat, 99)), "cpu_share": cpu, "rss": rss}
+    return {"sent": n, "node_received": int(own.get("messages_received", -1)),
+            "received": sink_out["received"], "p50_ms": sink_out["p50_ms"],
+            "p99_ms": sink_out["p99_ms"], "cpu_share": cpu, "rss": rss,
+            "node_p50_ms": own.get("latency_p50_ms", np.nan),
+            "node_p99_ms": own.get("latency_p99_ms", np.nan),
+            "node_max_ms": own.get("latency_max_ms", np.nan),
+            "send_late_p99_ms": float(np.percentile(lateness, 99)) * 1e3}
 
 
 SECTIONS = ("core", "replay", "memory", "node", "hold", "soak")
@@ -413,20 +450,26 @@ def run_performance(out: Path, soak_seconds: float, hold_seconds: float,
                 shutil.rmtree(mbag)
     qos = "reliable" if reliable else "default sensor-data (best effort)"
     if "node" in sections:
-        say("\n## Observer node (real DDS, loopback; latency = publish stamp to estimate "
-            "received)\n")
+        say("\n## Observer node (real DDS, loopback; a feeder process publishes, a separate "
+            "sink process subscribes to the estimates)\n")
         r = node_run(1000.0, 20.0, reliable=reliable)
-        say(f"1 kHz x 6 axles, 20 s, {qos} QoS: p50 {r['p50_ms']:.2f} ms, p99 "
-            f"{r['p99_ms']:.2f} ms, CPU {100 * r['cpu_share']:.1f} % of one core, "
-            f"{r['received']}/{r['sent']} estimates (targets: p99 <= 2 ms, <= 15 %)")
+        say(f"1 kHz x 6 axles, 20 s, {qos} QoS. Input stamp to estimate published (the node's "
+            f"own figure on /diagnostics): p50 {r['node_p50_ms']:.2f} ms, p99 "
+            f"{r['node_p99_ms']:.2f} ms, max {r['node_max_ms']:.1f} ms; to estimate received "
+            f"by the sink: p50 {r['p50_ms']:.2f} ms, p99 {r['p99_ms']:.2f} ms. Node CPU "
+            f"{100 * r['cpu_share']:.1f} % of one core. {r['node_received']}/{r['sent']} "
+            f"inputs taken by the node, {r['received']} estimates at the sink. (Targets: p99 "
+            f"<= 2 ms, <= 15 %.) Feeder send lateness p99 {r['send_late_p99_ms']:.2f} ms.")
     if "hold" in sections:
         say(f"\n## Highest input rate without a dropped sample ({hold_seconds:g} s each, "
             f"6 axles, {qos} QoS)\n")
         for rate in (1000.0, 2000.0, 3000.0, 5000.0):
             r = node_run(rate, hold_seconds, reliable=reliable)
             dropped = r["sent"] - r["received"]
-            say(f"- {rate:.0f} Hz: {r['received']}/{r['sent']} estimates, {dropped} dropped, "
-                f"p99 {r['p99_ms']:.1f} ms, CPU {100 * r['cpu_share']:.0f} %")
+            say(f"- {rate:.0f} Hz: {r['node_received']}/{r['sent']} inputs taken, "
+                f"{r['received']} estimates at the sink ({dropped} dropped); p99 "
+                f"{r['node_p99_ms']:.1f} ms in the node, {r['p99_ms']:.1f} ms at the sink; "
+                f"node CPU {100 * r['cpu_share']:.0f} %")
             if dropped:
                 break
     if soak_seconds and "soak" in sections:

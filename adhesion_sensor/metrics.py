@@ -83,3 +83,34 @@ def axle_metrics(time, mu_true, mu_dot_true, slope_true, mu_est, mu_dot_est, fla
         mu_dot_relative_error=mae / mean_abs_true if mean_abs_true > 0 else float("nan"),
         slope_negative_at=t_neg, flag_rise_delay=rise, readhesion_at=t_readh,
         flag_clear_delay=clear, false_rises=false_rises)
+
+
+class LatencyHistogram:
+    """Running percentiles of a delay [s] (e.g. input stamp to estimate published) in fixed
+    bins of ``resolution`` up to ``limit`` (later values count in the last bin): constant memory
+    however long the node runs."""
+
+    def __init__(self, resolution: float = 1e-5, limit: float = 0.1):
+        self.resolution = resolution
+        self.counts = np.zeros(round(limit / resolution) + 1, np.int64)
+        self.maximum = -np.inf
+
+    def add(self, values) -> None:
+        """Count delays [s]; negative ones (clock skew) count as 0."""
+        values = np.asarray(values, float)
+        if values.size:
+            bins = np.clip((values / self.resolution).astype(np.int64), 0, len(self.counts) - 1)
+            self.counts += np.bincount(bins, minlength=len(self.counts))
+            self.maximum = max(self.maximum, float(values.max()))
+
+    @property
+    def total(self) -> int:
+        return int(self.counts.sum())
+
+    def percentile(self, q: float) -> float:
+        """Upper edge [s] of the bin holding the q-th percentile (NaN when empty)."""
+        total = self.total
+        if total == 0:
+            return float("nan")
+        index = int(np.searchsorted(np.cumsum(self.counts), q / 100.0 * total))
+        return (index + 1) * self.resolution

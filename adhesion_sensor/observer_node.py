@@ -22,6 +22,7 @@ from rclpy.qos_overriding_options import QoSOverridingOptions
 from sensor_msgs.msg import JointState
 
 from adhesion_sensor.estimator import warm_up
+from adhesion_sensor.metrics import LatencyHistogram
 from adhesion_sensor.node_main import run_node
 from adhesion_sensor.parameters import NODE_NAME, SPECS, settings_from, validate_value
 from adhesion_sensor.pipeline import AdhesionPipeline
@@ -80,6 +81,9 @@ class ObserverNode(Node):
         self._diag_received = 0
         self._diag_samples: dict[str, int] = {}
         self._diag_divergence: dict[str, tuple] = {}
+        # input stamp to estimate published, on this node's clock (wall or /clock)
+        self.latency = LatencyHistogram()
+        self._ages: list[float] = []
         self.create_timer(1.0, self._publish_diagnostics)
         g = self.settings.estimator.gains(self.settings.nominal_period)
         self.get_logger().info(
@@ -123,9 +127,15 @@ class ObserverNode(Node):
         self._diag_received = received
         overall.level = DiagnosticStatus.OK if rate > 0 else DiagnosticStatus.WARN
         overall.message = "receiving" if rate > 0 else "no joint_states"
+        self.latency.add(self._ages)
+        self._ages.clear()
+        lat = self.latency
         overall.values = [KeyValue(key="messages_received", value=str(received)),
                           KeyValue(key="estimates_published", value=str(self.pipeline.published)),
-                          KeyValue(key="input_rate_hz", value=f"{rate:.1f}")]
+                          KeyValue(key="input_rate_hz", value=f"{rate:.1f}"),
+                          KeyValue(key="latency_p50_ms", value=f"{1e3 * lat.percentile(50):.2f}"),
+                          KeyValue(key="latency_p99_ms", value=f"{1e3 * lat.percentile(99):.2f}"),
+                          KeyValue(key="latency_max_ms", value=f"{1e3 * lat.maximum:.2f}")]
         overall.values += [KeyValue(key=f"rejected.{k}", value=str(v))
                            for k, v in sorted(counts.items())]
         array.status.append(overall)
@@ -183,6 +193,7 @@ class ObserverNode(Node):
         est.peak = np.asarray(out.output.peak, bool).tolist()
         est.valid = np.asarray(out.output.valid, bool).tolist()
         self.publisher.publish(est)
+        self._ages.append(self.get_clock().now().nanoseconds * 1e-9 - stamp)
 
 
 def main(argv: list[str] | None = None) -> int:

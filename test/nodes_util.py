@@ -91,9 +91,10 @@ class Probe:
         assert len(self.estimates) >= count, f"{len(self.estimates)} of {count} estimates"
 
     def latest_diagnostics(self, timeout=15.0):
-        """The first diagnostics that account for every message sent and every estimate
-        received so far (the node has settled all input), as {name: (level, message, values)}.
-        After ``timeout`` s the latest diagnostics are returned as they are."""
+        """The first diagnostics that account for every message sent so far (so the node has
+        settled all input, and the period they cover holds its last samples), once every
+        estimate they count has arrived here; as {name: (level, message, values)}. After
+        ``timeout`` s the latest diagnostics are returned as they are."""
         deadline = time.monotonic() + timeout
         seen = 0
         while time.monotonic() < deadline:
@@ -101,8 +102,10 @@ class Probe:
             for array in self.diagnostics[seen:]:
                 status = self._as_dict(array)
                 values = status.get("adhesion_observer: input", (0, "", {}))[2]
-                if (values.get("messages_received") == str(self.sent)
-                        and values.get("estimates_published") == str(len(self.estimates))):
+                if values.get("messages_received") == str(self.sent):
+                    published = int(values["estimates_published"])
+                    while len(self.estimates) < published and time.monotonic() < deadline:
+                        self.spin(0.05)
                     return status
             seen = len(self.diagnostics)
         assert self.diagnostics, "no diagnostics published"
