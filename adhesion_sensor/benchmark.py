@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from adhesion_sensor import kernels
-from adhesion_sensor.estimator import ESTIMATOR_NAMES, AdhesionEstimator
+from adhesion_sensor.estimator import ESTIMATOR_NAMES, AdhesionEstimator, warm_up
 from adhesion_sensor.metrics import axle_metrics, score_mask
 from adhesion_sensor.parameters import config_path, load_params_file, settings_from
 from adhesion_sensor.processes import executable, ros_env, start, stop
@@ -47,7 +47,16 @@ def machine() -> str:
     except OSError:
         pass
     return (f"{platform.node()}: {os.cpu_count()} cores, {cpu}, Python "
-            f"{platform.python_version()}, numpy {np.__version__}, {platform.platform()}")
+            f"{platform.python_version()}, numpy {np.__version__}, numba "
+            f"{_version('numba')}, {platform.platform()}")
+
+
+def _version(package: str) -> str:
+    from importlib.metadata import PackageNotFoundError, version
+    try:
+        return version(package)
+    except PackageNotFoundError:
+        return "absent"
 
 
 def settings_for(estimator: str):
@@ -260,7 +269,9 @@ def replay_throughput(bag: Path) -> tuple[float, float, float, float]:
         t0 = time.perf_counter()
         n = sum(1 for _ in reader())
         rates.append(n / (time.perf_counter() - t0))
-    result = replay(bag, settings_for("smo"), keep_outputs=False)
+    settings = settings_for("smo")
+    warm_up(settings.estimator)           # numba's cache is loaded once per process
+    result = replay(bag, settings, keep_outputs=False)
     return (*rates, result.messages / result.seconds)
 
 
@@ -433,7 +444,7 @@ def run_performance(out: Path, soak_seconds: float, hold_seconds: float,
         if "replay" in sections:
             say("\n## Replay throughput (JointState messages/s)\n")
             bag = Path(tmp) / "bench"
-            n = write_long_bag(bag, 20.0)
+            n = write_long_bag(bag, 60.0)
             reader, generic, fast, e2e = replay_throughput(bag)
             say(f"6 axles, {n} messages: rosbags reader alone (raw bytes, no decoding) "
                 f"{reader:,.0f}/s; decoding one by one: rosbags deserialiser {generic:,.0f}/s, "
@@ -476,7 +487,8 @@ def run_performance(out: Path, soak_seconds: float, hold_seconds: float,
         say(f"\n## Soak: {soak_seconds:g} s at 1 kHz x 6 axles\n")
         r = node_run(1000.0, soak_seconds, sample_rss_every=soak_seconds / 10)
         say(f"RSS (t s, MB): {', '.join(f'({t:.0f}, {m:.1f})' for t, m in r['rss'])}; "
-            f"{r['received']}/{r['sent']} estimates, p99 {r['p99_ms']:.2f} ms")
+            f"{r['node_received']}/{r['sent']} inputs taken by the node, {r['received']} "
+            f"estimates at the sink; p99 {r['node_p99_ms']:.2f} ms in the node")
     out.mkdir(parents=True, exist_ok=True)
     path = out / "performance.md"
     old = path.read_text() if append and path.exists() else ""

@@ -115,7 +115,10 @@ def test_plant_node_rate_and_monotonic_stamps(rclpy_context, tmp_path):
     stamps = np.array([m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for _, m in got])
     assert len(got) >= 0.95 * 500, f"{len(got)} of 500 samples arrived"
     assert np.all(np.diff(stamps) > 0), "stamps must increase"
-    assert np.allclose(np.diff(stamps), 1.0 / 500, atol=1e-9 + 1e-3 * (len(got) < 500))
+    # on the 2 ms grid (a best-effort sample lost under load leaves a gap of whole periods)
+    periods = np.diff(stamps) * 500
+    assert np.allclose(periods, np.round(periods), atol=1e-6), "stamps off the 500 Hz grid"
+    assert np.mean(np.round(periods) == 1) >= 0.95
     wall = got[-1][0] - got[0][0]
     assert 0.5 < wall < 3.0, f"1 s of simulated time took {wall:.2f} s wall"
     m = got[0][1]
