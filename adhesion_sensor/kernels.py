@@ -1,10 +1,11 @@
 """Per-sample equations of the estimators as scalar loops over (samples, axles).
 
-The one implementation of the cascaded SMO's step, the shared start-up, the peak-flag signals
-and the peak flag. numba compiles these functions to machine code (issue #5: numpy's per-call
-overhead limits one axle to about 10 k samples/s); without numba, or with ``ADHESION_NO_JIT=1``,
-the very same Python runs (same results, about 100 times slower). State lives in 2-D float
-arrays, one row per variable (the ``*_ROWS`` names), one column per axle; booleans are 0/1.
+The one implementation of the cascaded SMO's step, the shared start-up, the peak-flag signals,
+the peak flag and the divergence watch. numba compiles these functions to machine code (issue
+#5: numpy's per-call overhead limited one axle to about 10 k samples/s); without numba, or with
+``ADHESION_NO_JIT=1``, the very same Python runs (same results; about 100 times slower over
+blocks, 2-12 times per sample). State lives in 2-D float arrays, one row per variable (the
+``*_ROWS`` names), one column per axle; booleans are 0/1.
 """
 
 from __future__ import annotations
