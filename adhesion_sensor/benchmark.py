@@ -16,6 +16,7 @@ import json
 import os
 import platform
 import shutil
+import struct
 import subprocess
 import sys
 import tempfile
@@ -314,8 +315,18 @@ def estimate_sink(seconds: float, reliable: bool) -> None:
     rclpy.init()
     node = rclpy.create_node("bench_estimate_sink")
     delays = []
-    node.create_subscription(AdhesionEstimate, "adhesion/estimate", lambda msg: delays.append(
-        time.time() - msg.header.stamp.sec - msg.header.stamp.nanosec * 1e-9), _qos(reliable))
+
+    def on_estimate(raw: bytes) -> None:
+        """Serialised messages (only the CDR header stamp is read), draining the queue."""
+        while raw is not None:
+            sec, nanosec = struct.unpack_from("<iI", raw, 4)
+            delays.append(time.time() - sec - nanosec * 1e-9)
+            with sub.handle:
+                taken = sub.handle.take_message(AdhesionEstimate, True)
+            raw = taken[0] if taken else None
+
+    sub = node.create_subscription(AdhesionEstimate, "adhesion/estimate", on_estimate,
+                                   _qos(reliable), raw=True)
     print("ready", flush=True)
     end = None
     while end is None or time.monotonic() < end:

@@ -27,6 +27,7 @@ from adhesion_sensor.node_main import run_node
 from adhesion_sensor.parameters import NODE_NAME, SPECS, settings_from, validate_value
 from adhesion_sensor.pipeline import AdhesionPipeline
 
+DRAIN_LIMIT = 100      # queued joint_states taken per callback beyond the first
 DIVERGENCE_HOLD = 5.0  # [s] an axle's diagnostic stays ERROR this long after a divergence
 
 
@@ -176,6 +177,20 @@ class ObserverNode(Node):
         self.diagnostics.publish(array)
 
     def _on_joint_states(self, msg: JointState) -> None:
+        """Estimate ``msg``, then the messages that queued meanwhile (at most DRAIN_LIMIT): they
+        are taken here rather than through the executor, whose round per message (wait-set
+        rebuild, task) costs more than the estimate, so a loaded node catches up instead of
+        falling behind; timers and parameter services still run between bursts."""
+        self._estimate(msg)
+        handle = self.subscription.handle
+        for _ in range(DRAIN_LIMIT):
+            with handle:
+                taken = handle.take_message(JointState, False)
+            if taken is None:
+                return
+            self._estimate(taken[0])
+
+    def _estimate(self, msg: JointState) -> None:
         stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
         out = self.pipeline.process(stamp, msg.name, msg.position, msg.effort)
         if out is None:
