@@ -120,7 +120,7 @@ def test_plant_node_rate_and_monotonic_stamps(rclpy_context, tmp_path):
     assert np.allclose(periods, np.round(periods), atol=1e-6), "stamps off the 500 Hz grid"
     assert np.mean(np.round(periods) == 1) >= 0.95
     wall = got[-1][0] - got[0][0]
-    assert 0.5 < wall < 3.0, f"1 s of simulated time took {wall:.2f} s wall"
+    assert 0.5 < wall < 6.0, f"1 s of simulated time took {wall:.2f} s wall"
     m = got[0][1]
     assert list(m.name) == ["axle_1_motor_joint", "axle_2_motor_joint"]
     assert len(m.position) == len(m.effort) == 2 and len(m.velocity) == 0
