@@ -125,6 +125,12 @@ def start_axle(base, i, theta, torque, dt):
 
 
 @jit
+def converged_axle(base, i, settle_time):
+    """Axle i is past its second sample and has run for ``settle_time`` [s]."""
+    return base[PRIMED, i] == 1.0 and base[AGE, i] >= settle_time
+
+
+@jit
 def flag_signals(base, i, torque, h, load_filtered, motor_inertia, bandwidth, settle_time,
                  mu_per_load_torque):
     """Advance the peak flag's inputs of axle i by h [s]; returns (motor acceleration delayed
@@ -142,8 +148,7 @@ def flag_signals(base, i, torque, h, load_filtered, motor_inertia, bandwidth, se
     base[TORQUE_SLOW, i] += c * (torque - base[TORQUE_SLOW, i])
     base[AGE, i] += h
     rate = abs(torque - base[TORQUE_SLOW, i]) * mu_per_load_torque * w / 3.0
-    converged = base[PRIMED, i] == 1.0 and base[AGE, i] >= settle_time
-    return base[ACCEL_MATCHED, i], rate, converged
+    return base[ACCEL_MATCHED, i], rate, converged_axle(base, i, settle_time)
 
 
 @jit
@@ -167,7 +172,7 @@ def flag_signals_axles(base, torque, h, load_filtered, active, motor_inertia, ba
         else:
             accel[i] = base[ACCEL_MATCHED, i]
             rate[i] = 0.0
-            converged[i] = base[PRIMED, i] == 1.0 and base[AGE, i] >= settle_time
+            converged[i] = converged_axle(base, i, settle_time)
 
 
 @jit
@@ -177,7 +182,7 @@ def smo_axle(s, base, g, i, theta, torque, dt, out):
     (``OUT_ROWS``) and out[CONVERGED]."""
     k1, d1, k2, d2, kappa1, d3, kappa2, d4, kappa3, d5 = g[0], g[1], g[2], g[3], g[4], g[5], \
         g[6], g[7], g[8], g[9]
-    w, w_load, lag_comp, j, settle, k_mu = g[10], g[11], g[12], g[13], g[14], g[15]
+    w, w_load, j, settle, k_mu = g[10], g[11], g[13], g[14], g[15]
     phase, speed = start_axle(base, i, theta, torque, dt)
     if phase == FRESH:
         s[X1, i] = s[Z1, i] = theta
@@ -213,12 +218,7 @@ def smo_axle(s, base, g, i, theta, torque, dt, out):
     # Equivalent control through a first-order filter (exact discretisation per dt).
     s[LOAD, i] += (1.0 - math.exp(-w_load * h)) * (load_raw - s[LOAD, i])
     s[LOAD_DOT, i] += (1.0 - math.exp(-w * h)) * (v5 - s[LOAD_DOT, i])
-    # Rule 5 of gains: add the DC group delay times dT_L/dt.
-    load = s[LOAD, i] + lag_comp * lag(v1, k2, d2, w_load) * s[LOAD_DOT, i]
-    out[MU] = k_mu * load
-    out[MU_DOT] = k_mu * s[LOAD_DOT, i]
-    out[OUT_LOAD] = load
-    out[OUT_LOAD_DOT] = s[LOAD_DOT, i]
+    smo_estimates(s, g, i, out)
     out[SPEED] = s[Z2, i] + (v3 if phase == RUN else 0.0)
     out[ACCEL], out[TORQUE_RATE], converged = flag_signals(base, i, torque, h, s[LOAD, i], j, w,
                                                            settle, k_mu)
@@ -227,18 +227,26 @@ def smo_axle(s, base, g, i, theta, torque, dt, out):
 
 
 @jit
-def smo_hold(s, base, g, i, out):
-    """Outputs of an axle that this sample does not advance (its state as it is)."""
+def smo_estimates(s, g, i, out):
+    """T_L, dT_L/dt, mu (9) and d(mu)/dt (10) of axle i from its state into out. Rule 5 of
+    gains: T_L is the filtered equivalent control (29) plus the DC group delay at the operating
+    point v1 times dT_L/dt (53)."""
     load = s[LOAD, i] + g[12] * lag(s[V1, i], g[2], g[3], g[11]) * s[LOAD_DOT, i]
     out[MU] = g[15] * load
     out[MU_DOT] = g[15] * s[LOAD_DOT, i]
     out[OUT_LOAD] = load
     out[OUT_LOAD_DOT] = s[LOAD_DOT, i]
+
+
+@jit
+def smo_hold(s, base, g, i, out):
+    """Outputs of an axle that this sample does not advance (its state as it is)."""
+    smo_estimates(s, g, i, out)
     out[SPEED] = s[Z2, i] + s[V3, i]
     out[ACCEL] = base[ACCEL_MATCHED, i]
     out[TORQUE_RATE] = 0.0
     out[RESIDUAL] = 0.0
-    out[CONVERGED] = 1.0 if base[PRIMED, i] == 1.0 and base[AGE, i] >= g[14] else 0.0
+    out[CONVERGED] = 1.0 if converged_axle(base, i, g[14]) else 0.0
 
 
 @jit

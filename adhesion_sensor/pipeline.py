@@ -132,14 +132,9 @@ class AdhesionPipeline:
             return None
         rows = self.estimator.run(result.theta, result.torque, result.dt)
         last = rows[-1]
-        for i, joint in enumerate(self.gate.joints):
-            h = self.health[joint]
-            h.samples += len(stamp)
-            h.residual = float(last[RESIDUAL, i])
-            h.converged, h.peak = bool(last[CONVERGED, i]), bool(last[PEAK, i])
-        for k, i in np.argwhere(rows[:, DIVERGED] == 1.0):
-            self.health[self.gate.joints[i]].events["divergence"] += 1
-            self._note_reset(self.gate.joints[i], float(stamp[k]), "divergence")
+        for i in range(len(self.gate.joints)):
+            self._update_health(i, len(stamp), last[RESIDUAL, i], last[CONVERGED, i],
+                                last[PEAK, i], stamp[rows[:, DIVERGED, i] == 1.0])
         self.published += len(stamp)
         return BlockOutput(stamp, list(self.gate.joints), rows)
 
@@ -152,13 +147,21 @@ class AdhesionPipeline:
         """Health figures of the advanced axles; the estimator reset the diverged ones."""
         residual = out.estimate.residual
         for i in np.flatnonzero(active):
-            h = self.health[self.gate.joints[i]]
-            h.samples += 1
-            h.residual = float(residual[i])
-            h.converged, h.peak = bool(out.valid[i]), bool(out.peak[i])
-            if out.diverged[i]:
-                h.events["divergence"] += 1
-                self._note_reset(self.gate.joints[i], stamp, "divergence")
+            self._update_health(i, 1, residual[i], out.valid[i], out.peak[i],
+                                (stamp,) if out.diverged[i] else ())
+
+    def _update_health(self, i: int, samples: int, residual, converged, peak,
+                       diverged_at) -> None:
+        """Axle i advanced by ``samples`` (residual [rad], converged and peak of the last one);
+        ``diverged_at``: stamps [s] at which the estimator reset it for divergence."""
+        joint = self.gate.joints[i]
+        h = self.health[joint]
+        h.samples += samples
+        h.residual = float(residual)
+        h.converged, h.peak = bool(converged), bool(peak)
+        for stamp in diverged_at:
+            h.events["divergence"] += 1
+            self._note_reset(joint, float(stamp), "divergence")
 
 
 def describe(reason: str) -> str:
