@@ -461,7 +461,8 @@ def run_performance(out: Path, soak_seconds: float, hold_seconds: float,
                 f"{reader:,.0f}/s; decoding one by one: rosbags deserialiser {generic:,.0f}/s, "
                 f"fast CDR decoder {fast:,.0f}/s; end-to-end replay (read, bulk decode, "
                 f"validate, estimate; no output files) {e2e:,.0f}/s. Target 500,000/s: "
-                f"{'met' if e2e >= 5e5 else 'missed, the rosbags reader is the limit'}.")
+                f"{'met' if e2e >= 5e5 else 'missed'}; reading the bag takes "
+                f"{100 * e2e / reader:.0f} % of the replay's time.")
         if "memory" in sections:
             say("\n## Replay memory (streaming, full tool incl. CSV and estimate bag)\n")
             for minutes in memory_minutes:
