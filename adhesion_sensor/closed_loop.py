@@ -49,6 +49,7 @@ def run(scenario: Scenario, settings: ObserverSettings | None = None,
     rows = []
     command = None
     period = 1.0 / scenario.publish_rate
+    sim.skip_unpublished()
     while not sim.done:
         sample = sim.step(command)
         demand = sim.scenario_torque(sample.time)

@@ -1,7 +1,8 @@
 """Adhesion-creep curves mu(v_s) with named rail conditions (pure numpy).
 
-Two model families, both vectorised over axles (every parameter is an array broadcast with the
-creep speed):
+Three model families, vectorised over axles (every parameter is an array broadcast with the
+creep speed); the same formula functions are compiled for the plant's integrator
+(``plant_kernel``):
 
 * ``exponential``: mu(v_s) = c e^(-a |v_s|) - d e^(-b |v_s|), the curve shape of paper Fig. 2
   used throughout the adhesion-control literature. Its peak lies at the closed form
@@ -10,8 +11,13 @@ creep speed):
   vehicles running on adhesion limit", Wear 258 (2005) 992-1000) reduced to longitudinal creep:
   mu = (2 f / pi) [k_A eps / (1 + (k_A eps)^2) + atan(k_S eps)], f = mu_0 [(1 - A) e^(-B w) + A],
   eps = kappa s / f, creep ratio s = v_s / v_t, slip velocity w = |v_s|.
+* ``magic``: Pacejka's Magic Formula (H. B. Pacejka, E. Bakker, "The magic formula tyre model",
+  Vehicle System Dynamics 21 sup. 1 (1992) 1-18) over the creep speed, a shape also used for
+  wheel-rail creep-force curves in adhesion-control studies:
+  mu = D sin(C atan(B w - E (B w - atan(B w)))). With E = 0 the peak D lies at
+  w* = tan(pi / (2 C)) / B and a sliding wheel keeps D sin(C pi / 2).
 
-Both are odd in v_s, so negative creep (braking) gives negative adhesion.
+All are odd in v_s, so negative creep (braking) gives negative adhesion.
 
 Parameter sets (dimensionless unless stated). The exponential sets are representative values,
 not a fit to one measurement: peaks 0.30 dry, 0.10 wet, 0.06 contaminated, 0.03 leaves, within
@@ -44,7 +50,17 @@ POLACH_CONDITIONS: dict[str, tuple[float, float, float, float, float, float]] = 
     "leaves": (0.20, 0.08, 0.04, 0.40, 0.20, 120.0),
 }
 
-MODELS = ("exponential", "polach")
+#: Magic Formula parameters (B [s/m], C, D, E) per rail condition: peaks 0.30 at 1.5 m/s (dry),
+#: 0.12 at 1.0 m/s (wet), 0.07 at 0.66 m/s (contaminated), 0.035 at 0.48 m/s (leaves); the
+#: sliding share sin(C pi / 2) falls from 0.71 (dry) to 0.31 (leaves), as leaf films do.
+MAGIC_CONDITIONS: dict[str, tuple[float, float, float, float]] = {
+    "dry": (1.155, 1.5, 0.30, 0.0),
+    "wet": (1.5, 1.6, 0.12, 0.0),
+    "contaminated": (2.0, 1.7, 0.07, 0.0),
+    "leaves": (2.5, 1.8, 0.035, 0.0),
+}
+
+MODELS = ("exponential", "polach", "magic")
 _DIFF_STEP = 1e-5  # [m/s] central-difference step for slopes of the blended curve
 
 
@@ -58,6 +74,8 @@ def _table(model: str) -> dict:
         return EXPONENTIAL_CONDITIONS
     if model == "polach":
         return POLACH_CONDITIONS
+    if model == "magic":
+        return MAGIC_CONDITIONS
     raise ValueError(f"unknown adhesion model {model!r}; allowed: {', '.join(MODELS)}")
 
 
@@ -83,6 +101,12 @@ def polach_mu(v_s, v_t, k_a, k_s, mu_0, big_a, big_b, kappa):
         k_a * eps / (1.0 + (k_a * eps) ** 2) + np.arctan(k_s * eps))
 
 
+def magic_mu(v_s, big_b, big_c, big_d, big_e):
+    """Magic Formula mu = sgn(v_s) D sin(C atan(B w - E (B w - atan(B w)))), w = |v_s| [m/s]."""
+    bw = big_b * np.abs(v_s)
+    return np.sign(v_s) * big_d * np.sin(big_c * np.arctan(bw - big_e * (bw - np.arctan(bw))))
+
+
 @dataclass(frozen=True)
 class CurveParams:
     """Parameters of one model for every axle: an (n_params, n_axles) array."""
@@ -103,6 +127,8 @@ class CurveParams:
         """Adhesion coefficient of each axle at creep speed v_s and train speed v_t [m/s]."""
         if self.model == "exponential":
             return exponential_mu(v_s, *self.values)
+        if self.model == "magic":
+            return magic_mu(v_s, *self.values)
         return polach_mu(v_s, v_t, *self.values)
 
 
@@ -130,7 +156,7 @@ class BlendedCurve:
 
     def d_mu_d_train_speed(self, v_s: np.ndarray, v_t: float) -> np.ndarray:
         """Partial d(mu)/d(v_t) at fixed v_s [s/m] (zero for the exponential model)."""
-        if self.params_from.model == "exponential":
+        if self.params_from.model != "polach":
             return np.zeros_like(v_s)
         h = _DIFF_STEP
         return (self.mu(v_s, v_t + h) - self.mu(v_s, v_t - h)) / (2.0 * h)
@@ -139,7 +165,7 @@ class BlendedCurve:
         """Partial d(mu)/d(w) of the blend [-]."""
         return self.params_to.mu(v_s, v_t) - self.params_from.mu(v_s, v_t)
 
-    def peak(self, v_t: float, v_max: float = 20.0, n: int = 4001
+    def peak(self, v_t: float, v_max: float = 20.0, n: int = 801
              ) -> tuple[np.ndarray, np.ndarray]:
         """Peak (v_s* [m/s], mu_max) of each axle's blended curve, by a grid search on
         0..v_max refined with one parabola step."""

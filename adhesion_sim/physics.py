@@ -9,16 +9,20 @@ v_d = omega r / R_g, eq. (5) multiplied by r / R_g is eq. (3):
 
 so the plant integrates one rotating-mass equation per axle. With the creep speed
 v_s = v_d - v_t (1), the adhesion force F_s = mu(v_s) W g (2) and the train equation
-M dv_t/dt = sum(F_s) - F_d(v_t) (6), the state is theta, omega per axle plus the train speed
-v_t and position x (for rail patches), integrated by fixed-step RK4.
+M dv_t/dt = sum(F_s) - F_d(v_t) - M g sin(atan(gradient)) (6, plus the gradient), the state is
+theta, omega per axle plus the train speed v_t and position x (for rail patches), integrated by
+fixed-step RK4 in the compiled ``plant_kernel``.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+import math
+
 import numpy as np
 
+from adhesion_sim import plant_kernel
 from adhesion_sim.adhesion_curves import BlendedCurve, CurveParams
 from adhesion_sim.vehicle import Vehicle
 
@@ -84,6 +88,19 @@ class RailTrack:
             self._cache[names] = CurveParams.for_conditions(self.model, list(names))
         return self._cache[names]
 
+    def segment(self, axle_positions: np.ndarray
+                ) -> tuple[CurveParams, CurveParams, np.ndarray]:
+        """Curve parameters before and after the patch each axle is on, and that patch's start
+        [m] (-inf for the initial condition), valid until an axle reaches the next start."""
+        before, after, starts = [], [], np.empty(self.n_axles)
+        for i, x in enumerate(axle_positions):
+            patches = self.patches[i]
+            k = max(j for j, (start, _) in enumerate(patches) if start <= x)
+            starts[i], name = patches[k]
+            before.append(patches[k - 1][1] if k > 0 else name)
+            after.append(name)
+        return self._params(tuple(before)), self._params(tuple(after)), starts
+
     def curve(self, axle_positions: np.ndarray) -> BlendedCurve:
         """The blended adhesion curve of every axle at these positions [m]."""
         before, after, weight = [], [], np.empty(self.n_axles)
@@ -122,7 +139,7 @@ class Plant:
     equation (6). ``step`` [s] is the internal step, independent of any publish rate."""
 
     def __init__(self, vehicle: Vehicle, track: RailTrack, initial_speed: float,
-                 step: float = 50e-6):
+                 step: float = 50e-6, gradient: float = 0.0):
         if not step > 0:
             raise ValueError(f"integration step must be > 0, got {step}")
         self.vehicle = vehicle
@@ -133,6 +150,12 @@ class Plant:
         self.k_speed = v.wheel_radius / v.gear_ratio            # v_d per omega [m/rad]
         self.k_torque = v.normal_force * self.k_speed          # T_L per mu [N m]
         self.mass = v.train_mass_per_axle * self.n
+        self.gradient = float(gradient)   # rise over run [-], > 0 uphill
+        self.constants = np.array([
+            self.k_speed, self.k_torque, v.motor_inertia, v.normal_force, self.mass,
+            v.davis_a, v.davis_b, v.davis_c,
+            v.gravity * math.sin(math.atan(self.gradient))], float)
+        self.model = plant_kernel.MODEL_IDS[track.model]
         self.offsets = -v.axle_spacing * np.arange(self.n)      # axle 0 leads
         self.time = 0.0
         self.position = 0.0
@@ -140,7 +163,6 @@ class Plant:
         self.theta = np.zeros(self.n)
         self.omega = np.full(self.n, initial_speed / self.k_speed)
         self._curve = track.curve(self.axle_positions())
-        self._free_distance = track.next_boundary(self.axle_positions())
         self.last_torque = np.zeros(self.n)
         self._peak_cache: tuple | None = None
 
@@ -148,69 +170,48 @@ class Plant:
         """Position of every axle along the track [m]."""
         return self.position + self.offsets
 
-    def _derivatives(self, omega, v_t, torque, curve):
-        v_s = omega * self.k_speed - v_t                                    # (1)
-        mu = curve.mu(v_s, v_t)
-        load = mu * self.k_torque                                          # (2), (4)
-        d_omega = (torque - load) / self.vehicle.motor_inertia             # (3)
-        traction = mu.sum() * self.vehicle.normal_force
-        d_v = (traction - self.vehicle.davis_drag(v_t, self.n)) / self.mass  # (6)
-        return d_omega, d_v
+    @staticmethod
+    def _padded(params: CurveParams) -> np.ndarray:
+        """Curve parameters as the kernel's (6, n) array."""
+        values = np.zeros((6, params.values.shape[1]))
+        values[:len(params.values)] = params.values
+        return values
 
     def advance(self, t_end: float, torque_start: np.ndarray, torque_end: np.ndarray) -> None:
         """Integrate from the current time to t_end [s]; the motor torque T_m [N m] of each
         axle moves linearly from torque_start to torque_end over the interval (a ramp, or a
         zero-order hold when both are equal)."""
-        h, curve = self.h, self._curve
         t_start = self.time
         span = t_end - t_start
         if span <= 0.0:
             return
+        torque_start = np.asarray(torque_start, float)
         torque_rate = (np.asarray(torque_end, float) - torque_start) / span
-        while self.time < t_end - 1e-12:
-            dt = min(h, t_end - self.time)
-            t = self.time
-            tq0 = torque_start + torque_rate * (t - t_start)
-            tq1 = tq0 + torque_rate * (0.5 * dt)
-            tq2 = tq0 + torque_rate * dt
-            w0, v0 = self.omega, self.train_speed
-            a1, b1 = self._derivatives(w0, v0, tq0, curve)
-            a2, b2 = self._derivatives(w0 + 0.5 * dt * a1, v0 + 0.5 * dt * b1, tq1, curve)
-            a3, b3 = self._derivatives(w0 + 0.5 * dt * a2, v0 + 0.5 * dt * b2, tq1, curve)
-            a4, b4 = self._derivatives(w0 + dt * a3, v0 + dt * b3, tq2, curve)
-            # theta' = omega and x' = v_t are linear in the speeds: their RK4 increments are
-            # the Simpson sums of the speed stages.
-            self.theta = self.theta + dt / 6.0 * (6.0 * w0 + dt * (a1 + a2 + a3))
-            travelled = dt / 6.0 * (6.0 * v0 + dt * (b1 + b2 + b3))
-            self.position += travelled
-            self.omega = w0 + dt / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
-            self.train_speed = v0 + dt / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
-            self.time = t + dt
-            self.last_torque = tq2
-            self._free_distance -= travelled
-            if self._free_distance <= 0.0 or self.track.blending():
-                curve = self._curve = self.track.curve(self.axle_positions())
-                self._free_distance = self.track.next_boundary(self.axle_positions())
+        state = np.array([self.time, self.position, self.train_speed])
+        while state[0] < t_end - 1e-12:
+            params_from, params_to, starts = self.track.segment(self.axle_positions())
+            free = self.track.next_boundary(self.axle_positions())
+            plant_kernel.advance(
+                state, self.theta, self.omega, self.last_torque, t_end, self.h, t_start,
+                torque_start, torque_rate, self.model, self._padded(params_from),
+                self._padded(params_to), self.offsets, starts, self.track.blend_length,
+                self.constants, free)
+            self.time, self.position, self.train_speed = (float(x) for x in state)
+        self._curve = self.track.curve(self.axle_positions())
 
     def lay_patch(self, patch: RailPatch) -> None:
         """Add a rail patch ahead of (or under) the train during the run."""
         self.track.add(patch)
         self._curve = self.track.curve(self.axle_positions())
-        self._free_distance = self.track.next_boundary(self.axle_positions())
 
     def truth(self) -> PlantTruth:
         """Ground truth at the current time, with exact time derivatives of mu and T_L."""
-        _v, curve = self.vehicle, self._curve
-        torque = self.last_torque
-        v_t, omega = self.train_speed, self.omega
-        v_s = omega * self.k_speed - v_t
-        mu = curve.mu(v_s, v_t)
-        d_omega, d_v = self._derivatives(omega, v_t, torque, curve)
-        slope = curve.slope(v_s, v_t)
-        blend_rate = np.where((curve.weight < 1.0), v_t / self.track.blend_length, 0.0)
-        mu_dot = (slope * (d_omega * self.k_speed - d_v)
-                  + curve.d_mu_d_train_speed(v_s, v_t) * d_v
-                  + curve.d_mu_d_weight(v_s, v_t) * blend_rate)
+        curve, torque, v_t, omega = self._curve, self.last_torque, self.train_speed, self.omega
+        rows = np.empty((4, self.n))
+        plant_kernel.truth(omega, v_t, torque, self.model, self._padded(curve.params_from),
+                           self._padded(curve.params_to), np.asarray(curve.weight, float),
+                           self.constants, self.track.blend_length, rows)
+        mu, mu_dot, slope, v_s = rows
         return PlantTruth(
             time=self.time, mu=mu, mu_dot=mu_dot, load_torque=mu * self.k_torque,
             load_torque_dot=mu_dot * self.k_torque, motor_torque=np.array(torque, float),

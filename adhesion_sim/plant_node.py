@@ -100,7 +100,7 @@ class PlantNode(Node):
 
     def publish(self, sample: Sample) -> None:
         """Publish one sample (and the clock)."""
-        stamp_s = sample.time if self.pub_clock else self.wall_offset + sample.time
+        stamp_s = sample.stamp if self.pub_clock else self.wall_offset + sample.stamp
         stamp = _time_msg(stamp_s)
         if self.pub_clock:
             self.pub_clock.publish(Clock(clock=stamp))
@@ -139,6 +139,7 @@ class PlantNode(Node):
 
     def run(self) -> float:
         """Run the scenario to its end; returns the achieved real-time factor."""
+        self.sim.skip_unpublished()
         self._wait_for_peers()
         time.sleep(self.params["start_delay"])
         if self.pub_clock:
@@ -151,11 +152,12 @@ class PlantNode(Node):
             sample = self.sim.step(self.command)
             self.publish(sample)
             if speed > 0:
-                ahead = sample.time / speed - (time.perf_counter() - start)
+                ahead = (sample.time - self.scenario.publish_from) / speed \
+                    - (time.perf_counter() - start)
                 if ahead > 0:
                     time.sleep(ahead)
         elapsed = time.perf_counter() - start
-        factor = self.scenario.duration / elapsed if elapsed > 0 else float("inf")
+        factor = (self.scenario.duration - self.scenario.publish_from) / elapsed if elapsed > 0 else float("inf")
         self.get_logger().info(f"scenario done: {self.sim.index} samples in {elapsed:.2f} s "
                                f"wall ({factor:.2f}x real time)")
         return factor

@@ -58,6 +58,8 @@ class SensorModel:
     torque_noise_rms: float = 0.0         # [N m], white Gaussian
     torque_noise_relative: float = 0.0    # RMS as a fraction of |T_m|
     delay: float = 0.0                    # [s] measured values lag the plant by this much
+    stamp_jitter: float = 0.0             # [s] RMS error of the published stamps (clipped to
+    #                                       0.4 of the period, so stamps still increase)
     seed: int = 0
 
 
@@ -78,6 +80,8 @@ class Scenario:
     publish_rate: float = 1000.0
     integration_step: float = 50e-6
     initial_speed: float = 10.0
+    gradient: float = 0.0                 # [-] rise over run of the track, > 0 uphill
+    publish_from: float = 0.0             # [s] samples before this time are simulated only
     description: str = ""
     source: str = "<scenario>"
 
@@ -127,7 +131,7 @@ def load_scenario(name_or_path: str | Path, **overrides) -> Scenario:
 
 _TOP_FIELDS = {"name", "description", "duration", "axles", "n_axles", "vehicle", "torque",
                "torque_per_axle", "adhesion_model", "rail", "sensors", "publish_rate",
-               "integration_step", "initial_speed"}
+               "integration_step", "initial_speed", "gradient", "publish_from"}
 
 
 def parse_scenario(data: dict, source: str = "<scenario>", default_name: str = "scenario"
@@ -194,7 +198,17 @@ def parse_scenario(data: dict, source: str = "<scenario>", default_name: str = "
         blend_length=blend, rail_changes=changes, sensors=sensors, publish_rate=rate,
         integration_step=step,
         initial_speed=number("initial_speed", data.get("initial_speed", 10.0), 0.0),
+        gradient=number("gradient", data.get("gradient", 0.0), -0.1, high=0.1),
+        publish_from=_publish_from(data, duration, source, number),
         description=str(data.get("description", "")), source=source)
+
+
+def _publish_from(data: dict, duration: float, source: str, number) -> float:
+    value = number("publish_from", data.get("publish_from", 0.0), 0.0)
+    if value >= duration:
+        raise ScenarioError(source, "publish_from", f"must be below duration {duration}, got "
+                            f"{value}")
+    return value
 
 
 def _parse_axles(data: dict, source: str) -> tuple[str, ...]:
@@ -332,4 +346,6 @@ def _parse_sensors(raw, source: str, number) -> SensorModel:
                                 0.0),
         torque_noise_relative=number("sensors.torque_noise_relative",
                                      raw.get("torque_noise_relative", 0.0), 0.0, high=1.0),
-        delay=number("sensors.delay", raw.get("delay", 0.0), 0.0, high=1.0), seed=seed)
+        delay=number("sensors.delay", raw.get("delay", 0.0), 0.0, high=1.0),
+        stamp_jitter=number("sensors.stamp_jitter", raw.get("stamp_jitter", 0.0), 0.0,
+                            high=0.1), seed=seed)

@@ -22,6 +22,7 @@ class Sample:
 
     index: int
     time: float                 # scenario time of the sample [s]
+    stamp: float                # its published stamp [s]: time plus the sensors' stamp jitter
     motor_angle: np.ndarray     # measured theta [rad]
     motor_torque: np.ndarray    # measured T_m [N m]
     truth: PlantTruth
@@ -38,6 +39,14 @@ class Sensors:
         self.lag = round(model.delay * publish_rate)
         self.history: deque = deque(maxlen=self.lag + 1)
         self.n = n_axles
+        self.jitter_limit = 0.4 / publish_rate
+
+    def stamp(self, t: float) -> float:
+        """Published stamp [s] of a sample taken at t: t plus clipped Gaussian jitter."""
+        if not self.model.stamp_jitter:
+            return t
+        error = self.model.stamp_jitter * self.rng.standard_normal()
+        return t + min(max(error, -self.jitter_limit), self.jitter_limit)
 
     def measure(self, angle: np.ndarray, torque: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Measured (theta [rad], T_m [N m]) for the true values at this sample."""
@@ -68,7 +77,7 @@ class Simulation:
                 self._timed.append((change.at_time, change.condition, axles))
         self._timed.sort(key=lambda c: c[0])
         self.plant = Plant(scenario.vehicle, track, scenario.initial_speed,
-                           scenario.integration_step)
+                           scenario.integration_step, scenario.gradient)
         self.sensors = Sensors(scenario.sensors, scenario.publish_rate, scenario.n_axles)
         self.period = 1.0 / scenario.publish_rate
         self.index = 0
@@ -109,9 +118,17 @@ class Simulation:
         self.index += 1
         truth = self.plant.truth()
         angle, torque = self.sensors.measure(truth.motor_angle, truth.motor_torque)
-        return Sample(self.index, t1, angle, torque, truth)
+        return Sample(self.index, t1, self.sensors.stamp(t1), angle, torque, truth)
+
+    def skip_unpublished(self) -> None:
+        """Simulate, open loop, the samples before the scenario's ``publish_from`` (the sensor
+        is switched on while the axle already runs)."""
+        while not self.done and (self.index + 1) * self.period < self.scenario.publish_from \
+                - 1e-12:
+            self.step()
 
     def run(self) -> Iterator[Sample]:
-        """Every sample of the scenario, open loop."""
+        """Every published sample of the scenario, open loop."""
+        self.skip_unpublished()
         while not self.done:
             yield self.step()

@@ -1,0 +1,155 @@
+"""Compiled RK4 integrator of the wheel-rail plant, paper eqs. (1)-(6) (numba, as the estimator
+kernels: without numba the same Python runs, slower).
+
+The adhesion formulas are those of ``adhesion_curves`` compiled as they are; ``Plant`` (physics)
+owns the state and the rail schedule and calls ``advance`` between rail-patch boundaries.
+"""
+
+from __future__ import annotations
+
+import math
+
+from adhesion_sensor.kernels import jit
+from adhesion_sim.adhesion_curves import exponential_mu, magic_mu, polach_mu
+
+#: Model ids of the kernel, by ``adhesion_curves.MODELS`` name.
+MODEL_IDS = {"exponential": 0, "polach": 1, "magic": 2}
+
+#: Constant vector of ``derivatives``.
+CONSTANTS = ("k_speed", "k_torque", "motor_inertia", "normal_force", "mass", "davis_a",
+             "davis_b", "davis_c", "grade_accel")
+
+_exponential = jit(exponential_mu)
+_polach = jit(polach_mu)
+_magic = jit(magic_mu)
+
+
+@jit
+def axle_mu(model, p, i, v_s, v_t):
+    """mu of axle i at creep speed v_s and train speed v_t [m/s]; p (6, n) curve parameters."""
+    if model == 0:
+        return _exponential(v_s, p[0, i], p[1, i], p[2, i], p[3, i])
+    if model == 1:
+        return _polach(v_s, v_t, p[0, i], p[1, i], p[2, i], p[3, i], p[4, i], p[5, i])
+    return _magic(v_s, p[0, i], p[1, i], p[2, i], p[3, i])
+
+
+@jit
+def derivatives(omega, v_t, torque, model, p_from, p_to, weight, c, d_omega):
+    """d(omega)/dt of every axle into d_omega [rad/s^2]; returns dv_t/dt [m/s^2].
+
+    (1) v_s = v_d - v_t with v_d = omega r / R_g; (2), (4) T_L = mu(v_s) W g r / R_g with mu
+    blended (1 - w) mu_from + w mu_to; (3) J_m d(omega)/dt = T_m - T_L; (6) M dv_t/dt =
+    sum(F_s) - F_d(v_t) - M g sin(gradient), F_d = n (a sgn~(v) + b v + c v |v|)."""
+    k_speed, k_torque, inertia, normal_force, mass = c[0], c[1], c[2], c[3], c[4]
+    n = omega.size
+    traction = 0.0
+    for i in range(n):
+        v_s = omega[i] * k_speed - v_t
+        mu = axle_mu(model, p_to, i, v_s, v_t)
+        w = weight[i]
+        if w < 1.0:
+            mu = (1.0 - w) * axle_mu(model, p_from, i, v_s, v_t) + w * mu
+        d_omega[i] = (torque[i] - mu * k_torque) / inertia
+        traction += mu
+    drag = n * (math.tanh(v_t / 0.05) * c[5] + c[6] * v_t + c[7] * v_t * abs(v_t))
+    return (traction * normal_force - drag) / mass - c[8]
+
+
+@jit
+def blend_weights(position, offsets, starts, blend_length, weight):
+    """Weight of the newer rail condition under each axle (0 at a patch start, 1 after
+    ``blend_length`` [m]); axles whose patch has no finite start get 1."""
+    blending = False
+    for i in range(offsets.size):
+        if math.isinf(starts[i]):
+            weight[i] = 1.0
+        else:
+            weight[i] = min(1.0, max(0.0, (position + offsets[i] - starts[i]) / blend_length))
+        blending = blending or weight[i] < 1.0
+    return blending
+
+
+@jit
+def advance(state, theta, omega, last_torque, t_end, h, t_start, torque_start, torque_rate,
+            model, p_from, p_to, offsets, starts, blend_length, c, free_distance):
+    """Fixed-step RK4 from state = [time, position, train_speed] to t_end [s] with T_m moving
+    linearly from torque_start at t_start at torque_rate [N m/s]; stops early once the train
+    has travelled ``free_distance`` [m] (an axle reached a new patch). theta, omega,
+    last_torque and state are updated in place; returns True if it stopped early."""
+    n = theta.size
+    weight = omega.copy()
+    a1, a2, a3, a4 = omega.copy(), omega.copy(), omega.copy(), omega.copy()
+    tq0, tq1, tq2, w = omega.copy(), omega.copy(), omega.copy(), omega.copy()
+    travelled_total = 0.0
+    blending = blend_weights(state[1], offsets, starts, blend_length, weight)
+    while state[0] < t_end - 1e-12:
+        t = state[0]
+        dt = min(h, t_end - t)
+        for i in range(n):
+            tq0[i] = torque_start[i] + torque_rate[i] * (t - t_start)
+            tq1[i] = tq0[i] + torque_rate[i] * (0.5 * dt)
+            tq2[i] = tq0[i] + torque_rate[i] * dt
+        v0 = state[2]
+        b1 = derivatives(omega, v0, tq0, model, p_from, p_to, weight, c, a1)
+        for i in range(n):
+            w[i] = omega[i] + 0.5 * dt * a1[i]
+        b2 = derivatives(w, v0 + 0.5 * dt * b1, tq1, model, p_from, p_to, weight, c, a2)
+        for i in range(n):
+            w[i] = omega[i] + 0.5 * dt * a2[i]
+        b3 = derivatives(w, v0 + 0.5 * dt * b2, tq1, model, p_from, p_to, weight, c, a3)
+        for i in range(n):
+            w[i] = omega[i] + dt * a3[i]
+        b4 = derivatives(w, v0 + dt * b3, tq2, model, p_from, p_to, weight, c, a4)
+        # theta' = omega and x' = v_t are linear in the speeds: their RK4 increments are the
+        # Simpson sums of the speed stages.
+        for i in range(n):
+            theta[i] += dt / 6.0 * (6.0 * omega[i] + dt * (a1[i] + a2[i] + a3[i]))
+            omega[i] += dt / 6.0 * (a1[i] + 2.0 * a2[i] + 2.0 * a3[i] + a4[i])
+            last_torque[i] = tq2[i]
+        travelled = dt / 6.0 * (6.0 * v0 + dt * (b1 + b2 + b3))
+        state[1] += travelled
+        state[2] = v0 + dt / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
+        state[0] = t + dt
+        travelled_total += travelled
+        if travelled_total >= free_distance:
+            return True
+        if blending:
+            blending = blend_weights(state[1], offsets, starts, blend_length, weight)
+    return False
+
+
+@jit
+def blended_mu(model, p_from, p_to, weight, i, v_s, v_t):
+    """mu of axle i on its blended curve."""
+    mu = axle_mu(model, p_to, i, v_s, v_t)
+    w = weight[i]
+    if w < 1.0:
+        mu = (1.0 - w) * axle_mu(model, p_from, i, v_s, v_t) + w * mu
+    return mu
+
+
+@jit
+def truth(omega, v_t, torque, model, p_from, p_to, weight, c, blend_length, out):
+    """Ground truth of every axle into out rows (mu, d(mu)/dt [1/s], slope d(mu)/dv_s [s/m],
+    creep speed [m/s]); returns dv_t/dt. d(mu)/dt = slope dv_s/dt + d(mu)/dv_t dv_t/dt +
+    d(mu)/dw dw/dt, the partial derivatives by central differences of 1e-5 m/s."""
+    n = omega.size
+    d_omega = omega.copy()
+    d_v = derivatives(omega, v_t, torque, model, p_from, p_to, weight, c, d_omega)
+    step = 1e-5
+    for i in range(n):
+        v_s = omega[i] * c[0] - v_t
+        mu = blended_mu(model, p_from, p_to, weight, i, v_s, v_t)
+        slope = (blended_mu(model, p_from, p_to, weight, i, v_s + step, v_t)
+                 - blended_mu(model, p_from, p_to, weight, i, v_s - step, v_t)) / (2.0 * step)
+        rate = slope * (d_omega[i] * c[0] - d_v)
+        if model == 1:
+            rate += (blended_mu(model, p_from, p_to, weight, i, v_s, v_t + step)
+                     - blended_mu(model, p_from, p_to, weight, i, v_s, v_t - step)) \
+                / (2.0 * step) * d_v
+        if weight[i] < 1.0:
+            rate += (axle_mu(model, p_to, i, v_s, v_t) - axle_mu(model, p_from, i, v_s, v_t)) \
+                * v_t / blend_length
+        out[0, i], out[1, i], out[2, i], out[3, i] = mu, rate, slope, v_s
+    return d_v
