@@ -136,7 +136,8 @@ class AdhesionEstimator:
         self.observer = _estimators()[config.estimator](config.axle, config.gains(sample_period),
                                                         n_axles)
         self.flag = PeakFlag(config.flag, n_axles,
-                             config.axle.wheel_radius / config.axle.gear_ratio)
+                             config.axle.wheel_radius / config.axle.gear_ratio,
+                             config.axle.gravity)
         self.n = n_axles
         self.watch = DivergenceWatch(np.zeros(n_axles), divergence_samples)
 
@@ -146,7 +147,8 @@ class AdhesionEstimator:
             raise ValueError("estimator is read at start-up; restart the node to change it")
         self.config = config
         self.observer.retune(config.axle, config.gains(self.sample_period))
-        self.flag.configure(config.flag, config.axle.wheel_radius / config.axle.gear_ratio)
+        self.flag.configure(config.flag, config.axle.wheel_radius / config.axle.gear_ratio,
+                            config.axle.gravity)
 
     def reset(self, mask: np.ndarray | None = None) -> None:
         """Restart the masked axles (all by default) from their next sample."""
@@ -179,7 +181,8 @@ class AdhesionEstimator:
         bound = self.observer.gains.delta3
         for k in range(m):
             est = self.observer.step(theta[k], torque[k], dt[k], active[k])
-            peak = self.flag.update(est.mu_dot, est.motor_accel, est.torque_rate, dt[k],
+            peak = self.flag.update(est.mu, est.mu_dot, est.motor_accel, est.torque_rate,
+                                    torque[k], dt[k],
                                     active[k] & est.converged)
             out[k, :CONVERGED] = [getattr(est, name) for name in OUT_ROWS[:CONVERGED]]
             out[k, CONVERGED] = est.converged

@@ -44,16 +44,29 @@ SMO_GAINS = ("k1", "delta1", "k2", "delta2", "kappa1", "delta3", "kappa2", "delt
              "delta5", "filter_bandwidth", "load_filter_bandwidth", "lag_compensation",
              "motor_inertia", "settle_time", "mu_per_load_torque")
 
-#: PeakFlag state rows.
-FLAG_ROWS = ("flag", "started", "reference", "reference_rate", "envelope_up", "envelope_down",
-             "raise_time", "clear_time", "steady_time")
-FLAG, F_STARTED, REFERENCE, REFERENCE_RATE, ENV_UP, ENV_DOWN, RAISE_T, CLEAR_T, STEADY_T = \
-    range(9)
+#: PeakFlag state rows. ``direction`` is the sign of the adhesion (+1 traction, -1 braking).
+#: ``age`` runs from the first converged sample; ``*_slow`` are the slow parts and ``*_noise``
+#: the noise levels (mean absolute high-pass part x 1.25) of d|mu|/dt and d|v_s|/dt.
+FLAG_ROWS = ("flag", "started", "reference", "stall_time", "envelope_up", "envelope_down",
+             "raise_time", "clear_time", "steady_time", "direction", "age", "rate_slow",
+             "rate_noise", "accel_slow", "accel_noise", "mu_envelope")
+FLAG, F_STARTED, REFERENCE, STALL_T, ENV_UP, ENV_DOWN, RAISE_T, CLEAR_T, STEADY_T, \
+    DIRECTION, F_AGE, RATE_SLOW, RATE_NOISE, ACCEL_SLOW, ACCEL_NOISE, MU_ENV = range(16)
 
-#: Flag configuration vector (PeakFlagConfig fields plus r / R_g).
+#: [s] high-pass time constant of the noise estimates, and the longest averaging time.
+NOISE_HIGHPASS = 0.1
+NOISE_AVERAGING = 2.0
+#: [s] decay of the recent |mu| peak behind the bounds on the train's acceleration.
+MU_ENVELOPE_DECAY = 1.0
+#: [m/s^3] change of the train's acceleration not caused by the axles' adhesion (drag,
+#: gradient changes) that the reference may follow.
+TRAIN_JERK_DRIFT = 0.05
+
+#: Flag configuration vector (PeakFlagConfig fields plus r / R_g and g).
 FLAG_CONFIG = ("mu_rate_threshold", "creep_accel_threshold", "dwell", "steady_clear_time",
                "reference_time_constant", "torque_rate_blanking", "relative_threshold",
-               "envelope_time_constant", "speed_per_motor_speed")
+               "envelope_time_constant", "train_accel_margin", "direction_threshold",
+               "settle_time", "noise_factor", "stall_time", "speed_per_motor_speed", "gravity")
 
 #: Output rows of one sample (``Estimate`` fields, then the flag).
 OUT_ROWS = ("mu", "mu_dot", "load_torque", "load_torque_dot", "motor_speed", "motor_accel",
@@ -90,7 +103,9 @@ def reset_start(base, i):
 @jit
 def reset_flag(f, i):
     """Forget axle i's peak-flag history (flag down)."""
-    for row in (FLAG, F_STARTED, RAISE_T, CLEAR_T, STEADY_T, ENV_UP, ENV_DOWN):
+    for row in (FLAG, F_STARTED, STALL_T, RAISE_T, CLEAR_T, STEADY_T, ENV_UP, ENV_DOWN, DIRECTION,
+                F_AGE,
+                RATE_SLOW, RATE_NOISE, ACCEL_SLOW, ACCEL_NOISE, MU_ENV):
         f[row, i] = 0.0
 
 
@@ -250,56 +265,138 @@ def smo_hold(s, base, g, i, out):
 
 
 @jit
-def peak_axle(f, c, i, mu_dot, motor_accel, torque_rate, h):
-    """Advance the peak flag of axle i by h [s] (module ``peak``, eqs. (7)-(8)); returns it."""
+def train_accel_bounds(mu_envelope, margin, gravity):
+    """Bounds [m/s^2] on the train's acceleration along the direction of the adhesion: the
+    train is driven by adhesion forces of about this axle's recent |mu| peak at most, plus
+    gradient and drag within ``margin`` (a share of g), so direction * a_t lies in
+    [-margin g, (|mu|peak + margin) g]."""
+    return -margin * gravity, (mu_envelope + margin) * gravity
+
+
+@jit
+def noise_level(f, i, value, slow_row, noise_row, floor, h, learn):
+    """Track the noise of a signal of axle i: its high-pass part (value minus a
+    ``NOISE_HIGHPASS`` lag) averaged in absolute value over up to ``NOISE_AVERAGING`` (less
+    while the flag is young), each sample clipped at 3 x the current level so that a transient
+    barely moves it; ``learn`` False freezes the level. Returns the level (>= floor / 3)."""
+    f[slow_row, i] += (1.0 - math.exp(-h / NOISE_HIGHPASS)) * (value - f[slow_row, i])
+    level = max(f[noise_row, i], floor / 3.0)
+    if learn:
+        averaging = min(max(f[F_AGE, i], 0.02), NOISE_AVERAGING)
+        # (learning starts half-way through the flag's settle time: see peak_axle)
+        sample = min(1.25 * abs(value - f[slow_row, i]), 3.0 * level)
+        level += min(h / averaging, 1.0) * (sample - level)
+    f[noise_row, i] = max(level, floor / 3.0)
+    return f[noise_row, i]
+
+
+@jit
+def peak_axle(f, c, i, mu, mu_dot, motor_accel, torque_rate, torque, h):
+    """Advance the peak flag of axle i by h [s] (module ``peak``, eqs. (7)-(8)); returns it.
+
+    Sign-symmetric: evidence is read in the direction of the adhesion, d|mu|/dt against
+    d|v_s|/dt = direction x (wheel acceleration - train-acceleration reference), so braking
+    slides flag as traction slips do."""
     mu_rate_thr, accel_thr, dwell, steady_clear = c[0], c[1], c[2], c[3]
-    w = 1.0 / c[4]
-    blanking, relative, envelope_tc, speed_per_motor_speed = c[5], c[6], c[7], c[8]
+    reference_tc, blanking, relative, envelope_tc = c[4], c[5], c[6], c[7]
+    margin, direction_thr, settle, noise_factor, stall_time = c[8], c[9], c[10], c[11], c[12]
+    speed_per_motor_speed, gravity = c[13], c[14]
     accel = speed_per_motor_speed * motor_accel
+    # traction (+1) or braking (-1): changes when the motor torque and mu both say so (an
+    # estimate that overshoots through zero after a torque cut does not flip it)
+    drive = 1.0 if mu >= 0.0 else -1.0
+    if f[DIRECTION, i] == 0.0 or (abs(mu) > direction_thr and drive * torque > 0.0):
+        f[DIRECTION, i] = drive
+    sigma = f[DIRECTION, i]
+    f[MU_ENV, i] = max(abs(mu), f[MU_ENV, i] * math.exp(-h / MU_ENVELOPE_DECAY))
+    low, high = train_accel_bounds(f[MU_ENV, i], margin, gravity)
+    bounded_accel = sigma * min(max(sigma * accel, low), high)
     if f[F_STARTED, i] == 0.0:
-        f[REFERENCE, i] = 0.0
-        f[REFERENCE_RATE, i] = 0.0
         f[F_STARTED, i] = 1.0
-    creep_accel = accel - f[REFERENCE, i]
-    decay = math.exp(-h / envelope_tc)
-    f[ENV_UP, i] = max(max(mu_dot, 0.0), f[ENV_UP, i] * decay)
-    f[ENV_DOWN, i] = max(max(-mu_dot, 0.0), f[ENV_DOWN, i] * decay)
-    down_threshold = max(mu_rate_thr, relative * f[ENV_UP, i])
-    up_threshold = max(mu_rate_thr, relative * f[ENV_DOWN, i])
-    rising = creep_accel > accel_thr
-    falling = creep_accel < -accel_thr
-    mu_up = mu_dot > up_threshold
-    mu_down = mu_dot < -down_threshold
-    onset = mu_down and rising
-    negative = onset or (mu_up and falling)
-    positive = ((mu_up and rising) or (mu_down and falling)) and torque_rate < blanking
-    steady = not (rising or falling) and abs(mu_dot) < mu_rate_thr
-    f[RAISE_T, i] = f[RAISE_T, i] + h if onset else 0.0
-    f[CLEAR_T, i] = f[CLEAR_T, i] + h if positive and not negative else 0.0
-    f[STEADY_T, i] = f[STEADY_T, i] + h if steady else 0.0
+        f[F_AGE, i] = 0.0
+        f[RATE_SLOW, i] = sigma * mu_dot
+        f[ACCEL_SLOW, i] = 0.0
+    f[F_AGE, i] += h
+    counting = f[F_AGE, i] >= settle
     flag = f[FLAG, i] == 1.0
-    if not flag and f[RAISE_T, i] >= dwell and f[RAISE_T, i] > 0.0:
+    if not counting:
+        # The observer may start while the axle already pulls or brakes: the train's
+        # acceleration starts at the wheel's own (within the physical bounds), never at zero;
+        # the noise levels are learnt; no evidence counts yet.
+        f[REFERENCE, i] = bounded_accel
+    creep_accel = sigma * (accel - f[REFERENCE, i])      # d|v_s|/dt
+    magnitude_rate = sigma * mu_dot                      # d|mu|/dt
+    # the estimate itself settles during the first half of the flag's settle time; torque
+    # transients are not noise
+    learn = not flag and torque_rate < 0.25 * blanking and f[F_AGE, i] >= 0.5 * settle
+    rate_noise = noise_level(f, i, magnitude_rate, RATE_SLOW, RATE_NOISE, mu_rate_thr, h, learn)
+    accel_noise = noise_level(f, i, creep_accel, ACCEL_SLOW, ACCEL_NOISE, accel_thr, h, learn)
+    rate_thr = max(mu_rate_thr, noise_factor * rate_noise)
+    acc_thr = max(accel_thr, noise_factor * accel_noise)
+    decay = math.exp(-h / envelope_tc)
+    f[ENV_UP, i] = max(max(magnitude_rate, 0.0), f[ENV_UP, i] * decay)
+    f[ENV_DOWN, i] = max(max(-magnitude_rate, 0.0), f[ENV_DOWN, i] * decay)
+    rising = creep_accel > acc_thr
+    falling = creep_accel < -acc_thr
+    grows = magnitude_rate > max(rate_thr, relative * f[ENV_DOWN, i])
+    shrinks = magnitude_rate < -max(rate_thr, relative * f[ENV_UP, i])
+    calm = torque_rate < blanking
+    plausible = low <= sigma * accel <= high    # the wheel moves as a train can
+    onset = shrinks and rising                  # |mu| falls as the creep grows: slip/slide
+    # the creep keeps growing while |mu| does not: at or past a flat peak
+    stalled = rising and not grows and calm
+    negative = onset or (grows and falling)     # ... or |mu| recovers as the creep falls
+    # |mu| and the creep move together, or |mu| moves while the wheel keeps pace with the
+    # train (a steep, i.e. stable, part of the curve)
+    positive = ((grows and rising) or (shrinks and falling)
+                or ((grows or shrinks) and not (rising or falling) and plausible)) and calm
+    steady = plausible and abs(mu_dot) < rate_thr
+    f[RAISE_T, i] = f[RAISE_T, i] + h if onset and counting else 0.0
+    f[STALL_T, i] = f[STALL_T, i] + h if stalled and counting else 0.0
+    f[CLEAR_T, i] = f[CLEAR_T, i] + h if positive and not negative else 0.0
+    f[STEADY_T, i] = f[STEADY_T, i] + h if steady and not negative else 0.0
+    if not flag and ((f[RAISE_T, i] >= dwell and f[RAISE_T, i] > 0.0)
+                     or (f[STALL_T, i] >= stall_time and f[STALL_T, i] > 0.0)):
         flag = True
-    elif flag and ((f[CLEAR_T, i] >= dwell and f[CLEAR_T, i] > 0.0)
-                   or f[STEADY_T, i] >= steady_clear):
+    elif flag and f[CLEAR_T, i] >= dwell and f[CLEAR_T, i] > 0.0:
         flag = False
+    elif flag and f[STEADY_T, i] >= steady_clear:
+        # steady at a plausible acceleration: the wheel runs with the train (a steady point
+        # beyond the peak is unstable), so the train's acceleration is the wheel's
+        flag = False
+        f[REFERENCE, i] = bounded_accel
     f[FLAG, i] = 1.0 if flag else 0.0
-    if not flag:
-        # Clipped error: a slip transient moves the reference by little, while a change of
-        # the train's acceleration is followed. It starts at 0 (a train at rest or cruising).
-        limit = 5.0 * accel_thr
-        error = min(max(accel - f[REFERENCE, i], -limit), limit)
-        f[REFERENCE, i] += h * (f[REFERENCE_RATE, i] + 2.0 * w * error)
-        f[REFERENCE_RATE, i] += h * w * w * error
+    if not flag and counting:
+        # A first-order tracker of the wheel's acceleration, frozen while the flag is up. By
+        # (6) the train's acceleration grows only with the adhesion the axles transmit,
+        # d(a_t) ~ (W/M) g d|mu| with W/M <= 1, plus slow drift: the reference may rise
+        # (along the direction of the adhesion) by at most g d|mu| + TRAIN_JERK_DRIFT h, so
+        # a wheel that accelerates away while |mu| stalls or falls (a slip) cannot drag it
+        # along. It follows a falling acceleration only while the creep is not falling: a
+        # wheel decelerating back onto the curve (re-adhesion) does not drag it down.
+        step = sigma * (1.0 - math.exp(-h / reference_tc)) * (accel - f[REFERENCE, i])
+        up = gravity * max(magnitude_rate, 0.0) * h + TRAIN_JERK_DRIFT * h
+        if step > up:
+            step = up
+        elif step < 0.0 and falling:
+            step = 0.0
+        if f[STEADY_T, i] >= steady_clear:
+            # steady running at a plausible acceleration: the wheel runs with the train
+            step = sigma * (bounded_accel - f[REFERENCE, i])
+        f[REFERENCE, i] += sigma * step
+    reference = sigma * f[REFERENCE, i]
+    if reference < low or reference > high:
+        f[REFERENCE, i] = sigma * min(max(reference, low), high)
     return flag
 
 
 @jit
-def peak_axles(f, c, mu_dot, motor_accel, torque_rate, dt, active, flags):
+def peak_axles(f, c, mu, mu_dot, motor_accel, torque_rate, torque, dt, active, flags):
     """``peak_axle`` over the active axles of one sample; inactive axles keep their state."""
     for i in range(f.shape[1]):
         if active[i]:
-            peak_axle(f, c, i, mu_dot[i], motor_accel[i], torque_rate[i], dt[i])
+            peak_axle(f, c, i, mu[i], mu_dot[i], motor_accel[i], torque_rate[i], torque[i],
+                      dt[i])
         flags[i] = f[FLAG, i] == 1.0
 
 
@@ -319,7 +416,8 @@ def smo_run(s, base, g, f, c, over, bound, needed, theta, torque, dt, active, wi
                 smo_hold(s, base, g, i, row)
             if with_flag:
                 if active[k, i] and row[CONVERGED] == 1.0:
-                    peak_axle(f, c, i, row[MU_DOT], row[ACCEL], row[TORQUE_RATE], dt[k, i])
+                    peak_axle(f, c, i, row[MU], row[MU_DOT], row[ACCEL], row[TORQUE_RATE],
+                              torque[k, i], dt[k, i])
                 row[PEAK] = 1.0 if f[FLAG, i] == 1.0 and row[CONVERGED] == 1.0 else 0.0
             else:
                 row[PEAK] = 0.0

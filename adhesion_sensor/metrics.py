@@ -85,6 +85,120 @@ def axle_metrics(time, mu_true, mu_dot_true, slope_true, mu_est, mu_dot_est, fla
         flag_clear_delay=clear, false_rises=false_rises)
 
 
+#: Truth is "clearly stable" where the slope d(mu)/dv_s is at least this [s/m] ...
+STABLE_SLOPE = 0.05
+#: ... and |mu| is at most this share of the current rail's peak (the last 10 % below the peak
+#: are a grey zone: a flag there is early, not false).
+STABLE_PEAK_SHARE = 0.9
+#: A negative-slope episode counts as a slip to detect once the creep speed has moved this far
+#: [m/s] past the point where the slope turned negative (issue #10: "passes the peak by more
+#: than 0.2 m/s of creep").
+SLIP_DEPTH = 0.2
+#: Negative-slope runs separated by less than this [s] are one episode.
+EPISODE_MERGE = 0.05
+#: A flag rising up to this long [s] after an episode ended still detects it.
+DETECTION_GRACE = 0.1
+
+
+@dataclass
+class FlagMetrics:
+    """Time-based quality of a peak flag against the truth slope of one axle (times in s).
+
+    Scored from the first sample whose estimate is valid. *Stable* time: truth slope >=
+    ``STABLE_SLOPE`` and |mu| <= ``STABLE_PEAK_SHARE`` mu_max. *Episodes*: runs of negative
+    truth slope (merged across gaps < ``EPISODE_MERGE``) in which |v_s| grows by more than
+    ``SLIP_DEPTH`` past its value where the slope turned negative; each is *detected* when the
+    flag is up at its start or rises before it ends (+ ``DETECTION_GRACE``), with delay = rise -
+    start (0 if already up), else *missed*. *Clear delay*: from the first stable sample after a
+    detected episode to the first sample with the flag down (*never cleared* if it stays up)."""
+
+    scored_time: float
+    stable_time: float
+    stable_flagged_share: float     # [-] share of stable time with the flag up
+    rises: int
+    false_rises: int                # rises at a stable sample
+    episodes: int
+    missed: int
+    detection_delays: list
+    clear_delays: list
+    never_cleared: int              # detected episodes followed by stable time, flag never down
+
+    @property
+    def detection_delay_max(self) -> float:
+        return max(self.detection_delays, default=float("nan"))
+
+    @property
+    def clear_delay_max(self) -> float:
+        return max(self.clear_delays, default=float("nan"))
+
+    def as_dict(self) -> dict:
+        out = asdict(self)
+        out["detection_delay_max"] = _finite_or_none(self.detection_delay_max)
+        out["clear_delay_max"] = _finite_or_none(self.clear_delay_max)
+        return out
+
+
+def _finite_or_none(value: float):
+    return value if np.isfinite(value) else None
+
+
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """(first, last) indices of the runs of True in ``mask``."""
+    edges = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
+    return list(zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1))
+
+
+def flag_metrics(time, slope, mu, mu_max, creep_speed, flag, valid) -> FlagMetrics:
+    """Flag quality of one axle from 1-D arrays over samples: truth slope [s/m], mu, mu_max,
+    creep speed [m/s]; the estimate's flag and valid. Sample weights are the stamp intervals,
+    so irregular rates score by time."""
+    t = np.asarray(time, float)
+    slope, mu = np.asarray(slope, float), np.asarray(mu, float)
+    mu_max, creep = np.asarray(mu_max, float), np.abs(np.asarray(creep_speed, float))
+    flag, valid = np.asarray(flag, bool), np.asarray(valid, bool)
+    n = t.size
+    first_valid = int(np.argmax(valid)) if valid.any() else n
+    scored = np.arange(n) >= first_valid
+    flag = flag & scored
+    weight = np.diff(t, append=t[-1] + (np.median(np.diff(t)) if n > 1 else 0.0))
+    stable = scored & (slope >= STABLE_SLOPE) & (np.abs(mu) <= STABLE_PEAK_SHARE * mu_max)
+    stable_time = float(weight[stable].sum())
+    flagged = float(weight[stable & flag].sum())
+    rise_idx = np.flatnonzero(flag & ~np.concatenate([[False], flag[:-1]]))
+    episodes = []
+    for first, last in _runs(scored & (slope < 0)):
+        if episodes and t[first] - t[episodes[-1][1]] < EPISODE_MERGE:
+            episodes[-1] = (episodes[-1][0], last)
+        else:
+            episodes.append((first, last))
+    delays, clears, missed, counted, never_cleared = [], [], 0, 0, 0
+    for first, last in episodes:
+        if creep[first:last + 1].max() - creep[first] <= SLIP_DEPTH:
+            continue
+        counted += 1
+        window = flag & (t >= t[first]) & (t <= t[last] + DETECTION_GRACE)
+        if flag[first]:
+            delays.append(0.0)
+        elif window.any():
+            delays.append(float(t[np.argmax(window)] - t[first]))
+        else:
+            missed += 1
+            continue
+        after = np.flatnonzero(stable & (np.arange(n) > last))
+        if after.size:
+            down = np.flatnonzero(~flag & (np.arange(n) >= after[0]))
+            if down.size:
+                clears.append(float(t[down[0]] - t[after[0]]))
+            else:
+                never_cleared += 1
+    return FlagMetrics(
+        scored_time=float(weight[scored].sum()), stable_time=stable_time,
+        stable_flagged_share=flagged / stable_time if stable_time > 0 else 0.0,
+        rises=int(rise_idx.size), false_rises=int(stable[rise_idx].sum()),
+        episodes=counted, missed=missed, detection_delays=delays, clear_delays=clears,
+        never_cleared=never_cleared)
+
+
 class LatencyHistogram:
     """Running percentiles of a delay [s] (e.g. input stamp to estimate published) in fixed
     bins of ``resolution`` up to ``limit`` (later values count in the last bin): constant memory

@@ -35,10 +35,20 @@ _FLAG_DOCS = {
     "creep_accel_threshold": "[m/s^2] |creep acceleration| counted as evidence",
     "dwell": "[s] evidence needed before the flag rises or clears",
     "steady_clear_time": "[s] steady operation that clears the flag",
-    "reference_time_constant": "[s] time constant of the train-acceleration reference",
+    "reference_time_constant": "[s] lag of the train-acceleration reference (which rises only "
+                               "as fast as the adhesion allows)",
+    "stall_time": "[s] the creep growing while |mu| does not (a flat peak) raises the flag after "
+                  "this long",
     "torque_rate_blanking": "[1/s] torque rate (mu units) above which clearing waits",
     "relative_threshold": "[-] evidence also needs |d(mu)/dt| above this share of its recent peak",
     "envelope_time_constant": "[s] decay time of that recent peak",
+    "train_accel_margin": "[-] share of g beyond |mu| g that the train's acceleration may reach "
+                          "(gradient, drag, other axles)",
+    "direction_threshold": "[-] |mu| above which its sign sets traction/braking for the flag",
+    "settle_time": "[s] after the estimate turns valid, the flag's reference and noise levels "
+                   "settle before evidence counts",
+    "noise_factor": "[-] evidence must exceed this many measured noise levels of d(mu)/dt and "
+                    "creep acceleration (0: fixed thresholds only)",
 }
 
 SPECS: tuple[ParamSpec, ...] = (

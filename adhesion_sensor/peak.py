@@ -43,18 +43,25 @@ class PeakFlagConfig:
     creep_accel_threshold: float = 0.3     # [m/s^2]
     dwell: float = 0.01                    # [s]
     steady_clear_time: float = 0.3         # [s]
-    reference_time_constant: float = 1.0   # [s] 1/bandwidth of the acceleration reference
+    reference_time_constant: float = 0.05  # [s] lag of the train-acceleration reference
     torque_rate_blanking: float = 0.2      # [1/s] torque rate R_g dT_m/dt / (W g r)
     relative_threshold: float = 0.0        # [-] share of the recent |d(mu)/dt| peak (0: off)
     envelope_time_constant: float = 0.3    # [s] decay of that peak
+    train_accel_margin: float = 0.05       # [-] share of g beyond |mu| g the train may reach
+    direction_threshold: float = 0.02      # [-] |mu| above which its sign sets the direction
+    settle_time: float = 0.3               # [s] after valid before evidence counts
+    noise_factor: float = 3.0              # [-] evidence beyond this many noise levels (0: off)
+    stall_time: float = 0.05               # [s] creep growing while |mu| does not: raise
 
     def __post_init__(self) -> None:
         for name in ("mu_rate_threshold", "creep_accel_threshold", "dwell", "steady_clear_time",
                      "reference_time_constant", "torque_rate_blanking", "relative_threshold",
-                     "envelope_time_constant"):
+                     "envelope_time_constant", "train_accel_margin", "direction_threshold",
+                     "settle_time", "noise_factor", "stall_time"):
             value = getattr(self, name)
             if not np.isfinite(value) or value < 0 or (value == 0 and name in (
-                    "reference_time_constant", "steady_clear_time", "envelope_time_constant")):
+                    "reference_time_constant", "steady_clear_time", "envelope_time_constant",
+                    "stall_time")):
                 raise ValueError(f"{name} must be a finite number >= 0 (> 0 for time "
                                  f"constants), got {value!r}")
 
@@ -63,14 +70,17 @@ class PeakFlag:
     """Per-axle peak-adhesion flag with hysteresis (evidence thresholds) and a minimum dwell
     (``kernels.peak_axle``); ``state`` rows are ``kernels.FLAG_ROWS``."""
 
-    def __init__(self, config: PeakFlagConfig, n_axles: int, speed_per_motor_speed: float):
+    def __init__(self, config: PeakFlagConfig, n_axles: int, speed_per_motor_speed: float,
+                 gravity: float = 9.81):
         self.state = np.zeros((len(kn.FLAG_ROWS), n_axles))
-        self.configure(config, speed_per_motor_speed)
+        self.configure(config, speed_per_motor_speed, gravity)
 
-    def configure(self, config: PeakFlagConfig, speed_per_motor_speed: float) -> None:
-        """New thresholds and r / R_g [m/rad], keeping the state."""
-        self.config, self.k = config, speed_per_motor_speed
-        values = {**vars(config), "speed_per_motor_speed": speed_per_motor_speed}
+    def configure(self, config: PeakFlagConfig, speed_per_motor_speed: float,
+                  gravity: float = 9.81) -> None:
+        """New thresholds, r / R_g [m/rad] and g [m/s^2], keeping the state."""
+        self.config = config
+        values = {**vars(config), "speed_per_motor_speed": speed_per_motor_speed,
+                  "gravity": gravity}
         self.config_vector = np.array([float(values[name]) for name in kn.FLAG_CONFIG])
 
     @property
@@ -82,12 +92,15 @@ class PeakFlag:
         for i in np.flatnonzero(mask):
             kn.reset_flag(self.state, i)
 
-    def update(self, mu_dot: np.ndarray, motor_accel: np.ndarray, torque_rate: np.ndarray,
-               dt: np.ndarray, active: np.ndarray) -> np.ndarray:
-        """Advance the active axles by dt [s] with the estimated d(mu)/dt [1/s], motor
-        acceleration [rad/s^2] and torque rate in mu units [1/s]; returns the flags."""
+    def update(self, mu: np.ndarray, mu_dot: np.ndarray, motor_accel: np.ndarray,
+               torque_rate: np.ndarray, torque: np.ndarray, dt: np.ndarray,
+               active: np.ndarray) -> np.ndarray:
+        """Advance the active axles by dt [s] with the estimated mu [-], d(mu)/dt [1/s], motor
+        acceleration [rad/s^2], torque rate in mu units [1/s] and the motor torque [N m];
+        returns the flags."""
         n = self.state.shape[1]
         flags = np.zeros(n, bool)
         kn.peak_axles(self.state, self.config_vector, *(as_axles(x, n) for x in (
-            mu_dot, motor_accel, torque_rate, dt)), as_axles(active, n, bool), flags)
+            mu, mu_dot, motor_accel, torque_rate, torque, dt)), as_axles(active, n, bool),
+                      flags)
         return flags

@@ -32,12 +32,12 @@ def write_scenario_bag(scenario: Scenario, path: str | Path, storage: str = "sql
     try:
         with BagWriter(staging / "bag", storage) as bag:
             for sample in Simulation(scenario).run():
-                ns = round(sample.stamp * 1e9)
+                ns = round(sample.time * 1e9)
                 bag.write(JOINT_STATES_TOPIC, JOINT_STATE,
-                          joint_state_message(sample.stamp, scenario.joints, sample.motor_angle,
+                          joint_state_message(sample.time, scenario.joints, sample.motor_angle,
                                               sample.motor_torque), ns)
                 bag.write(TRUTH_TOPIC, PLANT_STATE,
-                          plant_state_message(sample.stamp, scenario.joints, sample.truth), ns)
+                          plant_state_message(sample.time, scenario.joints, sample.truth), ns)
                 count += 1
         (staging / "bag").rename(path)
     finally:

@@ -100,7 +100,7 @@ class PlantNode(Node):
 
     def publish(self, sample: Sample) -> None:
         """Publish one sample (and the clock)."""
-        stamp_s = sample.stamp if self.pub_clock else self.wall_offset + sample.stamp
+        stamp_s = sample.time if self.pub_clock else self.wall_offset + sample.time
         stamp = _time_msg(stamp_s)
         if self.pub_clock:
             self.pub_clock.publish(Clock(clock=stamp))

@@ -58,8 +58,9 @@ class SensorModel:
     torque_noise_rms: float = 0.0         # [N m], white Gaussian
     torque_noise_relative: float = 0.0    # RMS as a fraction of |T_m|
     delay: float = 0.0                    # [s] measured values lag the plant by this much
-    stamp_jitter: float = 0.0             # [s] RMS error of the published stamps (clipped to
-    #                                       0.4 of the period, so stamps still increase)
+    stamp_jitter: float = 0.0             # [s] RMS deviation of the sampling instants from
+    #                                       the nominal grid (clipped to 0.4 of the period);
+    #                                       the stamps carry the true instants
     seed: int = 0
 
 

@@ -21,8 +21,7 @@ class Sample:
     """One published sample: measured encoder angle and motor torque, plus the ground truth."""
 
     index: int
-    time: float                 # scenario time of the sample [s]
-    stamp: float                # its published stamp [s]: time plus the sensors' stamp jitter
+    time: float                 # scenario time of the sample [s], also its stamp
     motor_angle: np.ndarray     # measured theta [rad]
     motor_torque: np.ndarray    # measured T_m [N m]
     truth: PlantTruth
@@ -41,12 +40,13 @@ class Sensors:
         self.n = n_axles
         self.jitter_limit = 0.4 / publish_rate
 
-    def stamp(self, t: float) -> float:
-        """Published stamp [s] of a sample taken at t: t plus clipped Gaussian jitter."""
+    def jitter(self) -> float:
+        """Deviation [s] of the next sampling instant from its nominal time: clipped Gaussian
+        (the stamps carry the true instants, so the intervals are irregular)."""
         if not self.model.stamp_jitter:
-            return t
+            return 0.0
         error = self.model.stamp_jitter * self.rng.standard_normal()
-        return t + min(max(error, -self.jitter_limit), self.jitter_limit)
+        return min(max(error, -self.jitter_limit), self.jitter_limit)
 
     def measure(self, angle: np.ndarray, torque: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Measured (theta [rad], T_m [N m]) for the true values at this sample."""
@@ -95,14 +95,14 @@ class Simulation:
     def step(self, torque_command: np.ndarray | None = None) -> Sample:
         """Advance one publish period and sample. With ``torque_command`` the motors hold that
         torque over the period (closed loop); otherwise they follow the scenario profile."""
-        t0 = self.index * self.period
-        t1 = (self.index + 1) * self.period
+        t0 = self.plant.time
+        t1 = (self.index + 1) * self.period + self.sensors.jitter()
         start = self._torque
         end = self.scenario_torque(t1) if torque_command is None else np.asarray(
             torque_command, float)
         if torque_command is not None:
             start = end
-        rate = (end - start) / self.period
+        rate = (end - start) / (t1 - t0)
         for at_time, condition, axles in list(self._timed):
             if at_time > t1:
                 break
@@ -118,7 +118,7 @@ class Simulation:
         self.index += 1
         truth = self.plant.truth()
         angle, torque = self.sensors.measure(truth.motor_angle, truth.motor_torque)
-        return Sample(self.index, t1, self.sensors.stamp(t1), angle, torque, truth)
+        return Sample(self.index, t1, angle, torque, truth)
 
     def skip_unpublished(self) -> None:
         """Simulate, open loop, the samples before the scenario's ``publish_from`` (the sensor

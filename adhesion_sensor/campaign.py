@@ -1,0 +1,265 @@
+"""Randomised flag-and-accuracy campaign (issue #10): scenarios drawn from documented ranges,
+run offline through the simulator and the same ``AdhesionPipeline`` as the node, scored against
+the truth with ``metrics.flag_metrics`` and the accuracy figures.
+
+Every run is reproducible from (seed, index): ``draw_scenario(seed, index)`` returns the
+scenario as the plain YAML mapping ``adhesion_sim.scenario.parse_scenario`` reads, so a worst
+run can be written out and replayed (``--write-worst DIR``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from adhesion_sensor.metrics import flag_metrics
+from adhesion_sensor.parameters import ObserverSettings, settings_from
+from adhesion_sensor.pipeline import AdhesionPipeline
+from adhesion_sim.scenario import Scenario
+from adhesion_sim.simulation import Simulation
+
+#: Samples after the estimate turns valid, and after an abrupt rail change, that the accuracy
+#: figures skip [s] (the flag metrics score everything after valid).
+ACCURACY_SKIP = 0.5
+RAIL_CHANGE_SETTLE = 0.2
+
+
+@dataclass
+class AxleRun:
+    """Series of one axle of one run: truth and estimate per published sample."""
+
+    stamp: np.ndarray
+    mu: np.ndarray
+    mu_dot: np.ndarray
+    slope: np.ndarray
+    mu_max: np.ndarray
+    creep: np.ndarray
+    blending: np.ndarray
+    mu_est: np.ndarray
+    mu_dot_est: np.ndarray
+    peak: np.ndarray
+    valid: np.ndarray
+
+
+def simulate_and_estimate(scenario: Scenario, settings: ObserverSettings) -> list[AxleRun]:
+    """Simulate ``scenario`` and run the pipeline over its published samples (one block, as the
+    replay tool does; message by message where the gate refuses the block)."""
+    samples = list(Simulation(scenario).run())
+    n = scenario.n_axles
+    stamp = np.array([s.time for s in samples])
+    theta = np.array([s.motor_angle for s in samples])
+    torque = np.array([s.motor_torque for s in samples])
+    joints = list(scenario.joints)
+    pipeline = AdhesionPipeline(settings)
+    m = len(samples)
+    rows = np.full((m, 4, n), np.nan)      # mu, mu_dot, peak, valid
+    first = pipeline.process(stamp[0], joints, theta[0], torque[0])
+    if first is not None:
+        _fill(rows, 0, first.joints, joints, first.output)
+    block = pipeline.process_block(stamp[1:], joints, theta[1:], torque[1:]) if m > 1 else None
+    if block is not None:
+        from adhesion_sensor.kernels import CONVERGED, MU, MU_DOT, PEAK
+        rows[1:, 0] = block.rows[:, MU]
+        rows[1:, 1] = block.rows[:, MU_DOT]
+        rows[1:, 2] = block.rows[:, PEAK]
+        rows[1:, 3] = block.rows[:, CONVERGED]
+    else:
+        for k in range(1, m):
+            out = pipeline.process(stamp[k], joints, theta[k], torque[k])
+            if out is not None:
+                _fill(rows, k, out.joints, joints, out.output)
+    runs = []
+    for i in range(n):
+        truth = [s.truth for s in samples]
+        runs.append(AxleRun(
+            stamp=stamp, mu=np.array([t.mu[i] for t in truth]),
+            mu_dot=np.array([t.mu_dot[i] for t in truth]),
+            slope=np.array([t.slope[i] for t in truth]),
+            mu_max=np.array([t.mu_max[i] for t in truth]),
+            creep=np.array([t.creep_speed[i] for t in truth]),
+            blending=np.array(["->" in t.rail_condition[i] for t in truth]),
+            mu_est=rows[:, 0, i], mu_dot_est=rows[:, 1, i],
+            peak=np.nan_to_num(rows[:, 2, i]) == 1.0, valid=np.nan_to_num(rows[:, 3, i]) == 1.0))
+    return runs
+
+
+def _fill(rows, k, out_joints, joints, output) -> None:
+    for j, name in enumerate(out_joints):
+        i = joints.index(name)
+        rows[k, :, i] = (output.estimate.mu[j], output.estimate.mu_dot[j], output.peak[j],
+                         output.valid[j])
+
+
+def accuracy_mask(run: AxleRun) -> np.ndarray:
+    """Samples the accuracy figures score: valid, ``ACCURACY_SKIP`` after first turning valid,
+    outside ``RAIL_CHANGE_SETTLE`` after the start of each rail blend."""
+    t = run.stamp
+    if not run.valid.any():
+        return np.zeros(t.size, bool)
+    mask = run.valid & (t >= t[np.argmax(run.valid)] + ACCURACY_SKIP)
+    starts = np.flatnonzero(run.blending & ~np.concatenate([[False], run.blending[:-1]]))
+    for k in starts:
+        mask &= ~((t >= t[k]) & (t <= t[k] + RAIL_CHANGE_SETTLE))
+    return mask
+
+
+def score(run: AxleRun) -> dict:
+    """Accuracy and flag figures of one axle run."""
+    mask = accuracy_mask(run)
+    err = run.mu_est[mask] - run.mu[mask]
+    rate_err = run.mu_dot_est[mask] - run.mu_dot[mask]
+    mean_rate = float(np.mean(np.abs(run.mu_dot[mask]))) if mask.any() else math.nan
+    flag = flag_metrics(run.stamp, run.slope, run.mu, run.mu_max, run.creep, run.peak,
+                        run.valid)
+    valid_at = float(run.stamp[np.argmax(run.valid)] - run.stamp[0]) if run.valid.any() \
+        else math.nan
+    return {
+        "mu_rmse": float(np.sqrt(np.mean(err ** 2))) if mask.any() else math.nan,
+        "mu_dot_mae": float(np.mean(np.abs(rate_err))) if mask.any() else math.nan,
+        "mu_dot_relative": float(np.mean(np.abs(rate_err))) / mean_rate
+        if mask.any() and mean_rate > 0 else math.nan,
+        "valid_after": valid_at,
+        **flag.as_dict(),
+    }
+
+
+#: Documented ranges of the campaign (README "Peak flag"); uniform unless stated.
+RANGES = {
+    "axle_load": (16_000.0, 32_000.0),          # W [kg]
+    "wheel_radius": (0.45, 0.65),               # r [m]
+    "gear_ratio": (2.5, 7.0),                   # R_g [-]
+    "motor_inertia": (5.0, 60.0),               # J_m [kg m^2], log-uniform
+    "train_mass_per_axle": (None, 150_000.0),   # from a light engine (= W) up [kg]
+    "gradient": (-0.02, 0.02),                  # [-]
+    "publish_rate": (500.0, 20_000.0),          # [Hz], log-uniform
+    "encoder_counts": (1024, 4096, 16384, 65536),
+    "torque_noise_relative": (0.0, 0.03),       # RMS share of |T_m|
+    "stamp_jitter": (0.0, 0.1),                 # RMS share of the period
+    "initial_speed": (3.0, 30.0),               # [m/s] (standstill starts: 0.5 m/s)
+}
+MODELS = ("exponential", "polach", "magic")
+KINDS = ("constant", "notches", "ramp_past_peak", "braking", "cut", "rail_change")
+STARTS = ("standstill", "pulling", "moving")
+DURATION = 8.0                                  # [s] published time of every run
+
+
+def _peak_mu(model: str, condition: str, speed: float) -> float:
+    from adhesion_sim.adhesion_curves import BlendedCurve, CurveParams
+    params = CurveParams.for_conditions(model, [condition])
+    return float(BlendedCurve(params, params, np.ones(1)).peak(max(speed, 1.0))[1][0])
+
+
+def _stiffness(model: str, conditions: list[str], speed: float) -> float:
+    """Largest slope d(mu)/dv_s [s/m] near zero creep of these conditions at ``speed``."""
+    from adhesion_sim.adhesion_curves import BlendedCurve, CurveParams
+    params = CurveParams.for_conditions(model, conditions)
+    curve = BlendedCurve(params, params, np.ones(len(conditions)))
+    v_s = np.full(len(conditions), 1e-3)
+    return float(np.max(curve.slope(v_s, max(speed, 0.1))))
+
+
+def draw_scenario(seed: int, index: int) -> dict:
+    """Scenario ``index`` of campaign ``seed`` as a scenario mapping (YAML-ready)."""
+    rng = np.random.default_rng([seed, index])
+    uniform = lambda key: float(rng.uniform(*RANGES[key]))  # noqa: E731
+    w = uniform("axle_load")
+    vehicle = {"axle_load": round(w), "wheel_radius": round(uniform("wheel_radius"), 3),
+               "gear_ratio": round(uniform("gear_ratio"), 2),
+               "motor_inertia": round(float(np.exp(rng.uniform(*np.log(RANGES["motor_inertia"])))),
+                                      1),
+               "train_mass_per_axle": round(w if rng.random() < 0.25 else
+                                            float(rng.uniform(w, RANGES["train_mass_per_axle"][1]))
+                                            )}
+    model = str(rng.choice(MODELS))
+    kind = str(rng.choice(KINDS))
+    start = str(rng.choice(STARTS))
+    n_axles = int(rng.choice([1, 1, 1, 2, 4, 6]))
+    rate = float(np.exp(rng.uniform(*np.log(RANGES["publish_rate"]))))
+    rate = round(rate, -1) if rate < 5000 else round(rate, -2)
+    rail = str(rng.choice(["dry", "dry", "wet", "leaves"]))
+    speed = 0.5 if start == "standstill" and kind != "braking" else uniform("initial_speed")
+    if kind == "braking":
+        speed = max(speed, 15.0)
+    warm = 2.0 if start == "pulling" else 0.0
+    mu_peak = _peak_mu(model, rail, speed)
+    per_mu = w * 9.81 * vehicle["wheel_radius"] / vehicle["gear_ratio"]   # T_L per mu [N m]
+    t0, t1 = warm, warm + DURATION
+    share = float(rng.uniform(0.3, 0.8))
+    level = share * mu_peak * per_mu
+
+    def at(t):
+        return round(t0 + t, 3)
+
+    changes = []
+    blend = 0.5
+    if kind == "constant":
+        points = [[0.0, level], [t1, level]]
+    elif kind == "notches":
+        levels = rng.uniform(0.2, 0.85, 4) * mu_peak * per_mu
+        points = [[0.0, level]]
+        for k, value in enumerate(levels):
+            t = at(1.0 + 1.6 * k)
+            points += [[t, points[-1][1]], [round(t + 0.05, 3), float(value)]]
+        points.append([t1, points[-1][1]])
+    elif kind == "ramp_past_peak":
+        over = float(rng.uniform(1.05, 1.5)) * mu_peak * per_mu
+        t_over = at(float(rng.uniform(1.5, 3.0)))
+        t_cut = round(t_over + float(rng.uniform(0.3, 1.2)), 3)     # the driver's reaction
+        rest = 0.15 * mu_peak * per_mu
+        points = [[0.0, level], [at(0.5), level], [t_over, over], [t_cut, over],
+                  [round(t_cut + 0.1, 3), rest], [t1, rest]]
+    elif kind == "braking":
+        over = -float(rng.uniform(0.5, 1.5)) * mu_peak * per_mu
+        t_ease = at(float(rng.uniform(1.8, 2.7)))
+        rest = -0.15 * mu_peak * per_mu
+        points = [[0.0, -level], [at(0.5), -level], [at(1.5), over], [t_ease, over],
+                  [round(t_ease + 0.1, 3), rest], [t1, rest]]
+    elif kind == "cut":
+        t_cut = at(float(rng.uniform(1.0, 3.0)))
+        t_back = round(t_cut + float(rng.uniform(0.5, 2.0)), 3)
+        points = [[0.0, level], [t_cut, level], [round(t_cut + 0.05, 3), 0.0],
+                  [t_back, 0.0], [round(t_back + 0.5, 3), level], [t1, level]]
+    else:  # rail_change at a steady pull, abrupt or gradual, in either direction
+        points = [[0.0, level], [t1, level]]
+    if kind in ("rail_change", "constant", "notches", "braking") and rng.random() < 0.6:
+        others = [c for c in ("dry", "wet", "leaves") if c != rail]
+        blend = 0.5 if rng.random() < 0.5 else float(round(rng.uniform(5.0, 40.0), 1))
+        changes.append({"condition": str(rng.choice(others)),
+                        "at_time": at(float(rng.uniform(1.5, 4.0)))})
+        if rng.random() < 0.5:
+            changes.append({"condition": rail, "at_time": at(float(rng.uniform(5.0, 7.0)))})
+    if start == "standstill" and kind != "braking":
+        points = [[0.0, 0.0], [at(0.3), points[0][1]]] + [p for p in points if p[0] > at(0.3)]
+    counts = int(rng.choice(RANGES["encoder_counts"]))
+    noise = round(uniform("torque_noise_relative"), 4)
+    jitter = uniform("stamp_jitter") / rate
+    conditions = sorted({rail, *(c["condition"] for c in changes)})
+    low_speed = max(0.1, speed - 3.0 * (t1 if kind == "braking" else 0.0))
+    stiffness = (w * 9.81 * vehicle["wheel_radius"] ** 2
+                 / (vehicle["gear_ratio"] ** 2 * vehicle["motor_inertia"])
+                 * _stiffness(model, conditions, low_speed))
+    step = min(50e-6, 1.0 / rate, 1.0 / stiffness)       # RK4 well inside its stability
+    return {
+        "name": f"campaign_{seed}_{index}_{kind}_{model}",
+        "description": f"campaign seed {seed} run {index}: {kind}, {start} start, {model} "
+                       f"curve, {rail} rail",
+        "duration": t1, "publish_from": warm, "n_axles": n_axles, "publish_rate": rate,
+        "integration_step": float(f"{step:.3g}"), "initial_speed": round(speed, 2),
+        "gradient": round(uniform("gradient"), 4), "vehicle": vehicle,
+        "adhesion_model": model,
+        "torque": {"type": "piecewise_linear",
+                   "points": [[round(float(t), 3), round(float(v), 1)] for t, v in points]},
+        "rail": {"initial": rail, "blend_length": blend, "changes": changes},
+        "sensors": {"encoder_counts": counts, "torque_noise_relative": noise,
+                    "stamp_jitter": float(f"{jitter:.3g}"), "seed": index},
+    }
+
+
+def default_settings(vehicle, estimator: str = "smo") -> ObserverSettings:
+    """Observer settings from the four physical parameters only (everything else default)."""
+    return settings_from({"motor_inertia": vehicle.motor_inertia,
+                          "gear_ratio": vehicle.gear_ratio,
+                          "wheel_radius": vehicle.wheel_radius,
+                          "axle_load": vehicle.axle_load, "estimator": estimator})
