@@ -20,8 +20,10 @@ from adhesion_sensor.pipeline import AdhesionPipeline
 from adhesion_sim.scenario import Scenario
 from adhesion_sim.simulation import Simulation
 
-#: Samples after the estimate turns valid, and after an abrupt rail change, that the accuracy
-#: figures skip [s] (the flag metrics score everything after valid).
+#: Samples after the estimate turns valid, and after an abrupt change of the curve under the
+#: wheel (the start of a rail blend, a re-adhesion: the end of a negative-slope run), that the
+#: accuracy figures skip [s]; ``mu_rmse_all`` scores them too (the flag metrics score
+#: everything after valid).
 ACCURACY_SKIP = 0.5
 RAIL_CHANGE_SETTLE = 0.2
 
@@ -94,13 +96,16 @@ def _fill(rows, k, out_joints, joints, output) -> None:
 
 def accuracy_mask(run: AxleRun) -> np.ndarray:
     """Samples the accuracy figures score: valid, ``ACCURACY_SKIP`` after first turning valid,
-    outside ``RAIL_CHANGE_SETTLE`` after the start of each rail blend."""
+    outside ``RAIL_CHANGE_SETTLE`` after the start of each rail blend and after each
+    re-adhesion."""
     t = run.stamp
     if not run.valid.any():
         return np.zeros(t.size, bool)
     mask = run.valid & (t >= t[np.argmax(run.valid)] + ACCURACY_SKIP)
-    starts = np.flatnonzero(run.blending & ~np.concatenate([[False], run.blending[:-1]]))
-    for k in starts:
+    before = np.concatenate([[False], run.blending[:-1]])
+    negative = run.slope < 0
+    readhered = ~negative & np.concatenate([[False], negative[:-1]])
+    for k in np.flatnonzero((run.blending & ~before) | readhered):
         mask &= ~((t >= t[k]) & (t <= t[k] + RAIL_CHANGE_SETTLE))
     return mask
 
@@ -109,6 +114,7 @@ def score(run: AxleRun) -> dict:
     """Accuracy and flag figures of one axle run."""
     mask = accuracy_mask(run)
     err = run.mu_est[mask] - run.mu[mask]
+    valid_err = run.mu_est[run.valid] - run.mu[run.valid]
     rate_err = run.mu_dot_est[mask] - run.mu_dot[mask]
     mean_rate = float(np.mean(np.abs(run.mu_dot[mask]))) if mask.any() else math.nan
     flag = flag_metrics(run.stamp, run.slope, run.mu, run.mu_max, run.creep, run.peak,
@@ -117,6 +123,7 @@ def score(run: AxleRun) -> dict:
         else math.nan
     return {
         "mu_rmse": float(np.sqrt(np.mean(err ** 2))) if mask.any() else math.nan,
+        "mu_rmse_all": float(np.sqrt(np.mean(valid_err ** 2))) if valid_err.size else math.nan,
         "mu_dot_mae": float(np.mean(np.abs(rate_err))) if mask.any() else math.nan,
         "mu_dot_relative": float(np.mean(np.abs(rate_err))) / mean_rate
         if mask.any() and mean_rate > 0 else math.nan,
@@ -207,15 +214,13 @@ def draw_scenario(seed: int, index: int) -> dict:
         over = float(rng.uniform(1.05, 1.5)) * mu_peak * per_mu
         t_over = at(float(rng.uniform(1.5, 3.0)))
         t_cut = round(t_over + float(rng.uniform(0.3, 1.2)), 3)     # the driver's reaction
-        rest = 0.15 * mu_peak * per_mu
         points = [[0.0, level], [at(0.5), level], [t_over, over], [t_cut, over],
-                  [round(t_cut + 0.1, 3), rest], [t1, rest]]
+                  [round(t_cut + 0.1, 3), 0.0], [t1, 0.0]]   # cut: the rest set below
     elif kind == "braking":
         over = -float(rng.uniform(0.5, 1.5)) * mu_peak * per_mu
         t_ease = at(float(rng.uniform(1.8, 2.7)))
-        rest = -0.15 * mu_peak * per_mu
         points = [[0.0, -level], [at(0.5), -level], [at(1.5), over], [t_ease, over],
-                  [round(t_ease + 0.1, 3), rest], [t1, rest]]
+                  [round(t_ease + 0.1, 3), 0.0], [t1, 0.0]]   # eased: the rest set below
     elif kind == "cut":
         t_cut = at(float(rng.uniform(1.0, 3.0)))
         t_back = round(t_cut + float(rng.uniform(0.5, 2.0)), 3)
@@ -226,16 +231,24 @@ def draw_scenario(seed: int, index: int) -> dict:
     if kind in ("rail_change", "constant", "notches", "braking") and rng.random() < 0.6:
         others = [c for c in ("dry", "wet", "leaves") if c != rail]
         blend = 0.5 if rng.random() < 0.5 else float(round(rng.uniform(5.0, 40.0), 1))
-        changes.append({"condition": str(rng.choice(others)),
-                        "at_time": at(float(rng.uniform(1.5, 4.0)))})
+        # braking: the change comes while the brake is applied (a slide onto wet rail or
+        # leaves, as wheel-slide protection meets it), before the brake is eased
+        when = rng.uniform(1.0, 1.7) if kind == "braking" else rng.uniform(1.5, 4.0)
+        changes.append({"condition": str(rng.choice(others)), "at_time": at(float(when))})
         if rng.random() < 0.5:
             changes.append({"condition": rail, "at_time": at(float(rng.uniform(5.0, 7.0)))})
     if start == "standstill" and kind != "braking":
         points = [[0.0, 0.0], [at(0.3), points[0][1]]] + [p for p in points if p[0] > at(0.3)]
+    conditions = sorted({rail, *(c["condition"] for c in changes)})
+    if kind in ("ramp_past_peak", "braking"):
+        # after the slip or slide the torque rests well below every rail's peak (a wheel
+        # under a brake torque beyond adhesion would otherwise be driven backwards)
+        lowest = min(_peak_mu(model, c, speed) for c in conditions)
+        points[-2][1] = points[-1][1] = float(np.sign(level) * np.sign(points[1][1]) * 0.3
+                                             * lowest * per_mu)
     counts = int(rng.choice(RANGES["encoder_counts"]))
     noise = round(uniform("torque_noise_relative"), 4)
     jitter = uniform("stamp_jitter") / rate
-    conditions = sorted({rail, *(c["condition"] for c in changes)})
     low_speed = max(0.1, speed - 3.0 * (t1 if kind == "braking" else 0.0))
     stiffness = (w * 9.81 * vehicle["wheel_radius"] ** 2
                  / (vehicle["gear_ratio"] ** 2 * vehicle["motor_inertia"])
@@ -263,3 +276,127 @@ def default_settings(vehicle, estimator: str = "smo") -> ObserverSettings:
                           "gear_ratio": vehicle.gear_ratio,
                           "wheel_radius": vehicle.wheel_radius,
                           "axle_load": vehicle.axle_load, "estimator": estimator})
+
+
+# ------------------------------------------------------------------------------ running
+
+#: Flag bars of issue #10 for the default estimator (fractions, seconds).
+BARS = {
+    "stable_flagged_share p95": 0.01, "stable_flagged_share worst": 0.05,
+    "detection_delay p95 (traction)": 0.1, "detection_delay p95 (braking)": 0.1,
+    "missed": 0, "steady pull rises": 0, "mu_rmse p95": 0.005,
+}
+
+
+def run_one(seed: int, index: int, estimators: tuple[str, ...] = ("smo",)) -> list[dict]:
+    """Run ``index`` of campaign ``seed`` through every estimator; one record per estimator
+    (worst axle, or the total over axles for counts)."""
+    import time
+
+    from adhesion_sim.scenario import parse_scenario
+    data = draw_scenario(seed, index)
+    scenario = parse_scenario(data, data["name"])
+    records = []
+    for name in estimators:
+        t0 = time.perf_counter()
+        axles = [score(r) for r in simulate_and_estimate(scenario,
+                                                         default_settings(scenario.vehicle, name))]
+        finite = lambda key: [a[key] for a in axles if a[key] is not None  # noqa: E731
+                              and np.isfinite(a[key])]
+        kind = data["name"].split("_", 3)[3].rsplit("_", 1)[0]
+        records.append({
+            "seed": seed, "index": index, "run": data["name"], "estimator": name, "kind": kind,
+            "model": data["adhesion_model"], "rate": data["publish_rate"],
+            "axles": data["n_axles"], "encoder_counts": data["sensors"]["encoder_counts"],
+            "torque_noise": data["sensors"]["torque_noise_relative"],
+            "rail_changes": len(data["rail"]["changes"]), "start": data["description"].split(
+                ", ")[1].split()[0],
+            "mu_rmse": max(finite("mu_rmse"), default=math.nan),
+            "mu_rmse_all": max(finite("mu_rmse_all"), default=math.nan),
+            "mu_dot_mae": max(finite("mu_dot_mae"), default=math.nan),
+            "valid_after": max(finite("valid_after"), default=math.nan),
+            "stable_flagged_share": max(a["stable_flagged_share"] for a in axles),
+            "rises": sum(a["rises"] for a in axles),
+            "false_rises": sum(a["false_rises"] for a in axles),
+            "episodes": sum(a["episodes"] for a in axles),
+            "missed": sum(a["missed"] for a in axles),
+            "never_cleared": sum(a["never_cleared"] for a in axles),
+            "detection_delays": [d for a in axles for d in a["detection_delays"]],
+            "clear_delays": [d for a in axles for d in a["clear_delays"]],
+            "seconds": time.perf_counter() - t0,
+        })
+    return records
+
+
+def run_campaign(runs: int, seed: int, estimators: tuple[str, ...] = ("smo",),
+                 workers: int = 2, progress=None) -> list[dict]:
+    """Every run of the campaign (in index order), on ``workers`` processes."""
+    from concurrent.futures import ProcessPoolExecutor
+    from functools import partial
+    job = partial(_run_indexed, seed=seed, estimators=estimators)
+    records: list[dict] = []
+    if workers <= 1:
+        results = map(job, range(runs))
+    else:
+        pool = ProcessPoolExecutor(workers)
+        results = pool.map(job, range(runs))
+    try:
+        for done, result in enumerate(results, 1):
+            records += result
+            if progress:
+                progress(done, runs, result)
+    finally:
+        if workers > 1:
+            pool.shutdown()
+    return records
+
+
+def _run_indexed(index: int, seed: int, estimators: tuple[str, ...]) -> list[dict]:
+    return run_one(seed, index, estimators)
+
+
+def _stats(values: list[float]) -> tuple[float, float, float]:
+    values = [v for v in values if v is not None and np.isfinite(v)]
+    if not values:
+        return math.nan, math.nan, math.nan
+    return (float(np.median(values)), float(np.percentile(values, 95)), float(max(values)))
+
+
+def summarise(records: list[dict], estimator: str) -> dict:
+    """Median, p95 and worst of every figure of one estimator, the worst runs by name, and
+    the bars (for the record)."""
+    rs = [r for r in records if r["estimator"] == estimator]
+    out: dict = {"runs": len(rs)}
+    for key in ("mu_rmse", "mu_rmse_all", "mu_dot_mae", "stable_flagged_share", "valid_after"):
+        median, p95, worst = _stats([r[key] for r in rs])
+        worst_run = max(rs, key=lambda r: r[key] if np.isfinite(r[key]) else -1)["run"] \
+            if rs else None
+        out[key] = {"median": median, "p95": p95, "worst": worst, "worst_run": worst_run}
+    for label, braking in (("traction", False), ("braking", True)):
+        delays = [(d, r["run"]) for r in rs if (r["kind"] == "braking") == braking
+                  for d in r["detection_delays"]]
+        median, p95, worst = _stats([d for d, _ in delays])
+        out[f"detection_delay ({label})"] = {
+            "median": median, "p95": p95, "worst": worst, "episodes": len(delays),
+            "worst_run": max(delays)[1] if delays else None}
+    clears = [(d, r["run"]) for r in rs for d in r["clear_delays"]]
+    median, p95, worst = _stats([d for d, _ in clears])
+    out["clear_delay"] = {"median": median, "p95": p95, "worst": worst,
+                          "worst_run": max(clears)[1] if clears else None}
+    for key in ("episodes", "missed", "never_cleared", "rises", "false_rises"):
+        out[key] = sum(r[key] for r in rs)
+    out["missed_runs"] = [r["run"] for r in rs if r["missed"]]
+    steady = [r for r in rs if r["kind"] == "constant" and r["rail_changes"] == 0]
+    out["steady pull runs"] = len(steady)
+    out["steady pull rises"] = sum(r["rises"] for r in steady)
+    measured = {
+        "stable_flagged_share p95": out["stable_flagged_share"]["p95"],
+        "stable_flagged_share worst": out["stable_flagged_share"]["worst"],
+        "detection_delay p95 (traction)": out["detection_delay (traction)"]["p95"],
+        "detection_delay p95 (braking)": out["detection_delay (braking)"]["p95"],
+        "missed": out["missed"], "steady pull rises": out["steady pull rises"],
+        "mu_rmse p95": out["mu_rmse"]["p95"]}
+    out["bars"] = {k: {"bar": BARS[k], "measured": v,
+                       "met": bool(np.isfinite(v) and v <= BARS[k]) if isinstance(v, float)
+                       else v <= BARS[k]} for k, v in measured.items()}
+    return out

@@ -182,7 +182,7 @@ class AdhesionEstimator:
         for k in range(m):
             est = self.observer.step(theta[k], torque[k], dt[k], active[k])
             peak = self.flag.update(est.mu, est.mu_dot, est.motor_accel, est.torque_rate,
-                                    torque[k], dt[k],
+                                    est.torque_surge, torque[k], dt[k],
                                     active[k] & est.converged)
             out[k, :CONVERGED] = [getattr(est, name) for name in OUT_ROWS[:CONVERGED]]
             out[k, CONVERGED] = est.converged

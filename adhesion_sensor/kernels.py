@@ -30,8 +30,9 @@ except ImportError:
 
 #: ObserverBase state rows: start-up and the peak flag's input signals.
 BASE_ROWS = ("started", "primed", "age", "first_theta", "wheel_accel", "accel_matched",
-             "torque_slow")
-STARTED, PRIMED, AGE, FIRST_THETA, WHEEL_ACCEL, ACCEL_MATCHED, TORQUE_SLOW = range(7)
+             "torque_slow", "torque_slower")
+STARTED, PRIMED, AGE, FIRST_THETA, WHEEL_ACCEL, ACCEL_MATCHED, TORQUE_SLOW, TORQUE_SLOWER = \
+    range(8)
 
 #: CascadedSMO state rows: (14) x1, x2; (30)-(31) z1, z2, z3; filtered (29), (53); T_m of the
 #: previous sample; switching terms v1..v5 of the previous sample.
@@ -49,13 +50,16 @@ SMO_GAINS = ("k1", "delta1", "k2", "delta2", "kappa1", "delta3", "kappa2", "delt
 #: the noise levels (mean absolute high-pass part x 1.25) of d|mu|/dt and d|v_s|/dt.
 FLAG_ROWS = ("flag", "started", "reference", "stall_time", "envelope_up", "envelope_down",
              "raise_time", "clear_time", "steady_time", "direction", "age", "rate_slow",
-             "rate_noise", "accel_slow", "accel_noise", "mu_envelope")
+             "rate_noise", "accel_slow", "accel_noise", "mu_envelope", "rise_budget")
 FLAG, F_STARTED, REFERENCE, STALL_T, ENV_UP, ENV_DOWN, RAISE_T, CLEAR_T, STEADY_T, \
-    DIRECTION, F_AGE, RATE_SLOW, RATE_NOISE, ACCEL_SLOW, ACCEL_NOISE, MU_ENV = range(16)
+    DIRECTION, F_AGE, RATE_SLOW, RATE_NOISE, ACCEL_SLOW, ACCEL_NOISE, MU_ENV, BUDGET = range(17)
 
 #: [s] high-pass time constant of the noise estimates, and the longest averaging time.
 NOISE_HIGHPASS = 0.1
 NOISE_AVERAGING = 2.0
+#: [s/m] slope d|mu|/d|v_s| below which a growing creep counts as stalled (the metrics'
+#: "clearly stable" slope).
+STALL_SLOPE = 0.05
 #: [s] decay of the recent |mu| peak behind the bounds on the train's acceleration.
 MU_ENVELOPE_DECAY = 1.0
 #: [m/s^3] change of the train's acceleration not caused by the axles' adhesion (drag,
@@ -70,9 +74,9 @@ FLAG_CONFIG = ("mu_rate_threshold", "creep_accel_threshold", "dwell", "steady_cl
 
 #: Output rows of one sample (``Estimate`` fields, then the flag).
 OUT_ROWS = ("mu", "mu_dot", "load_torque", "load_torque_dot", "motor_speed", "motor_accel",
-            "torque_rate", "residual", "converged", "peak", "diverged")
-MU, MU_DOT, OUT_LOAD, OUT_LOAD_DOT, SPEED, ACCEL, TORQUE_RATE, RESIDUAL, CONVERGED, PEAK, \
-    DIVERGED = range(11)
+            "torque_rate", "torque_surge", "residual", "converged", "peak", "diverged")
+MU, MU_DOT, OUT_LOAD, OUT_LOAD_DOT, SPEED, ACCEL, TORQUE_RATE, TORQUE_SURGE, RESIDUAL, \
+    CONVERGED, PEAK, DIVERGED = range(12)
 
 # start-up phases returned by ``start_axle``
 FRESH, SECOND, RUN = 1, 2, 3
@@ -105,7 +109,7 @@ def reset_flag(f, i):
     """Forget axle i's peak-flag history (flag down)."""
     for row in (FLAG, F_STARTED, STALL_T, RAISE_T, CLEAR_T, STEADY_T, ENV_UP, ENV_DOWN, DIRECTION,
                 F_AGE,
-                RATE_SLOW, RATE_NOISE, ACCEL_SLOW, ACCEL_NOISE, MU_ENV):
+                RATE_SLOW, RATE_NOISE, ACCEL_SLOW, ACCEL_NOISE, MU_ENV, BUDGET):
         f[row, i] = 0.0
 
 
@@ -128,6 +132,7 @@ def start_axle(base, i, theta, torque, dt):
     if base[STARTED, i] == 0.0:
         base[FIRST_THETA, i] = theta
         base[TORQUE_SLOW, i] = torque
+        base[TORQUE_SLOWER, i] = torque
         base[WHEEL_ACCEL, i] = 0.0
         base[ACCEL_MATCHED, i] = 0.0
         base[AGE, i] = 0.0
@@ -149,11 +154,13 @@ def converged_axle(base, i, settle_time):
 def flag_signals(base, i, torque, h, load_filtered, motor_inertia, bandwidth, settle_time,
                  mu_per_load_torque):
     """Advance the peak flag's inputs of axle i by h [s]; returns (motor acceleration delayed
-    like d(mu)/dt [rad/s^2], torque rate in mu units [1/s], converged).
+    like d(mu)/dt [rad/s^2], torque rate in mu units [1/s], torque surge [1/s], converged).
 
     The acceleration (T_m - T_L)/J_m through a lag of 1/w; d(mu)/dt lags about 3/w (derivative
     observer 2/w, filter 1/w), so one more first-order lag of 2/w aligns the two. The torque
-    rate is |T_m - T_m delayed 3/w| / (3/w)."""
+    rate is |T_m - T_m delayed 3/w| / (3/w). The surge is the signed difference of two such
+    lags in cascade, divided by 3/w: zero on a steady ramp, it marks the observers' transient
+    for about 9/w after a torque step or a change of ramp."""
     w = bandwidth
     a = 1.0 - math.exp(-w * h)
     base[WHEEL_ACCEL, i] += a * ((torque - load_filtered) / motor_inertia - base[WHEEL_ACCEL, i])
@@ -161,9 +168,13 @@ def flag_signals(base, i, torque, h, load_filtered, motor_inertia, bandwidth, se
     base[ACCEL_MATCHED, i] += b * (base[WHEEL_ACCEL, i] - base[ACCEL_MATCHED, i])
     c = 1.0 - math.exp(-w / 3.0 * h)
     base[TORQUE_SLOW, i] += c * (torque - base[TORQUE_SLOW, i])
+    base[TORQUE_SLOWER, i] += c * (base[TORQUE_SLOW, i] - base[TORQUE_SLOWER, i])
     base[AGE, i] += h
-    rate = abs(torque - base[TORQUE_SLOW, i]) * mu_per_load_torque * w / 3.0
-    return base[ACCEL_MATCHED, i], rate, converged_axle(base, i, settle_time)
+    scale = mu_per_load_torque * w / 3.0
+    rate = abs(torque - base[TORQUE_SLOW, i]) * scale
+    surge = ((torque - base[TORQUE_SLOW, i]) - (base[TORQUE_SLOW, i] - base[TORQUE_SLOWER, i])) \
+        * scale
+    return base[ACCEL_MATCHED, i], rate, surge, converged_axle(base, i, settle_time)
 
 
 @jit
@@ -177,16 +188,16 @@ def start_axles(base, theta, torque, dt, active, phase, speed):
 
 @jit
 def flag_signals_axles(base, torque, h, load_filtered, active, motor_inertia, bandwidth,
-                       settle_time, mu_per_load_torque, accel, rate, converged):
+                       settle_time, mu_per_load_torque, accel, rate, surge, converged):
     """``flag_signals`` over the active axles of one sample (baselines)."""
     for i in range(base.shape[1]):
         if active[i]:
-            accel[i], rate[i], converged[i] = flag_signals(
+            accel[i], rate[i], surge[i], converged[i] = flag_signals(
                 base, i, torque[i], h[i], load_filtered[i], motor_inertia, bandwidth,
                 settle_time, mu_per_load_torque)
         else:
             accel[i] = base[ACCEL_MATCHED, i]
-            rate[i] = 0.0
+            rate[i] = surge[i] = 0.0
             converged[i] = converged_axle(base, i, settle_time)
 
 
@@ -235,8 +246,8 @@ def smo_axle(s, base, g, i, theta, torque, dt, out):
     s[LOAD_DOT, i] += (1.0 - math.exp(-w * h)) * (v5 - s[LOAD_DOT, i])
     smo_estimates(s, g, i, out)
     out[SPEED] = s[Z2, i] + (v3 if phase == RUN else 0.0)
-    out[ACCEL], out[TORQUE_RATE], converged = flag_signals(base, i, torque, h, s[LOAD, i], j, w,
-                                                           settle, k_mu)
+    out[ACCEL], out[TORQUE_RATE], out[TORQUE_SURGE], converged = flag_signals(
+        base, i, torque, h, s[LOAD, i], j, w, settle, k_mu)
     out[RESIDUAL] = residual
     out[CONVERGED] = 1.0 if converged else 0.0
 
@@ -259,7 +270,7 @@ def smo_hold(s, base, g, i, out):
     smo_estimates(s, g, i, out)
     out[SPEED] = s[Z2, i] + s[V3, i]
     out[ACCEL] = base[ACCEL_MATCHED, i]
-    out[TORQUE_RATE] = 0.0
+    out[TORQUE_RATE] = out[TORQUE_SURGE] = 0.0
     out[RESIDUAL] = 0.0
     out[CONVERGED] = 1.0 if converged_axle(base, i, g[14]) else 0.0
 
@@ -291,7 +302,7 @@ def noise_level(f, i, value, slow_row, noise_row, floor, h, learn):
 
 
 @jit
-def peak_axle(f, c, i, mu, mu_dot, motor_accel, torque_rate, torque, h):
+def peak_axle(f, c, i, mu, mu_dot, motor_accel, torque_rate, torque_surge, torque, h):
     """Advance the peak flag of axle i by h [s] (module ``peak``, eqs. (7)-(8)); returns it.
 
     Sign-symmetric: evidence is read in the direction of the adhesion, d|mu|/dt against
@@ -341,16 +352,26 @@ def peak_axle(f, c, i, mu, mu_dot, motor_accel, torque_rate, torque, h):
     grows = magnitude_rate > max(rate_thr, relative * f[ENV_DOWN, i])
     shrinks = magnitude_rate < -max(rate_thr, relative * f[ENV_UP, i])
     calm = torque_rate < blanking
+    # after a torque step up the estimate overshoots and returns (d|mu|/dt < 0) while the
+    # acceleration it implies is still high: no slip evidence while that transient lasts
+    settled = abs(torque_surge) < blanking
     plausible = low <= sigma * accel <= high    # the wheel moves as a train can
-    onset = shrinks and rising                  # |mu| falls as the creep grows: slip/slide
-    # the creep keeps growing while |mu| does not: at or past a flat peak
-    stalled = rising and not grows and calm
+    # The slope d|mu|/d|v_s| = (d|mu|/dt) / (d|v_s|/dt), eq. (7), read with the noise margins:
+    # while the creep grows (rising), the evidence bounds it between
+    # (d|mu|/dt -+ rate_thr) / (d|v_s|/dt -+ acc_thr).
+    onset = shrinks and rising and settled      # |mu| falls as the creep grows: slip/slide
+    # the creep grows while |mu| barely does: at or past a flat peak (slope < STALL_SLOPE)
+    stalled = rising and calm and settled and not onset and \
+        magnitude_rate + rate_thr < STALL_SLOPE * (creep_accel - acc_thr)
     negative = onset or (grows and falling)     # ... or |mu| recovers as the creep falls
-    # |mu| and the creep move together, or |mu| moves while the wheel keeps pace with the
-    # train (a steep, i.e. stable, part of the curve)
-    positive = ((grows and rising) or (shrinks and falling)
+    # |mu| and the creep move together along a clearly positive slope, or |mu| moves while
+    # the wheel keeps pace with the train (a steep, i.e. stable, part of the curve)
+    positive = ((rising and magnitude_rate - rate_thr > STALL_SLOPE * (creep_accel + acc_thr))
+                or (shrinks and falling)
                 or ((grows or shrinks) and not (rising or falling) and plausible)) and calm
-    steady = plausible and abs(mu_dot) < rate_thr
+    # |mu| steady while the wheel keeps pace with the train (a point beyond the peak is not
+    # steady: its creep runs away)
+    steady = plausible and abs(mu_dot) < rate_thr and not rising
     f[RAISE_T, i] = f[RAISE_T, i] + h if onset and counting else 0.0
     f[STALL_T, i] = f[STALL_T, i] + h if stalled and counting else 0.0
     f[CLEAR_T, i] = f[CLEAR_T, i] + h if positive and not negative else 0.0
@@ -366,24 +387,36 @@ def peak_axle(f, c, i, mu, mu_dot, motor_accel, torque_rate, torque, h):
         flag = False
         f[REFERENCE, i] = bounded_accel
     f[FLAG, i] = 1.0 if flag else 0.0
-    if not flag and counting:
-        # A first-order tracker of the wheel's acceleration, frozen while the flag is up. By
-        # (6) the train's acceleration grows only with the adhesion the axles transmit,
+    if flag:
+        # held while the flag is up, but for slow drift towards the wheel: a reference that
+        # is wrong cannot hold the flag up (through "rising") for longer than its error /
+        # TRAIN_JERK_DRIFT
+        drift = TRAIN_JERK_DRIFT * h
+        f[REFERENCE, i] += min(max(bounded_accel - f[REFERENCE, i], -drift), drift)
+    elif counting:
+        # A first-order tracker of the wheel's acceleration, frozen while the flag is up and
+        # while a torque transient makes the acceleration estimate unreliable. By (6) the
+        # train's acceleration grows only with the adhesion the axles transmit,
         # d(a_t) ~ (W/M) g d|mu| with W/M <= 1, plus slow drift: the reference may rise
-        # (along the direction of the adhesion) by at most g d|mu| + TRAIN_JERK_DRIFT h, so
-        # a wheel that accelerates away while |mu| stalls or falls (a slip) cannot drag it
-        # along. It follows a falling acceleration only while the creep is not falling: a
-        # wheel decelerating back onto the curve (re-adhesion) does not drag it down.
-        step = sigma * (1.0 - math.exp(-h / reference_tc)) * (accel - f[REFERENCE, i])
-        up = gravity * max(magnitude_rate, 0.0) * h + TRAIN_JERK_DRIFT * h
-        if step > up:
+        # (along the direction of the adhesion) by the budget g d|mu| accumulates (decaying
+        # over MU_ENVELOPE_DECAY) + TRAIN_JERK_DRIFT h, so a wheel that accelerates away
+        # while |mu| stalls or falls (a slip) cannot drag it along. It follows a falling
+        # acceleration only while the creep is not falling: a wheel decelerating back onto
+        # the curve (re-adhesion) does not drag it down.
+        step = sigma * (1.0 - math.exp(-h / reference_tc)) * (bounded_accel - f[REFERENCE, i])
+        up = f[BUDGET, i] + TRAIN_JERK_DRIFT * h
+        if f[STEADY_T, i] >= steady_clear:
+            pass    # steady running at a plausible acceleration: the wheel runs with the train
+        elif not settled:
+            step = 0.0
+        elif step > up:
             step = up
         elif step < 0.0 and falling:
             step = 0.0
-        if f[STEADY_T, i] >= steady_clear:
-            # steady running at a plausible acceleration: the wheel runs with the train
-            step = sigma * (bounded_accel - f[REFERENCE, i])
+        f[BUDGET, i] = max(0.0, f[BUDGET, i] - max(step, 0.0))
         f[REFERENCE, i] += sigma * step
+    f[BUDGET, i] = f[BUDGET, i] * math.exp(-h / MU_ENVELOPE_DECAY) \
+        + gravity * max(magnitude_rate, 0.0) * h
     reference = sigma * f[REFERENCE, i]
     if reference < low or reference > high:
         f[REFERENCE, i] = sigma * min(max(reference, low), high)
@@ -391,12 +424,13 @@ def peak_axle(f, c, i, mu, mu_dot, motor_accel, torque_rate, torque, h):
 
 
 @jit
-def peak_axles(f, c, mu, mu_dot, motor_accel, torque_rate, torque, dt, active, flags):
+def peak_axles(f, c, mu, mu_dot, motor_accel, torque_rate, torque_surge, torque, dt, active,
+               flags):
     """``peak_axle`` over the active axles of one sample; inactive axles keep their state."""
     for i in range(f.shape[1]):
         if active[i]:
-            peak_axle(f, c, i, mu[i], mu_dot[i], motor_accel[i], torque_rate[i], torque[i],
-                      dt[i])
+            peak_axle(f, c, i, mu[i], mu_dot[i], motor_accel[i], torque_rate[i],
+                      torque_surge[i], torque[i], dt[i])
         flags[i] = f[FLAG, i] == 1.0
 
 
@@ -417,7 +451,7 @@ def smo_run(s, base, g, f, c, over, bound, needed, theta, torque, dt, active, wi
             if with_flag:
                 if active[k, i] and row[CONVERGED] == 1.0:
                     peak_axle(f, c, i, row[MU], row[MU_DOT], row[ACCEL], row[TORQUE_RATE],
-                              torque[k, i], dt[k, i])
+                              row[TORQUE_SURGE], torque[k, i], dt[k, i])
                 row[PEAK] = 1.0 if f[FLAG, i] == 1.0 and row[CONVERGED] == 1.0 else 0.0
             else:
                 row[PEAK] = 0.0

@@ -98,6 +98,9 @@ SLIP_DEPTH = 0.2
 EPISODE_MERGE = 0.05
 #: A flag rising up to this long [s] after an episode ended still detects it.
 DETECTION_GRACE = 0.1
+#: Stable time within this long [s] after an episode ended is scored by the clear delay, not
+#: by the stable share (the README's clear bar: the flag clears within 200 ms).
+CLEAR_GRACE = 0.2
 
 
 @dataclass
@@ -105,7 +108,8 @@ class FlagMetrics:
     """Time-based quality of a peak flag against the truth slope of one axle (times in s).
 
     Scored from the first sample whose estimate is valid. *Stable* time: truth slope >=
-    ``STABLE_SLOPE`` and |mu| <= ``STABLE_PEAK_SHARE`` mu_max. *Episodes*: runs of negative
+    ``STABLE_SLOPE`` and |mu| <= ``STABLE_PEAK_SHARE`` mu_max, except the ``CLEAR_GRACE``
+    after each negative-slope run (whose flag clearing the clear delay scores). *Episodes*: runs of negative
     truth slope (merged across gaps < ``EPISODE_MERGE``) in which |v_s| grows by more than
     ``SLIP_DEPTH`` past its value where the slope turned negative; each is *detected* when the
     flag is up at its start or rises before it ends (+ ``DETECTION_GRACE``), with delay = rise -
@@ -161,12 +165,17 @@ def flag_metrics(time, slope, mu, mu_max, creep_speed, flag, valid) -> FlagMetri
     scored = np.arange(n) >= first_valid
     flag = flag & scored
     weight = np.diff(t, append=t[-1] + (np.median(np.diff(t)) if n > 1 else 0.0))
-    stable = scored & (slope >= STABLE_SLOPE) & (np.abs(mu) <= STABLE_PEAK_SHARE * mu_max)
+    clearing = np.zeros(n, bool)
+    runs = _runs(scored & (slope < 0))
+    for _first, last in runs:
+        clearing |= (t > t[last]) & (t <= t[last] + CLEAR_GRACE)
+    curve_stable = scored & (slope >= STABLE_SLOPE) & (np.abs(mu) <= STABLE_PEAK_SHARE * mu_max)
+    stable = curve_stable & ~clearing
     stable_time = float(weight[stable].sum())
     flagged = float(weight[stable & flag].sum())
     rise_idx = np.flatnonzero(flag & ~np.concatenate([[False], flag[:-1]]))
     episodes = []
-    for first, last in _runs(scored & (slope < 0)):
+    for first, last in runs:
         if episodes and t[first] - t[episodes[-1][1]] < EPISODE_MERGE:
             episodes[-1] = (episodes[-1][0], last)
         else:
@@ -184,7 +193,7 @@ def flag_metrics(time, slope, mu, mu_max, creep_speed, flag, valid) -> FlagMetri
         else:
             missed += 1
             continue
-        after = np.flatnonzero(stable & (np.arange(n) > last))
+        after = np.flatnonzero(curve_stable & (np.arange(n) > last))
         if after.size:
             down = np.flatnonzero(~flag & (np.arange(n) >= after[0]))
             if down.size:

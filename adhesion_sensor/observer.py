@@ -57,6 +57,7 @@ class Estimate:
     motor_speed: np.ndarray      # z2 + v3: the speed the derivative observer integrates [rad/s]
     motor_accel: np.ndarray      # filtered d(omega)/dt, delayed like mu_dot [rad/s^2]
     torque_rate: np.ndarray      # |T_m - T_m delayed 3/w| / (3/w) in mu units [1/s]
+    torque_surge: np.ndarray     # signed torque transient (``kernels.flag_signals``) [1/s]
     residual: np.ndarray         # output error theta - z1 [rad]
     converged: np.ndarray        # bool: settled after start-up
 
@@ -116,14 +117,16 @@ class ObserverBase:
                   act) -> Estimate:
         """Flag signals and the Estimate; ``load_filtered`` is the torque estimate the
         acceleration (T_m - T_L)/J_m is formed with."""
-        accel, rate, converged = np.zeros(self.n), np.zeros(self.n), np.zeros(self.n, bool)
+        accel, rate, surge = np.zeros(self.n), np.zeros(self.n), np.zeros(self.n)
+        converged = np.zeros(self.n, bool)
         k = self.mu_per_load_torque
         kn.flag_signals_axles(self.base, torque, h, np.ascontiguousarray(load_filtered), act,
                               self.params.motor_inertia, self.gains.filter_bandwidth,
-                              self.settle_time, k, accel, rate, converged)
+                              self.settle_time, k, accel, rate, surge, converged)
         return Estimate(mu=k * load, mu_dot=k * load_dot, load_torque=load,
                         load_torque_dot=np.array(load_dot, float), motor_speed=speed,
-                        motor_accel=accel, torque_rate=rate, residual=residual,
+                        motor_accel=accel, torque_rate=rate, torque_surge=surge,
+                        residual=residual,
                         converged=converged)
 
 

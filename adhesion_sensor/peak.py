@@ -47,7 +47,7 @@ class PeakFlagConfig:
     torque_rate_blanking: float = 0.2      # [1/s] torque rate R_g dT_m/dt / (W g r)
     relative_threshold: float = 0.0        # [-] share of the recent |d(mu)/dt| peak (0: off)
     envelope_time_constant: float = 0.3    # [s] decay of that peak
-    train_accel_margin: float = 0.05       # [-] share of g beyond |mu| g the train may reach
+    train_accel_margin: float = 0.03       # [-] share of g beyond |mu| g the train may reach
     direction_threshold: float = 0.02      # [-] |mu| above which its sign sets the direction
     settle_time: float = 0.3               # [s] after valid before evidence counts
     noise_factor: float = 3.0              # [-] evidence beyond this many noise levels (0: off)
@@ -93,14 +93,14 @@ class PeakFlag:
             kn.reset_flag(self.state, i)
 
     def update(self, mu: np.ndarray, mu_dot: np.ndarray, motor_accel: np.ndarray,
-               torque_rate: np.ndarray, torque: np.ndarray, dt: np.ndarray,
-               active: np.ndarray) -> np.ndarray:
+               torque_rate: np.ndarray, torque_surge: np.ndarray, torque: np.ndarray,
+               dt: np.ndarray, active: np.ndarray) -> np.ndarray:
         """Advance the active axles by dt [s] with the estimated mu [-], d(mu)/dt [1/s], motor
-        acceleration [rad/s^2], torque rate in mu units [1/s] and the motor torque [N m];
-        returns the flags."""
+        acceleration [rad/s^2], torque rate and surge in mu units [1/s] and the motor torque
+        [N m]; returns the flags."""
         n = self.state.shape[1]
         flags = np.zeros(n, bool)
         kn.peak_axles(self.state, self.config_vector, *(as_axles(x, n) for x in (
-            mu, mu_dot, motor_accel, torque_rate, torque, dt)), as_axles(active, n, bool),
-                      flags)
+            mu, mu_dot, motor_accel, torque_rate, torque_surge, torque, dt)),
+                      as_axles(active, n, bool), flags)
         return flags

@@ -165,17 +165,20 @@ class Plant:
         self._curve = track.curve(self.axle_positions())
         self.last_torque = np.zeros(self.n)
         self._peak_cache: tuple | None = None
+        self._padded_cache: dict[int, tuple[CurveParams, np.ndarray]] = {}
 
     def axle_positions(self) -> np.ndarray:
         """Position of every axle along the track [m]."""
         return self.position + self.offsets
 
-    @staticmethod
-    def _padded(params: CurveParams) -> np.ndarray:
-        """Curve parameters as the kernel's (6, n) array."""
-        values = np.zeros((6, params.values.shape[1]))
-        values[:len(params.values)] = params.values
-        return values
+    def _padded(self, params: CurveParams) -> np.ndarray:
+        """Curve parameters as the kernel's (6, n) array (cached per parameter set)."""
+        key = id(params)
+        if key not in self._padded_cache:
+            values = np.zeros((6, params.values.shape[1]))
+            values[:len(params.values)] = params.values
+            self._padded_cache[key] = (params, values)
+        return self._padded_cache[key][1]
 
     def advance(self, t_end: float, torque_start: np.ndarray, torque_end: np.ndarray) -> None:
         """Integrate from the current time to t_end [s]; the motor torque T_m [N m] of each
@@ -221,7 +224,12 @@ class Plant:
             train_speed=v_t)
 
     def _mu_max(self, curve: BlendedCurve, v_t: float) -> np.ndarray:
-        key = (id(curve), tuple(curve.weight), round(v_t * 2.0) / 2.0)
+        """Peak of each axle's curve, at blend weights rounded to 0.01 and the train speed to
+        0.5 m/s (cached: the grid search is the costly part of the truth)."""
+        weight = np.round(np.asarray(curve.weight, float), 2)
+        speed = round(v_t * 2.0) / 2.0
+        key = (id(curve.params_from), id(curve.params_to), weight.tobytes(), speed)
         if self._peak_cache is None or self._peak_cache[0] != key:
-            self._peak_cache = (key, curve.peak(v_t)[1])
+            rounded = BlendedCurve(curve.params_from, curve.params_to, weight)
+            self._peak_cache = (key, rounded.peak(max(speed, 0.1))[1])
         return self._peak_cache[1]

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from adhesion_sensor.metrics import flag_metrics
+from adhesion_sensor.metrics import CLEAR_GRACE, flag_metrics
 
 
 def slip_case(rate: float = 1000.0):
@@ -28,8 +28,19 @@ def test_a_good_flag_scores_well():
     assert m.episodes == 1 and m.missed == 0 and m.never_cleared == 0
     assert m.detection_delays == [pytest.approx(0.04, abs=1.5e-3)]
     assert m.clear_delays == [pytest.approx(0.05, abs=1.5e-3)]
-    assert m.stable_flagged_share == pytest.approx(0.05 / (5.0 - 0.2 - 1.1), abs=2e-3)
+    # its 50 ms clear latency lies inside CLEAR_GRACE: scored by the clear delay only
+    assert m.stable_flagged_share == 0.0
     assert m.rises == 1 and m.false_rises == 0
+
+
+def test_a_flag_that_clears_late_is_seen_in_the_stable_share():
+    t, slope, mu, mu_max, creep, flag, valid = slip_case()
+    late_clear = (t >= 2.04) & (t < 3.5)
+    m = flag_metrics(t, slope, mu, mu_max, creep, late_clear, valid)
+    assert m.clear_delays == [pytest.approx(0.4, abs=1.5e-3)]
+    stable_time = 5.0 - 0.2 - 1.0 - CLEAR_GRACE - 0.0   # 0.2..2 s and 3.2..5 s
+    assert m.stable_time == pytest.approx(stable_time, abs=2e-3)
+    assert m.stable_flagged_share == pytest.approx((3.5 - 3.2) / stable_time, abs=2e-3)
 
 
 def test_flag_always_on_reads_bad():
@@ -70,5 +81,6 @@ def test_flag_before_valid_is_not_scored_and_time_weights_irregular_stamps():
     assert flag_metrics(t, slope, mu, mu_max, creep, early, valid).false_rises == 0
     rng = np.random.default_rng(3)
     keep = np.sort(rng.choice(t.size, t.size // 2, replace=False))
-    m = flag_metrics(*(x[keep] for x in (t, slope, mu, mu_max, creep, flag, valid)))
-    assert m.stable_flagged_share == pytest.approx(0.05 / 3.7, abs=3e-3)
+    late = (t >= 2.04) & (t < 3.5)
+    m = flag_metrics(*(x[keep] for x in (t, slope, mu, mu_max, creep, late, valid)))
+    assert m.stable_flagged_share == pytest.approx(0.3 / 3.6, abs=3e-3)
