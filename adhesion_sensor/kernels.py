@@ -30,9 +30,9 @@ except ImportError:
 
 #: ObserverBase state rows: start-up and the peak flag's input signals.
 BASE_ROWS = ("started", "primed", "age", "first_theta", "wheel_accel", "accel_matched",
-             "torque_slow", "torque_slower")
-STARTED, PRIMED, AGE, FIRST_THETA, WHEEL_ACCEL, ACCEL_MATCHED, TORQUE_SLOW, TORQUE_SLOWER = \
-    range(8)
+             "torque_filtered", "torque_slow", "torque_slower")
+STARTED, PRIMED, AGE, FIRST_THETA, WHEEL_ACCEL, ACCEL_MATCHED, TORQUE_FILTERED, TORQUE_SLOW, \
+    TORQUE_SLOWER = range(9)
 
 #: CascadedSMO state rows: (14) x1, x2; (30)-(31) z1, z2, z3; filtered (29), (53); T_m of the
 #: previous sample; switching terms v1..v5 of the previous sample.
@@ -131,6 +131,7 @@ def start_axle(base, i, theta, torque, dt):
     second (SECOND) the speed by finite difference; RUN afterwards. Returns (phase, speed)."""
     if base[STARTED, i] == 0.0:
         base[FIRST_THETA, i] = theta
+        base[TORQUE_FILTERED, i] = torque
         base[TORQUE_SLOW, i] = torque
         base[TORQUE_SLOWER, i] = torque
         base[WHEEL_ACCEL, i] = 0.0
@@ -151,29 +152,38 @@ def converged_axle(base, i, settle_time):
 
 
 @jit
-def flag_signals(base, i, torque, h, load_filtered, motor_inertia, bandwidth, settle_time,
-                 mu_per_load_torque):
+def flag_signals(base, i, torque, h, load_filtered, load_lag, motor_inertia, bandwidth,
+                 settle_time, mu_per_load_torque):
     """Advance the peak flag's inputs of axle i by h [s]; returns (motor acceleration delayed
     like d(mu)/dt [rad/s^2], torque rate in mu units [1/s], torque surge [1/s], converged).
 
     The acceleration (T_m - T_L)/J_m through a lag of 1/w; d(mu)/dt lags about 3/w (derivative
-    observer 2/w, filter 1/w), so one more first-order lag of 2/w aligns the two. The torque
-    rate is |T_m - T_m delayed 3/w| / (3/w). The surge is the signed difference of two such
-    lags in cascade, divided by 3/w: zero on a steady ramp, it marks the observers' transient
-    for about 9/w after a torque step or a change of ramp."""
+    observer 2/w, filter 1/w), so one more first-order lag of 2/w aligns the two. From T_m
+    through a lag of 1/w (against torque noise), the torque rate is |T_f - T_f delayed 3/w| /
+    (3/w); the surge is the signed difference of two such lags in cascade, divided by 3/w:
+    zero on a steady ramp, it marks the observers' transient for about 9/w after a torque
+    step or a change of ramp. ``load_filtered`` lags T_L by ``load_lag`` [s] on a ramp: the
+    acceleration adds back load_lag x the (slow) torque rate, else a ramp would read, with a
+    small J_m, as metres per second squared of creep acceleration."""
     w = bandwidth
     a = 1.0 - math.exp(-w * h)
-    base[WHEEL_ACCEL, i] += a * ((torque - load_filtered) / motor_inertia - base[WHEEL_ACCEL, i])
+    base[TORQUE_FILTERED, i] += a * (torque - base[TORQUE_FILTERED, i])
+    filtered = base[TORQUE_FILTERED, i]
+    c = 1.0 - math.exp(-w / 3.0 * h)
+    base[TORQUE_SLOW, i] += c * (filtered - base[TORQUE_SLOW, i])
+    base[TORQUE_SLOWER, i] += c * (base[TORQUE_SLOW, i] - base[TORQUE_SLOWER, i])
+    scale = mu_per_load_torque * w / 3.0
+    rate = abs(filtered - base[TORQUE_SLOW, i]) * scale
+    surge = ((filtered - base[TORQUE_SLOW, i])
+             - (base[TORQUE_SLOW, i] - base[TORQUE_SLOWER, i])) * scale
+    # on a steady ramp (no surge) add back the lag; not after a step, where the estimate's
+    # own transient differs from a ramp's lag
+    steadiness = max(0.0, 1.0 - abs(surge) / max(rate, 1e-12))
+    load = load_filtered + load_lag * (filtered - base[TORQUE_SLOW, i]) * w / 3.0 * steadiness
+    base[WHEEL_ACCEL, i] += a * ((torque - load) / motor_inertia - base[WHEEL_ACCEL, i])
     b = 1.0 - math.exp(-0.5 * w * h)
     base[ACCEL_MATCHED, i] += b * (base[WHEEL_ACCEL, i] - base[ACCEL_MATCHED, i])
-    c = 1.0 - math.exp(-w / 3.0 * h)
-    base[TORQUE_SLOW, i] += c * (torque - base[TORQUE_SLOW, i])
-    base[TORQUE_SLOWER, i] += c * (base[TORQUE_SLOW, i] - base[TORQUE_SLOWER, i])
     base[AGE, i] += h
-    scale = mu_per_load_torque * w / 3.0
-    rate = abs(torque - base[TORQUE_SLOW, i]) * scale
-    surge = ((torque - base[TORQUE_SLOW, i]) - (base[TORQUE_SLOW, i] - base[TORQUE_SLOWER, i])) \
-        * scale
     return base[ACCEL_MATCHED, i], rate, surge, converged_axle(base, i, settle_time)
 
 
@@ -189,11 +199,12 @@ def start_axles(base, theta, torque, dt, active, phase, speed):
 @jit
 def flag_signals_axles(base, torque, h, load_filtered, active, motor_inertia, bandwidth,
                        settle_time, mu_per_load_torque, accel, rate, surge, converged):
-    """``flag_signals`` over the active axles of one sample (baselines)."""
+    """``flag_signals`` over the active axles of one sample (baselines: their estimate's own
+    lag is not compensated)."""
     for i in range(base.shape[1]):
         if active[i]:
             accel[i], rate[i], surge[i], converged[i] = flag_signals(
-                base, i, torque[i], h[i], load_filtered[i], motor_inertia, bandwidth,
+                base, i, torque[i], h[i], load_filtered[i], 0.0, motor_inertia, bandwidth,
                 settle_time, mu_per_load_torque)
         else:
             accel[i] = base[ACCEL_MATCHED, i]
@@ -247,7 +258,7 @@ def smo_axle(s, base, g, i, theta, torque, dt, out):
     smo_estimates(s, g, i, out)
     out[SPEED] = s[Z2, i] + (v3 if phase == RUN else 0.0)
     out[ACCEL], out[TORQUE_RATE], out[TORQUE_SURGE], converged = flag_signals(
-        base, i, torque, h, s[LOAD, i], j, w, settle, k_mu)
+        base, i, torque, h, s[LOAD, i], lag(s[V1, i], g[2], g[3], g[11]), j, w, settle, k_mu)
     out[RESIDUAL] = residual
     out[CONVERGED] = 1.0 if converged else 0.0
 
