@@ -1,4 +1,5 @@
-"""Peak flag logic on synthetic signals: dwell, evidence, steady clear, torque blanking."""
+"""Peak flag logic on synthetic signals (``kernels.peak_axle``): start-up, sign symmetry, the
+train-acceleration reference, evidence, dwell, stall, steady clear, torque blanking."""
 
 from __future__ import annotations
 
@@ -6,69 +7,146 @@ import numpy as np
 
 from adhesion_sensor.peak import PeakFlag, PeakFlagConfig
 
-K = 0.625 / 2.6  # r / R_g
+K = 0.625 / 2.6  # r / R_g [m/rad]
+H = 1e-3         # [s]
 
 
-def drive(flag, mu_dot, accel_ms2, torque_rate=0.0, dt=1e-3):
-    """Feed constant signals for len(mu_dot) samples; returns the flag history."""
+def drive(flag, mu, mu_dot, accel_ms2, torque_rate=0.0, surge=0.0, torque=None):
+    """Feed per-sample signals of one axle (mu, d(mu)/dt [1/s], wheel acceleration [m/s^2]);
+    returns the flag history."""
+    n = len(mu_dot)
+    mu = np.broadcast_to(mu, n)
+    torque = np.sign(mu) * 6500.0 if torque is None else np.broadcast_to(torque, n)
     out = []
-    for md, a in zip(mu_dot, accel_ms2):
-        out.append(flag.update(np.array([md]), np.array([a / K]), np.array([torque_rate]),
-                               np.array([dt]), np.array([True]))[0])
+    for k in range(n):
+        out.append(flag.update(np.array([mu[k]]), np.array([mu_dot[k]]),
+                               np.array([accel_ms2[k] / K]), np.array([torque_rate]),
+                               np.array([surge]), np.array([torque[k]]), np.array([H]),
+                               np.array([True]))[0])
     return np.array(out)
 
 
+def settled(config: PeakFlagConfig = PeakFlagConfig(), mu: float = 0.11, accel: float = 0.25,
+            axles: int = 1) -> PeakFlag:
+    """A flag past its settle time, steady at (mu, train acceleration)."""
+    flag = PeakFlag(config, axles, K)
+    n = int(config.settle_time / H) + 200
+    assert not drive(flag, mu, [0.0] * n, [accel] * n).any()
+    return flag
+
+
+def test_no_flag_while_settling_even_with_slip_evidence():
+    flag = PeakFlag(PeakFlagConfig(settle_time=0.3), 1, K)
+    assert not drive(flag, 0.11, [-0.2] * 290, [4.0] * 290).any()
+
+
 def test_slip_onset_raises_after_dwell_and_not_before():
-    flag = PeakFlag(PeakFlagConfig(dwell=0.01), 1, K)
-    hist = drive(flag, [-0.05] * 30, [2.0] * 30)
+    flag = settled(PeakFlagConfig(dwell=0.01))
+    hist = drive(flag, 0.11, [-0.05] * 30, [2.0] * 30)
     first = int(np.argmax(hist))
     assert hist.any() and 8 <= first <= 11, f"rose at sample {first}"
 
 
-def test_steady_running_never_raises():
+def test_braking_slide_raises_like_a_traction_slip():
+    """Sign symmetry: braking (mu < 0) with |mu| falling (d(mu)/dt > 0) while the wheel
+    decelerates faster than the train is a slide."""
+    flag = settled(mu=-0.12, accel=-1.2)
+    hist = drive(flag, -0.12, [0.05] * 30, [-3.5] * 30)
+    assert hist.any() and 8 <= int(np.argmax(hist)) <= 11
+    # |mu| growing with the creep along a clear slope (0.3 / 2.3 s/m) is no slide
+    flag = settled(mu=-0.12, accel=-1.2)
+    assert not drive(flag, -0.12, [-0.3] * 300, [-3.5] * 300).any()
+
+
+def test_steady_running_with_noise_never_raises():
     rng = np.random.default_rng(0)
-    flag = PeakFlag(PeakFlagConfig(), 1, K)
-    hist = drive(flag, rng.normal(0.0, 0.002, 5000), rng.normal(0.0, 0.02, 5000))
-    assert not hist.any()
+    for rate_sigma, accel_sigma in ((0.002, 0.02), (0.02, 0.3)):
+        flag = PeakFlag(PeakFlagConfig(), 1, K)
+        n = 20_000
+        # noise with a correlation time of about 20 ms, as the observer's outputs have
+        kernel = np.exp(-np.arange(60) / 20.0)
+        kernel /= np.sqrt(np.sum(kernel ** 2))
+        rate = np.convolve(rng.normal(0, rate_sigma, n), kernel, "same")
+        accel = 0.25 + np.convolve(rng.normal(0, accel_sigma, n), kernel, "same")
+        assert not drive(flag, 0.11, rate, accel).any(), (rate_sigma, accel_sigma)
 
 
-def test_rising_adhesion_with_rising_creep_never_raises():
+def test_switched_on_while_a_light_engine_accelerates_never_raises():
+    """Issue #10 reproduction 1: the reference starts at the wheel's own acceleration, not 0."""
     flag = PeakFlag(PeakFlagConfig(), 1, K)
-    assert not drive(flag, [0.034] * 3000, [0.3] * 3000).any()
+    n = 20_000
+    accel = np.full(n, 1.0)
+    accel[:150] = np.linspace(0.0, 1.0, 150)       # the estimate settling at start-up
+    assert not drive(flag, 0.11, [0.0] * n, accel).any()
+
+
+def test_a_notch_on_a_light_engine_moves_the_reference_with_the_adhesion():
+    """The train's acceleration may rise by g d|mu| (W/M <= 1): a light engine's notch (mu
+    0.05 -> 0.11 and +0.6 m/s^2) is followed, not taken for a slip."""
+    flag = settled(mu=0.05, accel=0.3)
+    mu = np.concatenate([np.linspace(0.05, 0.11, 50), np.full(2000, 0.11)])
+    rate = np.concatenate([np.full(50, 1.2), np.zeros(2000)])
+    accel = np.concatenate([np.linspace(0.3, 0.9, 50), np.full(2000, 0.9)])
+    assert not drive(flag, mu, rate, accel).any()
+
+
+def test_creep_growing_at_constant_adhesion_raises_after_the_stall_time():
+    """A flat peak: the wheel accelerates away from the train while |mu| does not move; the
+    reference cannot follow (|mu| gives it no budget) and the flag rises after stall_time."""
+    flag = settled(PeakFlagConfig(stall_time=0.05))
+    accel = np.concatenate([np.linspace(0.25, 1.5, 30), np.full(200, 1.5)])
+    hist = drive(flag, 0.11, [0.0] * 230, accel)
+    first = int(np.argmax(hist))
+    assert hist.any() and 40 <= first <= 90, f"rose at sample {first}"
 
 
 def test_recovery_beyond_peak_holds_then_readhesion_clears():
-    flag = PeakFlag(PeakFlagConfig(), 1, K)
-    drive(flag, [-0.1] * 50, [3.0] * 50)
+    flag = settled()
+    drive(flag, 0.11, [-0.1] * 50, [3.0] * 50)
     assert flag.flag[0]
     # torque cut: the wheel decelerates while mu climbs back up the unstable side: still past
-    hold = drive(flag, [0.1] * 200, [-5.0] * 200)
+    hold = drive(flag, 0.11, [0.1] * 200, [-5.0] * 200)
     assert hold.all()
     # over the peak: mu falls with the creep speed -> positive slope -> clears after dwell
-    clear = drive(flag, [-0.3] * 30, [-5.0] * 30)
+    clear = drive(flag, 0.11, [-0.3] * 30, [-5.0] * 30)
     assert not clear[-1] and clear[:5].all()
 
 
 def test_clearing_waits_while_torque_moves_fast():
-    flag = PeakFlag(PeakFlagConfig(torque_rate_blanking=0.2), 1, K)
-    drive(flag, [-0.1] * 50, [3.0] * 50)
-    blanked = drive(flag, [-0.3] * 100, [-5.0] * 100, torque_rate=0.5)
+    flag = settled(PeakFlagConfig(torque_rate_blanking=0.2))
+    drive(flag, 0.11, [-0.1] * 50, [3.0] * 50)
+    blanked = drive(flag, 0.11, [-0.3] * 100, [-5.0] * 100, torque_rate=0.5)
     assert blanked.all(), "a fast torque transient must not clear the flag"
-    assert not drive(flag, [-0.3] * 30, [-5.0] * 30, torque_rate=0.0)[-1]
+    assert not drive(flag, 0.11, [-0.3] * 30, [-5.0] * 30)[-1]
+
+
+def test_a_torque_surge_blocks_slip_evidence():
+    """After a torque step the estimate overshoots and returns while its acceleration is still
+    high: no onset while the surge lasts."""
+    flag = settled()
+    assert not drive(flag, 0.11, [-0.05] * 100, [2.0] * 100, surge=0.5).any()
+    assert drive(flag, 0.11, [-0.05] * 30, [2.0] * 30).any()
 
 
 def test_steady_operating_point_clears():
-    flag = PeakFlag(PeakFlagConfig(steady_clear_time=0.3), 1, K)
-    drive(flag, [-0.1] * 50, [3.0] * 50)
-    hist = drive(flag, [0.0] * 400, [0.0] * 400)
+    flag = settled(PeakFlagConfig(steady_clear_time=0.3))
+    drive(flag, 0.11, [-0.1] * 50, [3.0] * 50)
+    hist = drive(flag, 0.11, [0.0] * 400, [0.25] * 400)
     assert hist[250] and not hist[-1]
 
 
+def test_a_runaway_wheel_does_not_clear_as_steady():
+    flag = settled()
+    drive(flag, 0.11, [-0.1] * 50, [3.0] * 50)
+    assert drive(flag, 0.06, [0.0] * 2000, [15.0] * 2000).all()
+
+
 def test_axles_are_independent():
-    flag = PeakFlag(PeakFlagConfig(), 2, K)
+    flag = settled(axles=2)
     for _ in range(50):
-        flag.update(np.array([-0.1, 0.03]), np.array([3.0, 0.1]) / K, np.zeros(2),
-                    np.full(2, 1e-3), np.array([True, True]))
+        flag.update(np.array([0.11, 0.11]), np.array([-0.1, 0.03]), np.array([3.0, 0.3]) / K,
+                    np.zeros(2), np.zeros(2), np.full(2, 6500.0), np.full(2, H),
+                    np.array([True, True]))
     assert list(flag.flag) == [True, False]
     flag.reset(np.array([True, False]))
     assert list(flag.flag) == [False, False]
