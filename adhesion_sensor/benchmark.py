@@ -1,7 +1,10 @@
-"""``adhesion-benchmark accuracy|performance``: the evidence behind the README's figures.
+"""``adhesion-benchmark accuracy|performance|campaign``: the evidence behind the README's
+figures.
 
 accuracy     every estimator over every shipped scenario bag and over a sensor sweep
              (encoder counts, torque noise, sample rate); writes results/accuracy.{md,csv,png}
+campaign     randomised scenarios (vehicles, curves, torque profiles, rail changes, sensors)
+             scored for the peak flag and accuracy; writes results/campaign.{md,csv}
 performance  core throughput, replay throughput, node latency and CPU, highest input rate
              without drops, replay memory, soak; writes results/performance.md
 
@@ -27,7 +30,7 @@ import numpy as np
 
 from adhesion_sensor import kernels
 from adhesion_sensor.estimator import ESTIMATOR_NAMES, AdhesionEstimator, warm_up
-from adhesion_sensor.metrics import axle_metrics, score_mask
+from adhesion_sensor.metrics import axle_metrics, flag_metrics, score_mask
 from adhesion_sensor.parameters import config_path, load_params_file, settings_from
 from adhesion_sensor.processes import executable, ros_env, start, stop
 from adhesion_sensor.replay import build_metrics, replay
@@ -102,21 +105,25 @@ def sweep_case(label, rate, counts, noise):
     samples = list(Simulation(sc).run())
     t = np.array([s.time for s in samples])
     truth = {k: np.array([getattr(s.truth, k)[0] for s in samples])
-             for k in ("mu", "mu_dot", "slope")}
+             for k in ("mu", "mu_dot", "slope", "mu_max", "creep_speed")}
     theta = np.array([s.motor_angle for s in samples])
     torque = np.array([s.motor_torque for s in samples])
     rows = []
     for name in ESTIMATOR_NAMES:
         est = AdhesionEstimator(settings_for(name).estimator, 1, 1.0 / rate)
-        mu, md, flag = (np.empty(len(t)) for _ in range(3))
+        mu, md, flag, valid = (np.empty(len(t)) for _ in range(4))
         for k in range(len(t)):
             out = est.step(theta[k], torque[k], np.array([1.0 / rate]))
             mu[k], md[k], flag[k] = out.estimate.mu[0], out.estimate.mu_dot[0], out.peak[0]
+            valid[k] = out.valid[0]
         m = axle_metrics(t, truth["mu"], truth["mu_dot"], truth["slope"], mu, md,
                          flag.astype(bool), score_mask(t, None, 0))
+        f = flag_metrics(t, truth["slope"], truth["mu"], truth["mu_max"], truth["creep_speed"],
+                         flag.astype(bool), valid.astype(bool))
         rows.append(dict(case=label, estimator=name, mu_rmse=m.mu_rmse,
                          mu_dot_rmse=m.mu_dot_rmse, mu_dot_rel=m.mu_dot_relative_error,
-                         flag_delay=m.flag_rise_delay, false_rises=m.false_rises,
+                         flag_delay=f.detection_delay_max, false_rises=f.false_rises,
+                         stable_flagged=f.stable_flagged_share, missed=f.missed,
                          convergence=convergence_time(t, mu - truth["mu"])))
     return rows
 
@@ -127,8 +134,7 @@ def scenario_rows(name):
         result = replay(BAGS / name, settings_for(est), keep_outputs=False)
         metrics = build_metrics(result.series, result.truth)
         worst = max(metrics.values(), key=lambda m: m["mu_rmse"])
-        delays = [m["flag_rise_delay"] for m in metrics.values()
-                  if m["flag_rise_delay"] is not None]
+        delays = [d for m in metrics.values() for d in m["flag"]["detection_delays"]]
         first = next(iter(result.series.values()))
         tr = np.array(first.mu)
         t = np.array(first.stamp)
@@ -137,7 +143,10 @@ def scenario_rows(name):
                          mu_dot_rmse=worst["mu_dot_rmse"],
                          mu_dot_rel=worst["mu_dot_relative_error"],
                          flag_delay=max(delays) if delays else None,
-                         false_rises=sum(m["false_rises"] for m in metrics.values()),
+                         false_rises=sum(m["flag"]["false_rises"] for m in metrics.values()),
+                         stable_flagged=max(m["flag"]["stable_flagged_share"]
+                                            for m in metrics.values()),
+                         missed=sum(m["flag"]["missed"] for m in metrics.values()),
                          convergence=convergence_time(t, tr - truth_mu)))
     return rows
 
@@ -156,13 +165,16 @@ def write_accuracy(rows, out: Path, header: str) -> None:
         w.writeheader()
         w.writerows(rows)
     lines = [header, "", "| case | estimator | μ RMSE | dμ/dt RMSE [1/s] | dμ/dt error | "
-             "flag delay | false rises | convergence |", "|---|---|---|---|---|---|---|---|"]
+             "flag delay (worst) | missed | flagged stable time | false rises | convergence |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
+        delay = r["flag_delay"]
         lines.append(
             f"| {r['case']} | {r['estimator']} | {fmt(r['mu_rmse'], '.5f')} | "
             f"{fmt(r['mu_dot_rmse'], '.4f')} | "
             f"{fmt(r['mu_dot_rel'] and 100 * r['mu_dot_rel'], '.1f')} % | "
-            f"{fmt(r['flag_delay'] and 1000 * r['flag_delay'], '.0f')} ms | {r['false_rises']} | "
+            f"{fmt(None if delay is None else 1000 * delay, '.0f')} ms | {r['missed']} | "
+            f"{fmt(100 * r['stable_flagged'], '.2f')} % | {r['false_rises']} | "
             f"{fmt(r['convergence'], '.2f')} s |")
     (out / "accuracy.md").write_text("\n".join(lines) + "\n")
     import matplotlib
@@ -203,10 +215,52 @@ def run_accuracy(out: Path) -> None:
               "after an abrupt rail change. Sweep: a dry-rail torque ramp from 10 kN·m at "
               "2000 N·m/s through the adhesion peak (about 3.8 s), 1 % torque noise and a "
               "4096-count encoder at 1 kHz unless the case says otherwise. dμ/dt error = mean "
-              "|error| / mean |true rate|. Convergence: time until the μ error stays below "
+              "|error| / mean |true rate|. Flag: worst detection delay of a slip, missed slips, "
+              "flagged share of stable time and rises at a stable sample "
+              "(`metrics.flag_metrics`). Convergence: time until the μ error stays below "
               "0.005 for 0.5 s.")
     write_accuracy(rows, out, header)
     print((out / "accuracy.md").read_text())
+
+
+# ------------------------------------------------------------------------------- campaign
+
+def run_campaign_command(args) -> None:
+    """``adhesion-benchmark campaign``: print progress and the summary, write the report."""
+    from adhesion_sensor import campaign
+    estimators = tuple(args.estimators)
+    if args.only is not None and args.write_bags is not None:
+        for path in campaign.write_bags(args.seed, args.only, args.write_bags):
+            print(f"wrote {path}")
+        return
+    t0 = time.perf_counter()
+
+    def progress(done: int, total: int, result: list) -> None:
+        r = result[0]
+        print(f"  [{done}/{total}] {r['run']}: {r['samples']} samples, share "
+              f"{100 * r['stable_flagged_share']:.2f} %, episodes {r['episodes']}, missed "
+              f"{r['missed']} ({time.perf_counter() - t0:.0f} s)", flush=True)
+
+    if args.only is not None:
+        records = [rec for i in args.only for rec in campaign.run_one(args.seed, i, estimators)]
+    else:
+        records = campaign.run_campaign(args.runs, args.seed, estimators, args.workers,
+                                        progress)
+    seconds = time.perf_counter() - t0
+    header = (f"# Peak-flag and accuracy campaign\n\n`adhesion-benchmark campaign --runs "
+              f"{args.runs} --seed {args.seed}` on {machine()}, {time.strftime('%Y-%m-%d')}, "
+              f"{seconds:.0f} s with {args.workers} worker(s). Flag metrics: "
+              "`adhesion_sensor/metrics.py` (`flag_metrics`); worst axle per run.")
+    text = campaign.report_markdown(records, estimators, args.seed, header)
+    print(text)
+    if args.only is None:
+        args.out.mkdir(parents=True, exist_ok=True)
+        (args.out / "campaign.md").write_text(text)
+        campaign.write_csv(records, args.out / "campaign.csv")
+        if args.write_bags is not None:
+            worst = sorted((r for r in records if r["estimator"] == estimators[0]),
+                           key=lambda r: -r["stable_flagged_share"])[:5]
+            campaign.write_bags(args.seed, [r["index"] for r in worst], args.write_bags)
 
 
 # ---------------------------------------------------------------------------- performance
@@ -512,6 +566,17 @@ def main(argv: list[str] | None = None) -> int:
     sub = parser.add_subparsers(dest="what", required=True)
     acc = sub.add_parser("accuracy")
     acc.add_argument("--out", type=Path, default=Path("results"))
+    camp = sub.add_parser("campaign", help="randomised flag and accuracy campaign")
+    camp.add_argument("--runs", type=int, default=200)
+    camp.add_argument("--seed", type=int, default=2026)
+    camp.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    camp.add_argument("--estimators", nargs="+", choices=ESTIMATOR_NAMES,
+                      default=list(ESTIMATOR_NAMES))
+    camp.add_argument("--only", type=int, nargs="+", default=None,
+                      help="run only these indices (with --write-bags: write their bags)")
+    camp.add_argument("--write-bags", type=Path, default=None,
+                      help="write the bags of --only (or of the 5 worst runs) here")
+    camp.add_argument("--out", type=Path, default=Path("results"))
     perf = sub.add_parser("performance")
     perf.add_argument("--out", type=Path, default=Path("results"))
     perf.add_argument("--soak-seconds", type=float, default=600.0)
@@ -525,6 +590,8 @@ def main(argv: list[str] | None = None) -> int:
     print(machine(), flush=True)
     if args.what == "accuracy":
         run_accuracy(args.out)
+    elif args.what == "campaign":
+        run_campaign_command(args)
     else:
         run_performance(args.out, args.soak_seconds, args.hold_seconds, args.memory_minutes,
                         args.sections, args.reliable, args.append)

@@ -45,46 +45,63 @@ class AxleRun:
     valid: np.ndarray
 
 
-def simulate_and_estimate(scenario: Scenario, settings: ObserverSettings) -> list[AxleRun]:
-    """Simulate ``scenario`` and run the pipeline over its published samples (one block, as the
-    replay tool does; message by message where the gate refuses the block)."""
+@dataclass
+class Recording:
+    """A simulated run as a sensor records it: stamps, angles and torques (samples x axles),
+    and the truth of every axle (arrays of the same shape)."""
+
+    joints: list[str]
+    stamp: np.ndarray
+    theta: np.ndarray
+    torque: np.ndarray
+    truth: dict[str, np.ndarray]
+    blending: np.ndarray
+
+
+def record(scenario: Scenario) -> Recording:
+    """Simulate ``scenario`` (its published samples)."""
     samples = list(Simulation(scenario).run())
-    n = scenario.n_axles
-    stamp = np.array([s.time for s in samples])
-    theta = np.array([s.motor_angle for s in samples])
-    torque = np.array([s.motor_torque for s in samples])
-    joints = list(scenario.joints)
+    truth = {name: np.array([getattr(s.truth, name) for s in samples])
+             for name in ("mu", "mu_dot", "slope", "mu_max", "creep_speed")}
+    return Recording(
+        joints=list(scenario.joints), stamp=np.array([s.time for s in samples]),
+        theta=np.array([s.motor_angle for s in samples]),
+        torque=np.array([s.motor_torque for s in samples]), truth=truth,
+        blending=np.array([["->" in c for c in s.truth.rail_condition] for s in samples]))
+
+
+def estimate(rec: Recording, settings: ObserverSettings) -> list[AxleRun]:
+    """Run the pipeline over a recording (one block, as the replay tool does; message by
+    message where the gate refuses the block)."""
+    from adhesion_sensor.kernels import CONVERGED, MU, MU_DOT, PEAK
+    stamp, theta, torque, joints = rec.stamp, rec.theta, rec.torque, rec.joints
     pipeline = AdhesionPipeline(settings)
-    m = len(samples)
+    m, n = theta.shape
     rows = np.full((m, 4, n), np.nan)      # mu, mu_dot, peak, valid
     first = pipeline.process(stamp[0], joints, theta[0], torque[0])
     if first is not None:
         _fill(rows, 0, first.joints, joints, first.output)
     block = pipeline.process_block(stamp[1:], joints, theta[1:], torque[1:]) if m > 1 else None
     if block is not None:
-        from adhesion_sensor.kernels import CONVERGED, MU, MU_DOT, PEAK
-        rows[1:, 0] = block.rows[:, MU]
-        rows[1:, 1] = block.rows[:, MU_DOT]
-        rows[1:, 2] = block.rows[:, PEAK]
-        rows[1:, 3] = block.rows[:, CONVERGED]
+        for r, row in enumerate((MU, MU_DOT, PEAK, CONVERGED)):
+            rows[1:, r] = block.rows[:, row]
     else:
         for k in range(1, m):
             out = pipeline.process(stamp[k], joints, theta[k], torque[k])
             if out is not None:
                 _fill(rows, k, out.joints, joints, out.output)
-    runs = []
-    for i in range(n):
-        truth = [s.truth for s in samples]
-        runs.append(AxleRun(
-            stamp=stamp, mu=np.array([t.mu[i] for t in truth]),
-            mu_dot=np.array([t.mu_dot[i] for t in truth]),
-            slope=np.array([t.slope[i] for t in truth]),
-            mu_max=np.array([t.mu_max[i] for t in truth]),
-            creep=np.array([t.creep_speed[i] for t in truth]),
-            blending=np.array(["->" in t.rail_condition[i] for t in truth]),
-            mu_est=rows[:, 0, i], mu_dot_est=rows[:, 1, i],
-            peak=np.nan_to_num(rows[:, 2, i]) == 1.0, valid=np.nan_to_num(rows[:, 3, i]) == 1.0))
-    return runs
+    t = rec.truth
+    return [AxleRun(stamp=stamp, mu=t["mu"][:, i], mu_dot=t["mu_dot"][:, i],
+                    slope=t["slope"][:, i], mu_max=t["mu_max"][:, i],
+                    creep=t["creep_speed"][:, i], blending=rec.blending[:, i],
+                    mu_est=rows[:, 0, i], mu_dot_est=rows[:, 1, i],
+                    peak=np.nan_to_num(rows[:, 2, i]) == 1.0,
+                    valid=np.nan_to_num(rows[:, 3, i]) == 1.0) for i in range(n)]
+
+
+def simulate_and_estimate(scenario: Scenario, settings: ObserverSettings) -> list[AxleRun]:
+    """``estimate(record(scenario), settings)``."""
+    return estimate(record(scenario), settings)
 
 
 def _fill(rows, k, out_joints, joints, output) -> None:
@@ -296,13 +313,17 @@ def run_one(seed: int, index: int, estimators: tuple[str, ...] = ("smo",)) -> li
     from adhesion_sim.scenario import parse_scenario
     data = draw_scenario(seed, index)
     scenario = parse_scenario(data, data["name"])
+    t0 = time.perf_counter()
+    recording = record(scenario)
+    simulated = time.perf_counter() - t0
     records = []
     for name in estimators:
         t0 = time.perf_counter()
-        axles = [score(r) for r in simulate_and_estimate(scenario,
-                                                         default_settings(scenario.vehicle, name))]
-        finite = lambda key: [a[key] for a in axles if a[key] is not None  # noqa: E731
-                              and np.isfinite(a[key])]
+        axles = [score(r) for r in estimate(recording, default_settings(scenario.vehicle, name))]
+
+        def finite(key: str, axles=axles) -> list:
+            return [a[key] for a in axles if a[key] is not None and np.isfinite(a[key])]
+
         kind = data["name"].split("_", 3)[3].rsplit("_", 1)[0]
         records.append({
             "seed": seed, "index": index, "run": data["name"], "estimator": name, "kind": kind,
@@ -323,7 +344,8 @@ def run_one(seed: int, index: int, estimators: tuple[str, ...] = ("smo",)) -> li
             "never_cleared": sum(a["never_cleared"] for a in axles),
             "detection_delays": [d for a in axles for d in a["detection_delays"]],
             "clear_delays": [d for a in axles for d in a["clear_delays"]],
-            "seconds": time.perf_counter() - t0,
+            "samples": int(recording.stamp.size), "simulated_seconds": simulated,
+            "estimate_seconds": time.perf_counter() - t0,
         })
     return records
 
@@ -397,6 +419,116 @@ def summarise(records: list[dict], estimator: str) -> dict:
         "missed": out["missed"], "steady pull rises": out["steady pull rises"],
         "mu_rmse p95": out["mu_rmse"]["p95"]}
     out["bars"] = {k: {"bar": BARS[k], "measured": v,
-                       "met": bool(np.isfinite(v) and v <= BARS[k]) if isinstance(v, float)
-                       else v <= BARS[k]} for k, v in measured.items()}
+                       "met": (None if not np.isfinite(v) else bool(v <= BARS[k]))
+                       if isinstance(v, float) else v <= BARS[k]}
+                   for k, v in measured.items()}
     return out
+
+
+# ------------------------------------------------------------------------------ report
+
+def _ms(value: float) -> str:
+    return "-" if not np.isfinite(value) else f"{1000 * value:.0f} ms"
+
+
+def _pct(value: float) -> str:
+    return "-" if not np.isfinite(value) else f"{100 * value:.2f} %"
+
+
+def _num(value: float) -> str:
+    return "-" if not np.isfinite(value) else f"{value:.4f}"
+
+
+def report_markdown(records: list[dict], estimators: tuple[str, ...], seed: int,
+                    header: str) -> str:
+    """results/campaign.md: ranges, per-estimator median / p95 / worst with the worst runs
+    named, and the bars of the default estimator."""
+    runs = len({r["index"] for r in records})
+    lines = [header, "", f"{runs} runs drawn with seed {seed} from these ranges "
+             "(`adhesion_sensor/campaign.py`, `RANGES`, `draw_scenario`): "
+             + ", ".join(f"{k} {v}" for k, v in RANGES.items())
+             + f"; curves {', '.join(MODELS)}; torque profiles {', '.join(KINDS)}; starts "
+             f"{', '.join(STARTS)}; {DURATION:.0f} s published per run; rail changes dry/wet/"
+             "leaves, abrupt (0.5 m) or gradual (5-40 m). Observer settings: the four physical "
+             "parameters of the run, everything else default.", "",
+             "A run is named `campaign_<seed>_<index>_<kind>_<curve>`; replay one with "
+             "`adhesion-benchmark campaign --seed S --only INDEX --write-bags DIR` and "
+             "`adhesion-replay DIR/<name> ...`.", ""]
+    for name in estimators:
+        s = summarise(records, name)
+        lines += [f"## Estimator `{name}`", "",
+                  "| figure | median | p95 | worst | worst run |", "|---|---|---|---|---|"]
+        for key, label, fmt in (("mu_rmse", "μ RMSE (valid, without 0.2 s after abrupt "
+                                 "changes)", _num),
+                                ("mu_rmse_all", "μ RMSE (every valid sample)", _num),
+                                ("mu_dot_mae", "dμ/dt mean abs error [1/s]", _num),
+                                ("stable_flagged_share", "flagged share of stable time", _pct),
+                                ("detection_delay (traction)", "detection delay, traction", _ms),
+                                ("detection_delay (braking)", "detection delay, braking", _ms),
+                                ("clear_delay", "clear delay after re-adhesion", _ms),
+                                ("valid_after", "valid after start", _ms)):
+            v = s[key]
+            lines.append(f"| {label} | {fmt(v['median'])} | {fmt(v['p95'])} | "
+                         f"{fmt(v['worst'])} | {v['worst_run'] or '-'} |")
+        ep_t = s["detection_delay (traction)"]["episodes"]
+        ep_b = s["detection_delay (braking)"]["episodes"]
+        lines += ["", f"Slip episodes (past the peak by > 0.2 m/s of creep): {s['episodes']} "
+                  f"({ep_t} detected in traction, {ep_b} in braking), missed {s['missed']}"
+                  + (f" (runs: {', '.join(sorted(set(s['missed_runs'])))})"
+                     if s["missed_runs"] else "")
+                  + f"; never cleared after re-adhesion {s['never_cleared']}; flag rises "
+                  f"{s['rises']}, of which at a stable sample {s['false_rises']}; steady pulls "
+                  f"at constant torque without rail change: {s['steady pull runs']} runs, "
+                  f"{s['steady pull rises']} rises.", ""]
+        if name == estimators[0]:
+            lines += ["| bar (issue #10) | bar | measured | met |", "|---|---|---|---|"]
+            for key, bar in s["bars"].items():
+                measured = bar["measured"]
+                shown = _pct(measured) if "share" in key else (
+                    _ms(measured) if "delay" in key else (
+                        _num(measured) if "rmse" in key else str(measured)))
+                limit = _pct(bar["bar"]) if "share" in key else (
+                    _ms(bar["bar"]) if "delay" in key else (
+                        _num(bar["bar"]) if "rmse" in key else str(bar["bar"])))
+                met = "n/a (no such episode)" if bar["met"] is None else (
+                    "yes" if bar["met"] else "**no**")
+                lines.append(f"| {key} | {limit} | {shown} | {met} |")
+            lines.append("")
+    worst = sorted((r for r in records if r["estimator"] == estimators[0]),
+                   key=lambda r: -r["stable_flagged_share"])[:5]
+    lines += [f"Worst runs by flagged stable time ({estimators[0]}): "
+              + ", ".join(f"{r['run']} ({_pct(r['stable_flagged_share'])})" for r in worst),
+              ""]
+    return "\n".join(lines)
+
+
+def write_csv(records: list[dict], path) -> None:
+    """One row per run and estimator (delays as ';'-joined lists)."""
+    import csv
+    keys = [k for k in records[0] if k not in ("detection_delays", "clear_delays")]
+    with open(path, "w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow([*keys, "detection_delays", "clear_delays"])
+        for r in records:
+            writer.writerow([r[k] for k in keys]
+                            + [";".join(f"{d:.4f}" for d in r[k])
+                               for k in ("detection_delays", "clear_delays")])
+
+
+def write_bags(seed: int, indices: list[int], directory) -> list:
+    """Bags (and scenario YAML files) of these runs, for ``adhesion-replay``."""
+    from pathlib import Path
+
+    import yaml
+
+    from adhesion_sim.offline import write_scenario_bag
+    from adhesion_sim.scenario import parse_scenario
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    written = []
+    for index in indices:
+        data = draw_scenario(seed, index)
+        (directory / f"{data['name']}.yaml").write_text(yaml.safe_dump(data, sort_keys=False))
+        write_scenario_bag(parse_scenario(data, data["name"]), directory / data["name"])
+        written.append(directory / data["name"])
+    return written

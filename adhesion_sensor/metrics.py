@@ -109,9 +109,10 @@ class FlagMetrics:
 
     Scored from the first sample whose estimate is valid. *Stable* time: truth slope >=
     ``STABLE_SLOPE`` and |mu| <= ``STABLE_PEAK_SHARE`` mu_max, except the ``CLEAR_GRACE``
-    after each negative-slope run (whose flag clearing the clear delay scores). *Episodes*: runs of negative
-    truth slope (merged across gaps < ``EPISODE_MERGE``) in which |v_s| grows by more than
-    ``SLIP_DEPTH`` past its value where the slope turned negative; each is *detected* when the
+    after each negative-slope run (whose flag clearing the clear delay scores). *Episodes*:
+    runs of negative truth slope (merged across gaps < ``EPISODE_MERGE``) in which |v_s|
+    grows by more than ``SLIP_DEPTH`` past its value where the slope turned negative; each is
+    *detected* when the
     flag is up at its start or rises before it ends (+ ``DETECTION_GRACE``), with delay = rise -
     start (0 if already up), else *missed*. *Clear delay*: from the first stable sample after a
     detected episode to the first sample with the flag down (*never cleared* if it stays up)."""

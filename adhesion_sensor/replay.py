@@ -34,8 +34,8 @@ from adhesion_sensor.bagio import (
     read_topics,
     stamp_seconds,
 )
-from adhesion_sensor.kernels import MU, MU_DOT, PEAK, SPEED
-from adhesion_sensor.metrics import axle_metrics, score_mask
+from adhesion_sensor.kernels import CONVERGED, MU, MU_DOT, PEAK, SPEED
+from adhesion_sensor.metrics import axle_metrics, flag_metrics, score_mask
 from adhesion_sensor.parameters import ObserverSettings, load_params_file, settings_from
 from adhesion_sensor.pipeline import AdhesionPipeline, SensorOutput, describe
 
@@ -51,6 +51,7 @@ class Series:
     mu_dot: list = field(default_factory=list)
     motor_speed: list = field(default_factory=list)
     peak: list = field(default_factory=list)
+    valid: list = field(default_factory=list)
     theta: list = field(default_factory=list)
 
 
@@ -159,6 +160,7 @@ class _Run:
             s.mu_dot.append(e.mu_dot[k])
             s.motor_speed.append(e.motor_speed[k])
             s.peak.append(bool(out.output.peak[k]))
+            s.valid.append(bool(out.output.valid[k]))
             s.theta.append(positions[joint])
 
     def block(self, msg: JointBlock) -> None:
@@ -196,12 +198,13 @@ def _extend(s: Series, stamp: np.ndarray, rows: np.ndarray, theta: np.ndarray) -
     s.mu_dot.extend(rows[:, MU_DOT].tolist())
     s.motor_speed.extend(rows[:, SPEED].tolist())
     s.peak.extend((rows[:, PEAK] == 1.0).tolist())
+    s.valid.extend((rows[:, CONVERGED] == 1.0).tolist())
     s.theta.extend(theta.tolist())
 
 
 def _truth_row(msg) -> tuple:
     return (list(msg.joint_names), msg.mu, msg.mu_dot, msg.slope, list(msg.rail_condition),
-            msg.motor_speed, msg.motor_angle)
+            msg.motor_speed, msg.motor_angle, msg.creep_speed, msg.mu_max)
 
 
 def truth_series(truth: dict, joint: str, stamps: np.ndarray) -> dict | None:
@@ -223,6 +226,8 @@ def truth_series(truth: dict, joint: str, stamps: np.ndarray) -> dict | None:
         "labels": [[r[4][i]] for r, i in rows],
         "motor_speed": np.array([r[5][i] for r, i in rows]),
         "motor_angle": np.array([r[6][i] for r, i in rows]),
+        "creep_speed": np.array([r[7][i] for r, i in rows]),
+        "mu_max": np.array([r[8][i] for r, i in rows]),
     }
 
 
@@ -239,6 +244,9 @@ def build_metrics(series: dict[str, Series], truth: dict) -> dict:
             t, tr["mu"], tr["mu_dot"], tr["slope"], np.array(s.mu)[m], np.array(s.mu_dot)[m],
             np.array(s.peak)[m], score_mask(t, tr["labels"], 0)).as_dict()
         metrics[joint]["samples_without_truth"] = int((~m).sum())
+        metrics[joint]["flag"] = flag_metrics(
+            t, tr["slope"], tr["mu"], tr["mu_max"], tr["creep_speed"], np.array(s.peak)[m],
+            np.array(s.valid)[m]).as_dict()
     return metrics
 
 
@@ -290,6 +298,7 @@ def read_live_bag(bag: str | Path, estimate_topic: str = ESTIMATE_TOPIC,
                 s.mu_dot.append(msg.mu_dot[k])
                 s.motor_speed.append(msg.motor_speed[k])
                 s.peak.append(bool(msg.peak[k]))
+                s.valid.append(bool(msg.valid[k]))
                 s.theta.append(angles.get(key, {}).get(joint, np.nan))
     return series, truth
 
@@ -416,8 +425,12 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{report['messages']} messages, {report['estimates_published']} estimates, "
           f"rejections: {report['rejections'] or 'none'} -> {args.out}")
     for joint, m in report["metrics"].items():
-        print(f"  {joint}: mu RMSE {m['mu_rmse']:.5f}, d(mu)/dt MAE {m['mu_dot_mae']:.5f} /s, "
-              f"flag rise delay {m['flag_rise_delay']}, false rises {m['false_rises']}")
+        f = m["flag"]
+        delay = f["detection_delay_max"]
+        print(f"  {joint}: mu RMSE {m['mu_rmse']:.5f}, d(mu)/dt MAE {m['mu_dot_mae']:.5f} /s; "
+              f"flag: {100 * f['stable_flagged_share']:.2f} % of stable time flagged, "
+              f"{f['false_rises']} false rises, slips {f['episodes']} (missed {f['missed']}), "
+              f"detection delay {'-' if delay is None else f'{1000 * delay:.0f} ms'}")
     return 0
 
 

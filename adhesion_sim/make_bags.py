@@ -14,7 +14,8 @@ DEFAULT_OUT = Path(__file__).resolve().parent.parent / "test" / "data" / "bags"
 #: Shipped bags alternate storages so both formats are exercised by the tests.
 STORAGE = {"case1_dry_to_wet": "sqlite3", "case2_torque_ramp": "mcap",
            "ramp_past_peak": "sqlite3", "wet_recovery": "mcap", "noisy_sensors": "sqlite3",
-           "six_axles": "mcap"}
+           "six_axles": "mcap", "light_engine_pull": "mcap", "braking_onto_wet": "sqlite3",
+           "wet_to_dry": "mcap"}
 
 
 def main(argv: list[str] | None = None) -> int:

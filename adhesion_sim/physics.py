@@ -16,9 +16,8 @@ fixed-step RK4 in the compiled ``plant_kernel``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import math
+from dataclasses import dataclass
 
 import numpy as np
 

@@ -157,7 +157,8 @@ class PlantNode(Node):
                 if ahead > 0:
                     time.sleep(ahead)
         elapsed = time.perf_counter() - start
-        factor = (self.scenario.duration - self.scenario.publish_from) / elapsed if elapsed > 0 else float("inf")
+        published = self.scenario.duration - self.scenario.publish_from
+        factor = published / elapsed if elapsed > 0 else float("inf")
         self.get_logger().info(f"scenario done: {self.sim.index} samples in {elapsed:.2f} s "
                                f"wall ({factor:.2f}x real time)")
         return factor

@@ -34,7 +34,7 @@ def test_a_good_flag_scores_well():
 
 
 def test_a_flag_that_clears_late_is_seen_in_the_stable_share():
-    t, slope, mu, mu_max, creep, flag, valid = slip_case()
+    t, slope, mu, mu_max, creep, _, valid = slip_case()
     late_clear = (t >= 2.04) & (t < 3.5)
     m = flag_metrics(t, slope, mu, mu_max, creep, late_clear, valid)
     assert m.clear_delays == [pytest.approx(0.4, abs=1.5e-3)]

@@ -26,9 +26,10 @@ def drive(flag, mu, mu_dot, accel_ms2, torque_rate=0.0, surge=0.0, torque=None):
     return np.array(out)
 
 
-def settled(config: PeakFlagConfig = PeakFlagConfig(), mu: float = 0.11, accel: float = 0.25,
+def settled(config: PeakFlagConfig | None = None, mu: float = 0.11, accel: float = 0.25,
             axles: int = 1) -> PeakFlag:
     """A flag past its settle time, steady at (mu, train acceleration)."""
+    config = config or PeakFlagConfig()
     flag = PeakFlag(config, axles, K)
     n = int(config.settle_time / H) + 200
     assert not drive(flag, mu, [0.0] * n, [accel] * n).any()

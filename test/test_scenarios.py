@@ -66,7 +66,7 @@ def test_unreadable_yaml_and_unknown_name(tmp_path):
     path.write_text("duration: [1, 2\n")
     with pytest.raises(ScenarioError, match="not valid YAML"):
         load_scenario(path)
-    with pytest.raises(ScenarioError, match="shipped: .*case1_dry_to_wet"):
+    with pytest.raises(ScenarioError, match=r"shipped: .*case1_dry_to_wet"):
         load_scenario("no_such_scenario")
 
 
