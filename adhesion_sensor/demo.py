@@ -165,12 +165,15 @@ def main(argv: list[str] | None = None) -> int:
     (args.out / "metrics.json").write_text(json.dumps(metrics, indent=2))
     print(f"\nrecorded {bag} in {time.monotonic() - t0:.1f} s; estimates of "
           f"{len(series)} axle(s)\n")
-    print(f"{'joint':<22}{'samples':>8}{'mu RMSE':>10}{'dmu/dt MAE':>12}{'flag delay':>12}"
-          f"{'false rises':>12}")
+    print(f"{'joint':<22}{'samples':>8}{'mu RMSE':>10}{'dmu/dt MAE':>12}{'slips':>7}"
+          f"{'missed':>8}{'flag delay':>12}{'stable flagged':>16}")
     for joint, m in metrics.items():
-        delay = "-" if m["flag_rise_delay"] is None else f"{1000 * m['flag_rise_delay']:.0f} ms"
+        f = m["flag"]
+        delay = f["detection_delay_max"]
+        delay = "-" if delay is None else f"{1000 * delay:.0f} ms"
         print(f"{joint:<22}{len(series[joint].stamp):>8}{m['mu_rmse']:>10.5f}"
-              f"{m['mu_dot_mae']:>12.5f}{delay:>12}{m['false_rises']:>12}")
+              f"{m['mu_dot_mae']:>12.5f}{f['episodes']:>7}{f['missed']:>8}{delay:>12}"
+              f"{100 * f['stable_flagged_share']:>14.2f} %")
     print(f"\nplot: {args.out / 'demo.png'}")
     if args.closed_loop:
         rows = closed_loop_report(bag, args.scenario, args.out)

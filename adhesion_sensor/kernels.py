@@ -50,13 +50,18 @@ SMO_GAINS = ("k1", "delta1", "k2", "delta2", "kappa1", "delta3", "kappa2", "delt
 #: the noise levels (mean absolute high-pass part x 1.25) of d|mu|/dt and d|v_s|/dt.
 FLAG_ROWS = ("flag", "started", "reference", "stall_time", "envelope_up", "envelope_down",
              "raise_time", "clear_time", "steady_time", "direction", "age", "rate_slow",
-             "rate_noise", "accel_slow", "accel_noise", "mu_envelope", "rise_budget")
+             "rate_noise", "accel_slow", "accel_noise", "mu_envelope", "rise_budget",
+             "fall_envelope", "stall_creep", "stall_mu")
 FLAG, F_STARTED, REFERENCE, STALL_T, ENV_UP, ENV_DOWN, RAISE_T, CLEAR_T, STEADY_T, \
-    DIRECTION, F_AGE, RATE_SLOW, RATE_NOISE, ACCEL_SLOW, ACCEL_NOISE, MU_ENV, BUDGET = range(17)
+    DIRECTION, F_AGE, RATE_SLOW, RATE_NOISE, ACCEL_SLOW, ACCEL_NOISE, MU_ENV, BUDGET, \
+    FALL_ENV, STALL_DV, STALL_DMU = range(20)
 
 #: [s] high-pass time constant of the noise estimates, and the longest averaging time.
 NOISE_HIGHPASS = 0.1
 NOISE_AVERAGING = 2.0
+#: [s] decay of the recent largest fall of the creep acceleration: a rise smaller than that
+#: fall is the estimate ringing back after a torque step (e.g. a brake released), not a slip.
+REBOUND_TIME = 0.06
 #: [s/m] slope d|mu|/d|v_s| below which a growing creep counts as stalled (the metrics'
 #: "clearly stable" slope).
 STALL_SLOPE = 0.05
@@ -109,7 +114,8 @@ def reset_flag(f, i):
     """Forget axle i's peak-flag history (flag down)."""
     for row in (FLAG, F_STARTED, STALL_T, RAISE_T, CLEAR_T, STEADY_T, ENV_UP, ENV_DOWN, DIRECTION,
                 F_AGE,
-                RATE_SLOW, RATE_NOISE, ACCEL_SLOW, ACCEL_NOISE, MU_ENV, BUDGET):
+                RATE_SLOW, RATE_NOISE, ACCEL_SLOW, ACCEL_NOISE, MU_ENV, BUDGET, FALL_ENV,
+                STALL_DV, STALL_DMU):
         f[row, i] = 0.0
 
 
@@ -358,8 +364,10 @@ def peak_axle(f, c, i, mu, mu_dot, motor_accel, torque_rate, torque_surge, torqu
     decay = math.exp(-h / envelope_tc)
     f[ENV_UP, i] = max(max(magnitude_rate, 0.0), f[ENV_UP, i] * decay)
     f[ENV_DOWN, i] = max(max(-magnitude_rate, 0.0), f[ENV_DOWN, i] * decay)
+    f[FALL_ENV, i] = max(-creep_accel, f[FALL_ENV, i] * math.exp(-h / REBOUND_TIME))
     rising = creep_accel > acc_thr
     falling = creep_accel < -acc_thr
+    rebounding = creep_accel < f[FALL_ENV, i]
     grows = magnitude_rate > max(rate_thr, relative * f[ENV_DOWN, i])
     shrinks = magnitude_rate < -max(rate_thr, relative * f[ENV_UP, i])
     calm = torque_rate < blanking
@@ -370,10 +378,17 @@ def peak_axle(f, c, i, mu, mu_dot, motor_accel, torque_rate, torque_surge, torqu
     # The slope d|mu|/d|v_s| = (d|mu|/dt) / (d|v_s|/dt), eq. (7), read with the noise margins:
     # while the creep grows (rising), the evidence bounds it between
     # (d|mu|/dt -+ rate_thr) / (d|v_s|/dt -+ acc_thr).
-    onset = shrinks and rising and settled      # |mu| falls as the creep grows: slip/slide
-    # the creep grows while |mu| barely does: at or past a flat peak (slope < STALL_SLOPE)
-    stalled = rising and calm and settled and not onset and \
-        magnitude_rate + rate_thr < STALL_SLOPE * (creep_accel - acc_thr)
+    onset = shrinks and rising and settled and not rebounding   # |mu| falls, the creep grows
+    # the creep grows while |mu| barely does: at or past a flat peak. Over the window of
+    # growth, by (7) integrated, the slope is D|mu| / D|v_s|; it stalls when even its upper
+    # bound with the noise margins, (D|mu| + rate_thr T) / (D|v_s| - acc_thr T), is below
+    # STALL_SLOPE
+    growing = rising and calm and settled and not rebounding and not onset
+    window = f[STALL_T, i] + h if growing and counting else 0.0
+    f[STALL_DV, i] = f[STALL_DV, i] + creep_accel * h if window > 0.0 else 0.0
+    f[STALL_DMU, i] = f[STALL_DMU, i] + magnitude_rate * h if window > 0.0 else 0.0
+    stalled = window > 0.0 and f[STALL_DMU, i] + rate_thr * window < STALL_SLOPE * (
+        f[STALL_DV, i] - acc_thr * window)
     negative = onset or (grows and falling)     # ... or |mu| recovers as the creep falls
     # |mu| and the creep move together along a clearly positive slope, or |mu| moves while
     # the wheel keeps pace with the train (a steep, i.e. stable, part of the curve)
@@ -384,11 +399,11 @@ def peak_axle(f, c, i, mu, mu_dot, motor_accel, torque_rate, torque_surge, torqu
     # steady: its creep runs away)
     steady = plausible and abs(mu_dot) < rate_thr and not rising
     f[RAISE_T, i] = f[RAISE_T, i] + h if onset and counting else 0.0
-    f[STALL_T, i] = f[STALL_T, i] + h if stalled and counting else 0.0
+    f[STALL_T, i] = window
     f[CLEAR_T, i] = f[CLEAR_T, i] + h if positive and not negative else 0.0
     f[STEADY_T, i] = f[STEADY_T, i] + h if steady and not negative else 0.0
     if not flag and ((f[RAISE_T, i] >= dwell and f[RAISE_T, i] > 0.0)
-                     or (f[STALL_T, i] >= stall_time and f[STALL_T, i] > 0.0)):
+                     or (stalled and window >= stall_time)):
         flag = True
     elif flag and f[CLEAR_T, i] >= dwell and f[CLEAR_T, i] > 0.0:
         flag = False

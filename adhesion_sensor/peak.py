@@ -1,28 +1,21 @@
-"""Peak-adhesion flag: the sign of the adhesion slope d(mu)/dv_s, paper eqs. (7)-(8).
+"""Peak-adhesion flag: the sign of the adhesion slope d|mu|/d|v_s|, paper eqs. (7)-(8).
 
-By (7), d(mu)/dv_s = (d(mu)/dt) / (dv_s/dt): the slope is negative (at or past the peak) when
-mu and the creep speed move in opposite directions. The creep acceleration is estimated as the
-wheel's acceleration (r / R_g) d(omega)/dt minus a slow reference of it (the train's own
-acceleration, which changes slowly: a critically damped second-order tracker with no lag on
-ramps, its error clipped so slip transients barely move it, frozen while the flag is up).
+By (7), d(mu)/dv_s = (d(mu)/dt) / (dv_s/dt). The flag (``kernels.peak_axle``, README "The peak
+flag: what it promises") reads it in the direction of the adhesion (traction and braking
+alike) from the estimated d(mu)/dt and a creep acceleration: the wheel's acceleration
+(T_m - T_L)/J_m r/R_g, delayed like d(mu)/dt, minus a reference of the train's acceleration
+that starts from the wheel's own, rises only as fast as g d|mu| allows (eq. (6), W/M <= 1) and
+stays within (|mu| + margin) g. Evidence thresholds are the fixed minima or ``noise_factor``
+times the noise measured on each signal.
 
-* raised after ``dwell`` seconds of slip-onset evidence: mu falling while the creep speed
-  rises (negative slope);
-* held while mu rises as the creep speed falls (recovering from beyond the peak: still
-  a negative slope);
-* cleared after ``dwell`` of evidence of a positive slope (mu and creep speed moving together,
-  e.g. re-adhesion while decelerating), or after ``steady_clear_time`` of a steady operating point
-  (a steady point beyond the peak is unstable, so a steady wheel is in the stable region);
-* clearing evidence is ignored while the motor torque moves fast (its rate, in mu units, above
-  ``torque_rate_blanking``; e.g. a driver's or controller's torque cut): the d(mu)/dt estimate
-  lags the torque by about 3/omega_o, so during such a transient the two signs are not
-  comparable;
-* evidence needs |d(mu)/dt| > ``mu_rate_threshold`` and, for a falling (rising) mu, more than
-  ``relative_threshold`` x the recent peak of the rising (falling) rate, decaying with
-  ``envelope_time_constant``, and |creep acceleration| >
-  ``creep_accel_threshold``: steady running with d(mu)/dt ~ 0 gives no evidence, so the flag does
-  not chatter, and the estimate's small overshoot after a fast torque ramp (the observer's
-  Butterworth dynamics overshoot a step of the rate by about 8 %) is not taken for a slip.
+* raised after ``dwell`` of slip onset (|mu| falling while the creep grows), or after
+  ``stall_time`` of a stalled creep (growing while the slope bound stays below 0.05 s/m);
+* held while |mu| recovers as the creep falls (coming back over the peak);
+* cleared after ``dwell`` of a clearly positive slope, or after ``steady_clear_time`` of steady
+  running at an acceleration a train can have;
+* no evidence during ``settle_time`` after the estimate turns valid, while the torque moves
+  faster than ``torque_rate_blanking`` (clearing) or while the observers' transient after a
+  torque step lasts (the torque surge).
 """
 
 from __future__ import annotations

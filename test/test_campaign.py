@@ -1,0 +1,65 @@
+"""The randomised campaign (issue #10): reproducible draws inside the documented ranges, and a
+small fixed-seed campaign of the default estimator against the flag bars."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from adhesion_sensor.campaign import (
+    KINDS,
+    RANGES,
+    draw_scenario,
+    run_campaign,
+    summarise,
+)
+from adhesion_sim.scenario import parse_scenario
+
+
+def test_draws_are_reproducible_and_inside_the_ranges():
+    kinds = set()
+    for index in range(40):
+        data = draw_scenario(3, index)
+        assert data == draw_scenario(3, index)
+        scenario = parse_scenario(data, data["name"])       # a valid scenario file
+        v = scenario.vehicle
+        assert RANGES["axle_load"][0] <= v.axle_load <= RANGES["axle_load"][1]
+        assert RANGES["wheel_radius"][0] <= v.wheel_radius <= RANGES["wheel_radius"][1]
+        assert RANGES["gear_ratio"][0] <= v.gear_ratio <= RANGES["gear_ratio"][1]
+        assert RANGES["motor_inertia"][0] <= v.motor_inertia <= RANGES["motor_inertia"][1]
+        assert v.axle_load - 1 <= v.train_mass_per_axle <= RANGES["train_mass_per_axle"][1]
+        assert abs(scenario.gradient) <= 0.02
+        assert 500 <= scenario.publish_rate <= 20_000
+        assert scenario.sensors.encoder_counts in RANGES["encoder_counts"]
+        assert 0.0 <= scenario.sensors.torque_noise_relative <= 0.03
+        assert scenario.sensors.stamp_jitter <= 0.1 / scenario.publish_rate
+        kinds.add(data["name"].split("_", 3)[3].rsplit("_", 1)[0])
+    assert kinds == set(KINDS)
+    assert draw_scenario(3, 0) != draw_scenario(4, 0)
+
+
+@pytest.fixture(scope="module")
+def small_campaign():
+    return summarise(run_campaign(24, seed=11, estimators=("smo",), workers=2), "smo")
+
+
+def test_small_campaign_detects_every_slip_in_time(small_campaign):
+    s = small_campaign
+    assert s["episodes"] >= 10, "the draw must contain slips and slides"
+    assert s["missed"] == 0, s["missed_runs"]
+    assert s["never_cleared"] == 0
+    assert s["detection_delay (traction)"]["p95"] <= 0.1
+    braking = s["detection_delay (braking)"]
+    assert braking["episodes"] == 0 or braking["p95"] <= 0.1
+    assert s["clear_delay"]["worst"] <= 0.2 or not np.isfinite(s["clear_delay"]["worst"])
+
+
+def test_small_campaign_flags_little_stable_time(small_campaign):
+    s = small_campaign
+    assert s["stable_flagged_share"]["p95"] <= 0.01
+    assert s["stable_flagged_share"]["worst"] <= 0.05
+    assert s["steady pull rises"] == 0
+
+
+def test_small_campaign_accuracy(small_campaign):
+    assert small_campaign["mu_rmse"]["median"] <= 0.003
