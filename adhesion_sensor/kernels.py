@@ -379,22 +379,22 @@ def peak_axle(f, c, i, mu, mu_dot, motor_accel, torque_rate, torque_surge, torqu
     # while the creep grows (rising), the evidence bounds it between
     # (d|mu|/dt -+ rate_thr) / (d|v_s|/dt -+ acc_thr).
     onset = shrinks and rising and settled and not rebounding   # |mu| falls, the creep grows
-    # the creep grows while |mu| barely does: at or past a flat peak. Over the window of
-    # growth, by (7) integrated, the slope is D|mu| / D|v_s|; it stalls when even its upper
-    # bound with the noise margins, (D|mu| + rate_thr T) / (D|v_s| - acc_thr T), is below
-    # STALL_SLOPE
-    growing = rising and calm and settled and not rebounding and not onset
-    window = f[STALL_T, i] + h if growing and counting else 0.0
-    f[STALL_DV, i] = f[STALL_DV, i] + creep_accel * h if window > 0.0 else 0.0
-    f[STALL_DMU, i] = f[STALL_DMU, i] + magnitude_rate * h if window > 0.0 else 0.0
-    stalled = window > 0.0 and f[STALL_DMU, i] + rate_thr * window < STALL_SLOPE * (
-        f[STALL_DV, i] - acc_thr * window)
     negative = onset or (grows and falling)     # ... or |mu| recovers as the creep falls
     # |mu| and the creep move together along a clearly positive slope, or |mu| moves while
     # the wheel keeps pace with the train (a steep, i.e. stable, part of the curve)
     positive = ((rising and magnitude_rate - rate_thr > STALL_SLOPE * (creep_accel + acc_thr))
                 or (shrinks and falling)
                 or ((grows or shrinks) and not (rising or falling) and plausible)) and calm
+    # the creep grows while |mu| barely does: at or past a flat peak. Over the window of
+    # growth, by (7) integrated, the slope is D|mu| / D|v_s|; it stalls when even its upper
+    # bound with the noise margins, (D|mu| + rate_thr T) / (D|v_s| - acc_thr T), is below
+    # STALL_SLOPE
+    growing = rising and calm and settled and not rebounding and not onset and not positive
+    window = f[STALL_T, i] + h if growing and counting else 0.0
+    f[STALL_DV, i] = f[STALL_DV, i] + creep_accel * h if window > 0.0 else 0.0
+    f[STALL_DMU, i] = f[STALL_DMU, i] + magnitude_rate * h if window > 0.0 else 0.0
+    stalled = window > 0.0 and f[STALL_DMU, i] + rate_thr * window < STALL_SLOPE * (
+        f[STALL_DV, i] - acc_thr * window)
     # |mu| steady while the wheel keeps pace with the train (a point beyond the peak is not
     # steady: its creep runs away)
     steady = plausible and abs(mu_dot) < rate_thr and not rising
@@ -405,8 +405,10 @@ def peak_axle(f, c, i, mu, mu_dot, motor_accel, torque_rate, torque_surge, torqu
     if not flag and ((f[RAISE_T, i] >= dwell and f[RAISE_T, i] > 0.0)
                      or (stalled and window >= stall_time)):
         flag = True
+        f[CLEAR_T, i] = 0.0
     elif flag and f[CLEAR_T, i] >= dwell and f[CLEAR_T, i] > 0.0:
         flag = False
+        f[RAISE_T, i] = f[STALL_T, i] = f[STALL_DV, i] = f[STALL_DMU, i] = 0.0
     elif flag and f[STEADY_T, i] >= steady_clear:
         # steady at a plausible acceleration: the wheel runs with the train (a steady point
         # beyond the peak is unstable), so the train's acceleration is the wheel's

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Benchmarks (not tests): `bash scripts/benchmark.sh accuracy` or `... performance`.
+# Benchmarks (not tests): `bash scripts/benchmark.sh accuracy`, `... performance` or `... campaign`.
 # Bootstraps like the other commands; DDS on loopback and a private domain unless set.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
