@@ -31,8 +31,10 @@ DRAIN_LIMIT = 100      # queued joint_states taken per callback beyond the first
 DIVERGENCE_HOLD = 5.0  # [s] an axle's diagnostic stays ERROR this long after a divergence
 
 
-def _descriptor(spec) -> ParameterDescriptor:
-    d = ParameterDescriptor(description=spec.description)
+def _descriptor(spec, dynamic: bool = False) -> ParameterDescriptor:
+    """``dynamic`` for numbers: ROS users write integers for floats (axle_load:=25000); the
+    value is type-checked and converted by ``parameters.validate_value``."""
+    d = ParameterDescriptor(description=spec.description, dynamic_typing=dynamic)
     if spec.low is not None:
         # a required parameter's default 0.0 means "unset": settings_from names it
         low = 0.0 if spec.required else float(spec.low)
@@ -53,7 +55,8 @@ class ObserverNode(Node):
                 self.declare_parameter(spec.name, spec.default,
                                        ParameterDescriptor(description=spec.description))
             else:
-                self.declare_parameter(spec.name, float(spec.default), _descriptor(spec))
+                self.declare_parameter(spec.name, float(spec.default),
+                                       _descriptor(spec, dynamic=True))
         values = {spec.name: self.get_parameter(spec.name).value for spec in SPECS
                   if spec.name != "joints"}
         try:

@@ -179,6 +179,19 @@ def test_observer_refuses_bad_parameters(tmp_path, params_file, args, message):
     assert message in log.read_text()
 
 
+def test_observer_takes_integers_for_float_parameters(tmp_path, params_file):
+    """ROS users write axle_load:=25000; it is a number like 25000.0 (issue #11, item 1)."""
+    proc, log = start_observer(tmp_path, params_file, ["-p", "axle_load:=25000",
+                                                       "-p", "gear_ratio:=3"])
+    try:
+        wait_for_text(log, "observing", proc)
+    finally:
+        stop(proc)
+    proc, log = start_observer(tmp_path, params_file, ["-p", "axle_load:=heavy"], "bad")
+    assert proc.wait(timeout=30) == 2
+    assert "axle_load must be a finite number" in log.read_text()
+
+
 def test_observer_requires_physical_parameters(tmp_path):
     log = tmp_path / "o.log"
     proc = start([executable("adhesion_observer")], log, ros_env())
