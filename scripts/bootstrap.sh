@@ -6,7 +6,7 @@
 #      under msg_defs/ changes),
 #   4. this package installed editable (re-installed when setup.py/setup.cfg/package.xml change),
 #   5. a check that the interfaces import,
-#   6. the estimator kernels compiled into numba's cache (loaded from it on later runs).
+#   6. the estimator and plant kernels compiled into numba's cache (loaded from it later).
 # A re-run with nothing changed only compares stamps and takes a second or two.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -83,4 +83,9 @@ fi
 from adhesion_sensor.parameters import config_path, load_params_file, settings_from
 warm_up(settings_from(load_params_file(config_path('observer.yaml'))).estimator)" \
   || { echo "[bootstrap] the estimator kernels do not compile" >&2; exit 1; }
+# and the plant's integrator (else the first live sample of every plant node waits for it)
+"$py" -c "from adhesion_sim.scenario import load_scenario
+from adhesion_sim.simulation import Simulation
+list(Simulation(load_scenario('case1_dry_to_wet', duration=0.002)).run())" \
+  || { echo "[bootstrap] the plant kernel does not compile" >&2; exit 1; }
 echo "[bootstrap] ready in $((SECONDS - t0)) s"

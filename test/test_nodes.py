@@ -138,7 +138,8 @@ def test_live_recording_matches_offline_bag(tmp_path):
     try:
         wait_for_text(rec_log, "recording", recorder)
         plant = start([executable("plant_node"), "--ros-args", "-p", f"scenario:={scenario}",
-                       "-p", "start_delay:=1.5",
+                       "-p", "start_delay:=1.5", "-p", "wait_for_subscribers:=1",
+                       "-p", "wait_for_truth_subscribers:=1",
                        "-p", "qos_overrides./joint_states.publisher.reliability:=reliable",
                        "-p", "qos_overrides./joint_states.publisher.depth:=1000"],
                       tmp_path / "plant.log", ros_env())
