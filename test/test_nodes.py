@@ -102,7 +102,7 @@ def test_plant_node_rate_and_monotonic_stamps(rclpy_context, tmp_path):
     executor.add_node(node)
     log = tmp_path / "plant.log"
     proc = start([executable("plant_node"), "--ros-args", "-p", f"scenario:={scenario}",
-                  "-p", "start_delay:=1.5"], log, ros_env())
+                  "-p", "start_delay:=1.5", "-p", "wait_for_subscribers:=1"], log, ros_env())
     try:
         while proc.poll() is None:
             executor.spin_once(timeout_sec=0.01)
