@@ -99,11 +99,6 @@ def estimate(rec: Recording, settings: ObserverSettings) -> list[AxleRun]:
                     valid=np.nan_to_num(rows[:, 3, i]) == 1.0) for i in range(n)]
 
 
-def simulate_and_estimate(scenario: Scenario, settings: ObserverSettings) -> list[AxleRun]:
-    """``estimate(record(scenario), settings)``."""
-    return estimate(record(scenario), settings)
-
-
 def _fill(rows, k, out_joints, joints, output) -> None:
     for j, name in enumerate(out_joints):
         i = joints.index(name)

@@ -87,28 +87,31 @@ class RailTrack:
             self._cache[names] = CurveParams.for_conditions(self.model, list(names))
         return self._cache[names]
 
-    def segment(self, axle_positions: np.ndarray
-                ) -> tuple[CurveParams, CurveParams, np.ndarray]:
-        """Curve parameters before and after the patch each axle is on, and that patch's start
-        [m] (-inf for the initial condition), valid until an axle reaches the next start."""
-        before, after, starts = [], [], np.empty(self.n_axles)
-        for i, x in enumerate(axle_positions):
-            patches = self.patches[i]
-            k = max(j for j, (start, _) in enumerate(patches) if start <= x)
-            starts[i], name = patches[k]
-            before.append(patches[k - 1][1] if k > 0 else name)
-            after.append(name)
-        return self._params(tuple(before)), self._params(tuple(after)), starts
-
-    def curve(self, axle_positions: np.ndarray) -> BlendedCurve:
-        """The blended adhesion curve of every axle at these positions [m]."""
-        before, after, weight = [], [], np.empty(self.n_axles)
+    def _lookup(self, axle_positions: np.ndarray):
+        """Per axle: (start [m] of the patch it is on, -inf for the initial one; the previous
+        condition; the patch's condition)."""
+        out = []
         for i, x in enumerate(axle_positions):
             patches = self.patches[i]
             k = max(j for j, (start, _) in enumerate(patches) if start <= x)
             start, name = patches[k]
-            w = 1.0 if k == 0 else min(1.0, (x - start) / self.blend_length)
-            before.append(patches[k - 1][1] if k > 0 and w < 1.0 else name)
+            out.append((start if k > 0 else -np.inf, patches[k - 1][1] if k > 0 else name, name))
+        return out
+
+    def segment(self, axle_positions: np.ndarray
+                ) -> tuple[CurveParams, CurveParams, np.ndarray]:
+        """Curve parameters before and after the patch each axle is on, and that patch's start
+        [m] (-inf for the initial condition), valid until an axle reaches the next start."""
+        starts, before, after = zip(*self._lookup(axle_positions))
+        return self._params(before), self._params(after), np.array(starts, float)
+
+    def curve(self, axle_positions: np.ndarray) -> BlendedCurve:
+        """The blended adhesion curve of every axle at these positions [m]."""
+        before, after, weight = [], [], np.empty(self.n_axles)
+        for i, (x, (start, previous, name)) in enumerate(
+                zip(axle_positions, self._lookup(axle_positions))):
+            w = min(1.0, (x - start) / self.blend_length)
+            before.append(previous if w < 1.0 else name)
             after.append(name)
             weight[i] = w
         state = (tuple(before), tuple(after), tuple(np.round(weight, 12)))
