@@ -28,9 +28,10 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "adhesion_observer = adhesion_sensor.observer_node:main",
-            "plant_node = adhesion_sim.plant_node:main",
-            "traction_controller = adhesion_sensor.controller_node:main",
+            "adhesion_observer = adhesion_sensor.executables:observer",
+            "adhesion_observer_managed = adhesion_sensor.executables:managed_observer",
+            "plant_node = adhesion_sensor.executables:plant",
+            "traction_controller = adhesion_sensor.executables:traction_controller",
             "adhesion-replay = adhesion_sensor.replay:main",
             "adhesion-demo = adhesion_sensor.demo:main",
             "adhesion-benchmark = adhesion_sensor.benchmark:main",

@@ -12,13 +12,12 @@ from dataclasses import fields
 
 import numpy as np
 from adhesion_msgs.msg import AdhesionEstimate
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from rclpy.qos_overriding_options import QoSOverridingOptions
 from sensor_msgs.msg import JointState
 
-from adhesion_sensor.node_main import run_node
+from adhesion_sensor.node_main import NodeParam, declare, run_node, usage
 from adhesion_sensor.traction_control import ControllerConfig, ReadhesionController
 from adhesion_sim.scenario import ScenarioError, load_scenario
 
@@ -30,26 +29,31 @@ _DOCS = {
     "rise_rate": "[N m/s] how fast the command may follow the demand up",
 }
 
+PARAMS = (
+    *(NodeParam(f.name, float(f.default), _DOCS[f.name], 0.0,
+                0.99 if f.name == "cut_fraction" else 1e7) for f in fields(ControllerConfig)),
+    NodeParam("demand", 0.0, "[N m] constant driver demand (when demand_scenario is empty)",
+              -1e7, 1e7),
+    NodeParam("demand_scenario", "", "scenario whose torque profile is the driver's demand"),
+)
+
+HELP = usage("traction_controller", "The example re-adhesion controller: subscribes "
+             "adhesion/estimate, publishes plant/torque_command\n(the driver's demand, cut "
+             "while the peak flag is up). Parameters are read at start-up.", PARAMS,
+             "ros2 run adhesion_sensor traction_controller --ros-args "
+             "-p demand_scenario:=case1_dry_to_wet -p use_sim_time:=true")
+
 
 class ControllerNode(Node):
     """Thin rclpy shell around ``ReadhesionController``."""
 
     def __init__(self):
         super().__init__("traction_controller")
-        for f in fields(ControllerConfig):
-            high = 0.99 if f.name == "cut_fraction" else 1e7
-            self.declare_parameter(f.name, float(f.default), ParameterDescriptor(
-                description=_DOCS[f.name],
-                floating_point_range=[FloatingPointRange(from_value=0.0, to_value=high)]))
-        self.declare_parameter("demand", 0.0, ParameterDescriptor(
-            description="[N m] constant driver demand (when demand_scenario is empty)"))
-        self.declare_parameter("demand_scenario", "", ParameterDescriptor(
-            description="scenario whose torque profile is the driver's demand"))
-        self.config = ControllerConfig(**{f.name: self.get_parameter(f.name).value
-                                          for f in fields(ControllerConfig)})
-        scenario = self.get_parameter("demand_scenario").value
+        p = declare(self, PARAMS, read_only=True)
+        self.config = ControllerConfig(**{f.name: p[f.name] for f in fields(ControllerConfig)})
+        scenario = p["demand_scenario"]
         self.scenario = load_scenario(scenario) if scenario else None
-        self.demand = float(self.get_parameter("demand").value)
+        self.demand = p["demand"]
         self.law: ReadhesionController | None = None
         self.joints: list[str] = []
         self.last_stamp: float | None = None
@@ -86,7 +90,8 @@ class ControllerNode(Node):
 
 
 def main(argv: list[str] | None = None) -> int:
-    return run_node("traction_controller", ControllerNode, argv, (ValueError, ScenarioError))
+    return run_node("traction_controller", ControllerNode, argv, (ValueError, ScenarioError),
+                    help_text=HELP)
 
 if __name__ == "__main__":
     raise SystemExit(main())

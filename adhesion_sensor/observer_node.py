@@ -8,13 +8,12 @@ and parameters; all numerics live in ``adhesion_sensor.pipeline``.
 
 from __future__ import annotations
 
-import gc
-
 import numpy as np
 from adhesion_msgs.msg import AdhesionEstimate
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
 from rclpy.exceptions import ParameterUninitializedException
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import qos_profile_sensor_data
@@ -23,8 +22,16 @@ from sensor_msgs.msg import JointState
 
 from adhesion_sensor.estimator import warm_up
 from adhesion_sensor.metrics import LatencyHistogram
-from adhesion_sensor.node_main import run_node
-from adhesion_sensor.parameters import NODE_NAME, SPECS, settings_from, validate_value
+from adhesion_sensor.node_main import run_node, usage
+from adhesion_sensor.parameters import (
+    EFFECTIVE_DOCS,
+    NODE_NAME,
+    SPECS,
+    ObserverSettings,
+    effective_values,
+    settings_from,
+    validate_value,
+)
 from adhesion_sensor.pipeline import AdhesionPipeline
 
 DRAIN_LIMIT = 100      # queued joint_states taken per callback beyond the first
@@ -42,11 +49,22 @@ def _descriptor(spec, dynamic: bool = False) -> ParameterDescriptor:
     return d
 
 
-class ObserverNode(Node):
-    """Thin rclpy shell around ``AdhesionPipeline``."""
+EFFECTIVE = "effective."  # read-only parameters: the values in use (designed or overridden)
 
-    def __init__(self, **kwargs):
-        super().__init__(NODE_NAME, **kwargs)
+HELP = usage(NODE_NAME, "The cascaded sliding-mode adhesion observer (paper eqs. (14)-(53)): "
+             "subscribes joint_states,\npublishes adhesion/estimate (mu, d(mu)/dt, peak flag, "
+             "valid) and /diagnostics. The four\nphysical parameters are required; the values "
+             "in use are readable as effective.* parameters.", SPECS,
+             "ros2 run adhesion_sensor adhesion_observer --ros-args --params-file "
+             "config/observer.yaml -p use_sim_time:=true")
+
+
+class ObserverMixin:
+    """The observer's ROS side, shared by the plain node and the managed (lifecycle) node:
+    parameters, the effective (in-use) parameters, messages, diagnostics. Numerics live in
+    ``adhesion_sensor.pipeline``."""
+
+    def _declare_observer_parameters(self) -> None:
         for spec in SPECS:
             if spec.name == "joints":
                 self.declare_parameter(spec.name, Parameter.Type.STRING_ARRAY,
@@ -57,26 +75,47 @@ class ObserverNode(Node):
             else:
                 self.declare_parameter(spec.name, float(spec.default),
                                        _descriptor(spec, dynamic=True))
+        for name, description in EFFECTIVE_DOCS.items():
+            self.declare_parameter(EFFECTIVE + name, 0.0, ParameterDescriptor(
+                description=f"(read-only, set by the node) {description}"))
+        self._writing_effective = False
+        self._pending_effective = False
+        self.settings: ObserverSettings | None = None
+        self.pipeline: AdhesionPipeline | None = None
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._after_set_parameters)
+
+    def _configure(self) -> None:
+        """Validate the parameters and design the gains (ValueError says which and why)."""
         values = {spec.name: self.get_parameter(spec.name).value for spec in SPECS
                   if spec.name != "joints"}
         try:
             values["joints"] = list(self.get_parameter("joints").value or [])
         except ParameterUninitializedException:
             values["joints"] = []
-        self.settings = settings_from(values)      # ValueError says which parameter and why
-        for warning in self.settings.estimator.gain_warnings(self.settings.nominal_period):
-            self.get_logger().warning(warning)
+        self.settings = settings_from(values)
         self.values = values
         self.pipeline = AdhesionPipeline(self.settings)
         warm_up(self.settings.estimator)
-        # Everything loaded so far (rclpy, numba, numpy) lives as long as the node: keep it out
-        # of the garbage collector's full passes, which otherwise stall a callback for ms.
-        gc.freeze()
-        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self._applied(self.settings)
+
+    def _applied(self, settings: ObserverSettings) -> None:
+        """Log gain warnings and publish the effective parameters of ``settings``."""
+        for warning in settings.estimator.gain_warnings(settings.nominal_period):
+            self.get_logger().warning(warning)
+        self._writing_effective = True
+        try:
+            self.set_parameters([Parameter(EFFECTIVE + name, value=float(value))
+                                 for name, value in effective_values(settings).items()])
+        finally:
+            self._writing_effective = False
+
+    def _open(self, create_publisher) -> None:
+        """Estimate publisher (``create_publisher``: plain or lifecycle), subscription,
+        diagnostics."""
         qos = QoSOverridingOptions.with_default_policies()
-        self.publisher = self.create_publisher(AdhesionEstimate, "adhesion/estimate",
-                                               qos_profile_sensor_data,
-                                               qos_overriding_options=qos)
+        self.publisher = create_publisher(AdhesionEstimate, "adhesion/estimate",
+                                          qos_profile_sensor_data, qos_overriding_options=qos)
         self.subscription = self.create_subscription(
             JointState, "joint_states", self._on_joint_states, qos_profile_sensor_data,
             qos_overriding_options=qos)
@@ -88,23 +127,30 @@ class ObserverNode(Node):
         # input stamp to estimate published, on this node's clock (wall or /clock)
         self.latency = LatencyHistogram()
         self._ages: list[float] = []
-        self.create_timer(1.0, self._publish_diagnostics)
-        g = self.settings.estimator.gains(self.settings.nominal_period)
+        self.diagnostics_timer = self.create_timer(1.0, self._publish_diagnostics)
+        bandwidth = self.get_parameter(EFFECTIVE + "observer_bandwidth").value
         self.get_logger().info(
             f"observing {self.settings.joints or 'the joints of the first message'}; "
-            f"bandwidth {g.filter_bandwidth:.1f} rad/s at {self.settings.expected_rate} Hz")
+            f"bandwidth {bandwidth:.1f} rad/s at {self.settings.expected_rate} Hz")
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         """Runtime changes (``ros2 param set``): validated as a whole; an accepted set is
         applied at once, between two samples, without a bump in the estimates."""
+        effective = [p.name for p in params if p.name.startswith(EFFECTIVE)]
+        if effective:
+            if self._writing_effective:
+                return SetParametersResult(successful=True)
+            reason = (f"{effective[0]} is read-only: it shows the value in use; set "
+                      f"{effective[0][len(EFFECTIVE):]} instead")
+            return SetParametersResult(successful=False, reason=reason)
         changes = {p.name: (list(p.value or []) if p.name == "joints" else p.value)
                    for p in params
                    if p.name != "use_sim_time" and not p.name.startswith("qos_overrides.")}
-        if not changes:
-            return SetParametersResult(successful=True)
         try:
             for name, value in changes.items():
                 validate_value(name, value)
+            if not changes or self.pipeline is None:   # not configured: read at configure
+                return SetParametersResult(successful=True)
             candidate = {**self.values, **changes}
             settings = settings_from(candidate)
             self.pipeline.reconfigure(settings)
@@ -112,10 +158,16 @@ class ObserverNode(Node):
             self.get_logger().warning(f"parameter change refused: {exc}")
             return SetParametersResult(successful=False, reason=str(exc))
         self.values, self.settings = candidate, settings
-        for warning in settings.estimator.gain_warnings(settings.nominal_period):
-            self.get_logger().warning(warning)
+        self._pending_effective = True
         self.get_logger().info(f"parameters applied: {changes}")
         return SetParametersResult(successful=True)
+
+    def _after_set_parameters(self, params: list[Parameter]) -> None:
+        """Publish the effective parameters of an applied change (outside the on-set
+        callback, which must not set parameters itself)."""
+        if self._pending_effective:
+            self._pending_effective = False
+            self._applied(self.settings)
 
     def _publish_diagnostics(self) -> None:
         """diagnostic_msgs/DiagnosticArray on /diagnostics: one status per axle plus the input."""
@@ -214,8 +266,81 @@ class ObserverNode(Node):
         self._ages.append(self.get_clock().now().nanoseconds * 1e-9 - stamp)
 
 
+class ObserverNode(ObserverMixin, Node):
+    """The plain node: configured and observing from construction."""
+
+    def __init__(self, **kwargs):
+        super().__init__(NODE_NAME, **kwargs)
+        self._declare_observer_parameters()
+        self._configure()      # ValueError says which parameter and why
+        self._open(self.create_publisher)
+
+
+class ManagedObserverNode(ObserverMixin, LifecycleNode):
+    """The managed (lifecycle) node, driven by ``ros2 lifecycle set`` or a launch file:
+    configure = validate the parameters and design the gains (a bad parameter fails the
+    transition and the node stays unconfigured); activate = subscribe and publish;
+    deactivate = stop subscribing (the estimator keeps its state; the next sample after a gap
+    re-initialises it as a gap does); cleanup = drop the estimator; shutdown = all of it."""
+
+    def __init__(self, **kwargs):
+        super().__init__(NODE_NAME, **kwargs)
+        self._declare_observer_parameters()
+        self._io = False
+
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        try:
+            self._configure()
+        except ValueError as exc:
+            self.get_logger().error(f"configure failed: {exc}")
+            self.settings = self.pipeline = None
+            return TransitionCallbackReturn.FAILURE
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._open(self.create_lifecycle_publisher)
+        self._io = True
+        return super().on_activate(state)
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        result = super().on_deactivate(state)
+        self._close()
+        return result
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.settings = self.pipeline = None
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._close()
+        self.settings = self.pipeline = None
+        return TransitionCallbackReturn.SUCCESS
+
+    def _close(self) -> None:
+        if not self._io:
+            return
+        self._io = False
+        self.destroy_subscription(self.subscription)
+        self.destroy_timer(self.diagnostics_timer)
+        self.destroy_lifecycle_publisher(self.publisher)
+        self.destroy_publisher(self.diagnostics)
+
+
 def main(argv: list[str] | None = None) -> int:
-    return run_node(NODE_NAME, ObserverNode, argv)
+    return run_node(NODE_NAME, ObserverNode, argv, help_text=HELP)
+
+
+MANAGED_HELP = HELP.replace(f"usage: {NODE_NAME}", "usage: adhesion_observer_managed", 1) \
+    .replace("ros2 run adhesion_sensor adhesion_observer ",
+             "ros2 run adhesion_sensor adhesion_observer_managed ") + (
+    "\n  ros2 lifecycle set /adhesion_observer configure   # then: activate, deactivate, "
+    "cleanup, shutdown")
+
+
+def main_managed(argv: list[str] | None = None) -> int:
+    """The managed node: starts unconfigured; ``ros2 lifecycle set`` drives it."""
+    return run_node(NODE_NAME, ManagedObserverNode, argv, help_text=MANAGED_HELP)
+
 
 if __name__ == "__main__":
     raise SystemExit(main())

@@ -100,6 +100,33 @@ class ObserverSettings:
         return 1.0 / self.expected_rate
 
 
+_GAIN_UNITS = {"k1": "rad/s", "k2": "rad/s^2", "kappa1": "rad/s", "kappa2": "rad/s^2",
+               "kappa3": "N m/s", "delta1": "rad", "delta2": "rad/s", "delta3": "rad",
+               "delta4": "rad/s", "delta5": "N m", "filter_bandwidth": "rad/s",
+               "load_filter_bandwidth": "rad/s", "lag_compensation": "-"}
+
+EFFECTIVE_DOCS = {
+    "observer_bandwidth": "[rad/s] omega_o in use (designed when observer_bandwidth is 0)",
+    "sample_period": "[s] h of the gain design (1 / expected_rate)",
+    "max_load_torque": "[N m] |T_L| bound in use",
+    "max_load_torque_rate": "[N m/s] |dT_L/dt| bound in use",
+    **{f"gains.{f.name}": f"[{_GAIN_UNITS[f.name]}] {f.name} in use (designed or overridden)"
+       for f in fields(SmoGains)},
+}
+
+
+def effective_values(settings: ObserverSettings) -> dict[str, float]:
+    """The values in use, keyed as ``EFFECTIVE_DOCS``: what the node publishes as its
+    read-only ``effective.*`` parameters."""
+    config = settings.estimator
+    gains = config.gains(settings.nominal_period)
+    return {"observer_bandwidth": gains.filter_bandwidth,
+            "sample_period": settings.nominal_period,
+            "max_load_torque": config.max_load_torque,
+            "max_load_torque_rate": config.max_load_torque_rate,
+            **{f"gains.{f.name}": getattr(gains, f.name) for f in fields(SmoGains)}}
+
+
 def validate_value(name: str, value) -> object:
     """The value, type-checked and range-checked; ValueError says why not."""
     spec = SPEC_BY_NAME.get(name)

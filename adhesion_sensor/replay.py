@@ -11,9 +11,9 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import os
 import shutil
 import sys
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -39,7 +39,9 @@ from adhesion_sensor.metrics import axle_metrics, flag_metrics, score_mask
 from adhesion_sensor.parameters import ObserverSettings, load_params_file, settings_from
 from adhesion_sensor.pipeline import AdhesionPipeline, SensorOutput, describe
 
-CSV_COLUMNS = ("stamp", "joint", "mu", "mu_dot", "load_torque", "load_torque_dot", "peak")
+CSV_COLUMNS = ("stamp", "joint", "mu", "mu_dot", "load_torque", "load_torque_dot", "peak",
+               "valid")
+SIGNIFICANT_DIGITS = 9   # figures of report.json and the summary (float noise removed)
 
 
 @dataclass
@@ -318,7 +320,8 @@ class OutputWriter:
         for k, joint in enumerate(out.joints):
             self._csv.writerow((f"{out.stamp:.9f}", joint, repr(float(e.mu[k])),
                                 repr(float(e.mu_dot[k])), repr(float(e.load_torque[k])),
-                                repr(float(e.load_torque_dot[k])), int(out.output.peak[k])))
+                                repr(float(e.load_torque_dot[k])), int(out.output.peak[k]),
+                                int(out.output.valid[k])))
         self._bag.write(ESTIMATE_TOPIC, ESTIMATE, estimate_message(out.stamp, out.joints,
                                                                    out.output),
                         round(out.stamp * 1e9))
@@ -372,15 +375,26 @@ def plot_report(path: Path, series: dict[str, Series], truth: dict, title: str,
 def run_replay(bag: str | Path, params_file: str | Path, out_dir: str | Path,
                topic: str = JOINT_STATES_TOPIC, truth_topic: str = TRUTH_TOPIC,
                storage: str = "sqlite3", plot: bool = True, progress: bool = False,
-               estimator: str | None = None) -> dict:
-    """The whole tool: replay, then write every output atomically into ``out_dir``."""
+               estimator: str | None = None, force: bool = False) -> dict:
+    """The whole tool: replay, then write every output atomically into ``out_dir``.
+
+    Raises:
+        FileExistsError: ``out_dir`` exists (not empty) and ``force`` is false.
+        BagError, ValueError: unreadable bag, bad parameters.
+    """
+    out_dir = Path(out_dir)
+    if out_dir.exists() and not force and (not out_dir.is_dir() or any(out_dir.iterdir())):
+        raise FileExistsError(f"{out_dir} exists; choose another --out or pass --force to "
+                              f"replace it")
     params = load_params_file(params_file)
     if estimator:
         params["estimator"] = estimator
     settings = settings_from(params)
-    out_dir = Path(out_dir)
     out_dir.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.partial.", dir=out_dir.parent))
+    # mode from the umask like any folder the user makes (mkdtemp would give 0700)
+    staging = out_dir.parent / f".{out_dir.name}.partial.{os.getpid()}"
+    shutil.rmtree(staging, ignore_errors=True)
+    staging.mkdir()
     try:
         writer = OutputWriter(staging, storage)
         try:
@@ -388,17 +402,30 @@ def run_replay(bag: str | Path, params_file: str | Path, out_dir: str | Path,
                             progress=progress, sink=writer)
         finally:
             writer.close()
-        report = build_report(result, bag, settings)
+        report = rounded(build_report(result, bag, settings))
         (staging / "report.json").write_text(json.dumps(report, indent=2, default=float))
         if plot:
             plot_report(staging / "report.png", result.series, result.truth,
                         f"adhesion replay: {Path(bag).name}")
-        if out_dir.exists():
+        if out_dir.is_dir():
             shutil.rmtree(out_dir)
+        elif out_dir.exists():
+            out_dir.unlink()
         staging.rename(out_dir)
     finally:
         shutil.rmtree(staging, ignore_errors=True)
     return report
+
+
+def rounded(value):
+    """``value`` (nested dicts/lists) with every float to SIGNIFICANT_DIGITS digits."""
+    if isinstance(value, float):
+        return float(f"{value:.{SIGNIFICANT_DIGITS}g}")
+    if isinstance(value, dict):
+        return {k: rounded(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [rounded(v) for v in value]
+    return value
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -406,7 +433,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("bag", help="rosbag2 directory (sqlite3 or mcap)")
     parser.add_argument("--params-file", required=True,
                         help="ROS 2 parameter YAML with an adhesion_observer section")
-    parser.add_argument("--out", required=True, help="output directory")
+    parser.add_argument("--out", required=True,
+                        help="output directory (refused if it exists, unless --force)")
+    parser.add_argument("--force", action="store_true", help="replace an existing --out")
     parser.add_argument("--topic", default=JOINT_STATES_TOPIC, help="JointState topic")
     parser.add_argument("--truth-topic", default=TRUTH_TOPIC, help="simulator truth topic")
     parser.add_argument("--storage", default="sqlite3", choices=("sqlite3", "mcap"),
@@ -418,8 +447,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         report = run_replay(args.bag, args.params_file, args.out, args.topic, args.truth_topic,
                             args.storage, not args.no_plot, progress=sys.stderr.isatty(),
-                            estimator=args.estimator)
-    except (BagError, ValueError) as exc:
+                            estimator=args.estimator, force=args.force)
+    except (BagError, ValueError, FileExistsError) as exc:
         print(f"adhesion-replay: error: {exc}", file=sys.stderr)
         return 2
     print(f"{report['messages']} messages, {report['estimates_published']} estimates, "

@@ -11,16 +11,14 @@ from __future__ import annotations
 import time
 
 import numpy as np
-import rclpy
 from adhesion_msgs.msg import PlantState
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rclpy.qos_overriding_options import QoSOverridingOptions
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from adhesion_sensor.node_main import run_node
+from adhesion_sensor.node_main import POLL, NodeParam, declare, run_node, usage
 from adhesion_sim.scenario import ScenarioError, load_scenario
 from adhesion_sim.simulation import Sample, Simulation
 
@@ -31,37 +29,39 @@ def _time_msg(seconds: float):
     return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
+SERVE_INTERVAL = 0.01   # [s] wall time between two services of callbacks when not pacing
+
+PARAMS = (
+    NodeParam("scenario", "case1_dry_to_wet",
+              "shipped scenario name or path to a scenario YAML"),
+    NodeParam("publish_rate", 0.0, "[Hz] joint_states rate; 0 = the scenario's", 0.0, 100_000.0),
+    NodeParam("speed_factor", 1.0, "simulated seconds per wall second; 0 = as fast as possible",
+              0.0, 1000.0),
+    NodeParam("publish_clock", True,
+              "publish /clock (scenario time) and stamp with it; false: wall-clock stamps"),
+    NodeParam("torque_source", "scenario",
+              "'scenario' (the scenario's torque profile) or 'command' (plant/torque_command)"),
+    NodeParam("start_delay", 0.5, "[s] wall time to wait before the first sample", 0.0, 60.0),
+    NodeParam("wait_for_subscribers", 0,
+              "wait (up to 30 s) until joint_states has this many subscribers", 0, 1000),
+    NodeParam("wait_for_truth_subscribers", 0,
+              "wait (up to 30 s) until plant/truth has this many subscribers", 0, 1000),
+)
+
+HELP = usage("plant_node", "The wheel-rail plant simulator (paper eqs. (1)-(6)): publishes "
+             "joint_states (motor angle, motor torque),\nplant/truth and /clock, then exits 0 "
+             "when the scenario ends.", PARAMS,
+             "ros2 run adhesion_sensor plant_node --ros-args -p scenario:=wet_recovery "
+             "-p speed_factor:=0.5")
+
+
 class PlantNode(Node):
-    """Steps the simulation at the publish rate, paced by ``speed_factor``."""
+    """Steps the simulation at the publish rate, paced by ``speed_factor``; its parameter
+    services and the torque command are served between samples (``run``)."""
 
     def __init__(self):
         super().__init__("adhesion_plant")
-
-        def describe(text, low=None, high=None):
-            d = ParameterDescriptor(description=text)
-            if low is not None:
-                d.floating_point_range = [FloatingPointRange(from_value=low, to_value=high)]
-            return d
-
-        self.declare_parameter("scenario", "case1_dry_to_wet",
-                               describe("shipped scenario name or path to a scenario YAML"))
-        self.declare_parameter("publish_rate", 0.0, describe(
-            "[Hz] joint_states rate; 0 = the scenario's", 0.0, 100_000.0))
-        self.declare_parameter("speed_factor", 1.0, describe(
-            "simulated seconds per wall second; 0 = as fast as possible", 0.0, 1000.0))
-        self.declare_parameter("publish_clock", True, describe(
-            "publish /clock (scenario time) and stamp with it; false: wall-clock stamps"))
-        self.declare_parameter("torque_source", "scenario", describe(
-            "'scenario' (the scenario's torque profile) or 'command' (plant/torque_command)"))
-        self.declare_parameter("start_delay", 0.5, describe(
-            "[s] wall time to wait before the first sample", 0.0, 60.0))
-        self.declare_parameter("wait_for_subscribers", 0, ParameterDescriptor(
-            description="wait (up to 30 s) until joint_states has this many subscribers"))
-        self.declare_parameter("wait_for_truth_subscribers", 0, ParameterDescriptor(
-            description="wait (up to 30 s) until plant/truth has this many subscribers"))
-        p = {name: self.get_parameter(name).value for name in
-             ("scenario", "publish_rate", "speed_factor", "publish_clock", "torque_source",
-              "start_delay", "wait_for_subscribers", "wait_for_truth_subscribers")}
+        p = declare(self, PARAMS, read_only=True)
         if p["torque_source"] not in ("scenario", "command"):
             raise ValueError(f"torque_source must be 'scenario' or 'command', got "
                              f"{p['torque_source']!r}")
@@ -122,40 +122,48 @@ class PlantNode(Node):
         truth.train_speed = float(t.train_speed)
         self.pub_truth.publish(truth)
 
-    def _wait_for_peers(self, timeout: float = 30.0) -> None:
+    def _wait_for_peers(self, executor, stop, timeout: float = 30.0) -> None:
         """Wait until the expected subscribers (and, in command mode, a commander) match."""
         deadline = time.monotonic() + timeout
         want = self.params["wait_for_subscribers"]
         want_truth = self.params["wait_for_truth_subscribers"]
-        while time.monotonic() < deadline and (
+        while time.monotonic() < deadline and not stop.is_set() and (
                 self.pub_joints.get_subscription_count() < want
                 or self.pub_truth.get_subscription_count() < want_truth
                 or (self.command is not None and want
                     and self.count_publishers("plant/torque_command") == 0)):
-            rclpy.spin_once(self, timeout_sec=0.05)
-        if self.pub_joints.get_subscription_count() < want:
+            executor.spin_once(timeout_sec=0.05)
+        if self.pub_joints.get_subscription_count() < want and not stop.is_set():
             self.get_logger().warning(f"starting with {self.pub_joints.get_subscription_count()}"
                                       f" of {want} joint_states subscribers")
 
-    def run(self) -> float:
-        """Run the scenario to its end; returns the achieved real-time factor."""
+    def run(self, executor, stop) -> float | None:
+        """Run the scenario to its end, or until ``stop`` is set (then None); returns the
+        achieved real-time factor. Callbacks (parameter services, torque commands) are served
+        while it waits for the next sample's time, and every SERVE_INTERVAL of wall time when
+        running as fast as possible (``speed_factor`` 0)."""
         self.sim.skip_unpublished()
-        self._wait_for_peers()
-        time.sleep(self.params["start_delay"])
+        self._wait_for_peers(executor, stop)
+        serve_until(executor, stop, time.monotonic() + self.params["start_delay"])
+        if stop.is_set():
+            return None
         if self.pub_clock:
             self.pub_clock.publish(Clock(clock=_time_msg(0.0)))
         speed = self.params["speed_factor"]
         start = time.perf_counter()
-        while not self.sim.done and rclpy.ok():
-            if self.command is not None:
-                rclpy.spin_once(self, timeout_sec=0.0)
+        served = start
+        while not self.sim.done and not stop.is_set():
             sample = self.sim.step(self.command)
             self.publish(sample)
+            now = time.perf_counter()
             if speed > 0:
-                ahead = (sample.time - self.scenario.publish_from) / speed \
-                    - (time.perf_counter() - start)
-                if ahead > 0:
-                    time.sleep(ahead)
+                due = start + (sample.time - self.scenario.publish_from) / speed
+                serve_until(executor, stop, due, clock=time.perf_counter)
+            elif now - served > SERVE_INTERVAL:
+                executor.spin_once(timeout_sec=0.0)
+                served = now
+        if stop.is_set():
+            return None
         elapsed = time.perf_counter() - start
         published = self.scenario.duration - self.scenario.publish_from
         factor = published / elapsed if elapsed > 0 else float("inf")
@@ -164,11 +172,21 @@ class PlantNode(Node):
         return factor
 
 
+def serve_until(executor, stop, due: float, clock=time.monotonic) -> None:
+    """Serve callbacks until ``clock()`` reaches ``due`` (or ``stop`` is set)."""
+    while not stop.is_set():
+        remaining = due - clock()
+        if remaining <= 0:
+            return
+        executor.spin_once(timeout_sec=min(remaining, POLL))
+
+
 def main(argv: list[str] | None = None) -> int:
-    def run(node: PlantNode) -> None:
-        node.run()
-        time.sleep(0.2)  # let the last messages leave
-    return run_node("adhesion_plant", PlantNode, argv, (ScenarioError, ValueError), run)
+    def run(node: PlantNode, executor, stop) -> None:
+        if node.run(executor, stop) is not None:
+            serve_until(executor, stop, time.monotonic() + 0.2)  # let the last messages leave
+    return run_node("adhesion_plant", PlantNode, argv, (ScenarioError, ValueError), run, HELP)
+
 
 if __name__ == "__main__":
     raise SystemExit(main())

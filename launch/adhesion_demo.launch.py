@@ -1,18 +1,23 @@
 """Plant + observer (+ traction controller) for full ROS 2 installs.
 
 ros2 launch adhesion_sensor adhesion_demo.launch.py [scenario:=NAME] [closed_loop:=true]
-Arguments: scenario (shipped name or YAML path), params_file (observer parameters),
-use_sim_time (true: the plant's /clock is the time source), closed_loop (true: the traction
-controller commands the plant's torque, the scenario's torque becomes the driver's demand).
+    [managed:=true] [params_file:=PATH] [use_sim_time:=false]
+(`ros2 launch adhesion_sensor adhesion_demo.launch.py --show-args` describes each argument.)
+The launch ends, stopping every node, when the plant's scenario ends.
 """
 
 import os
 
+import lifecycle_msgs.msg
 from ament_index_python.packages import get_package_share_directory
-from launch.actions import DeclareLaunchArgument
-from launch.conditions import IfCondition
+from launch.actions import DeclareLaunchArgument, EmitEvent, RegisterEventHandler
+from launch.conditions import IfCondition, UnlessCondition
+from launch.event_handlers import OnProcessExit
+from launch.events import Shutdown, matches_action
 from launch.substitutions import LaunchConfiguration, PythonExpression
-from launch_ros.actions import Node
+from launch_ros.actions import LifecycleNode, Node
+from launch_ros.event_handlers import OnStateTransition
+from launch_ros.events.lifecycle import ChangeState
 
 from launch import LaunchDescription
 
@@ -23,22 +28,52 @@ def generate_launch_description() -> LaunchDescription:
     params_file = LaunchConfiguration("params_file")
     use_sim_time = LaunchConfiguration("use_sim_time")
     closed_loop = LaunchConfiguration("closed_loop")
+    managed = LaunchConfiguration("managed")
     torque_source = PythonExpression(["'command' if '", closed_loop, "' == 'true' else "
                                       "'scenario'"])
+    observer_parameters = [params_file, {"use_sim_time": use_sim_time}]
+    observer = Node(package="adhesion_sensor", executable="adhesion_observer",
+                    name="adhesion_observer", output="screen", parameters=observer_parameters,
+                    condition=UnlessCondition(managed))
+    managed_observer = LifecycleNode(
+        package="adhesion_sensor", executable="adhesion_observer_managed",
+        name="adhesion_observer", namespace="", output="screen",
+        parameters=observer_parameters, condition=IfCondition(managed))
+    configure = EmitEvent(event=ChangeState(
+        lifecycle_node_matcher=matches_action(managed_observer),
+        transition_id=lifecycle_msgs.msg.Transition.TRANSITION_CONFIGURE),
+        condition=IfCondition(managed))
+    activate_when_configured = RegisterEventHandler(OnStateTransition(
+        target_lifecycle_node=managed_observer, goal_state="inactive",
+        entities=[EmitEvent(event=ChangeState(
+            lifecycle_node_matcher=matches_action(managed_observer),
+            transition_id=lifecycle_msgs.msg.Transition.TRANSITION_ACTIVATE))]),
+        condition=IfCondition(managed))
+    plant = Node(package="adhesion_sensor", executable="plant_node", name="adhesion_plant",
+                 output="screen", parameters=[{"scenario": scenario,
+                                               "torque_source": torque_source,
+                                               "wait_for_subscribers": 1}])
     return LaunchDescription([
-        DeclareLaunchArgument("scenario", default_value="case1_dry_to_wet"),
-        DeclareLaunchArgument("params_file",
-                              default_value=os.path.join(share, "config", "observer.yaml")),
-        DeclareLaunchArgument("use_sim_time", default_value="true"),
-        DeclareLaunchArgument("closed_loop", default_value="false"),
-        Node(package="adhesion_sensor", executable="adhesion_observer",
-             name="adhesion_observer", output="screen",
-             parameters=[params_file, {"use_sim_time": use_sim_time}]),
+        DeclareLaunchArgument("scenario", default_value="case1_dry_to_wet", description=(
+            "the plant's scenario: a shipped name (case1_dry_to_wet, wet_recovery, "
+            "six_axles, ...) or a path to a scenario YAML")),
+        DeclareLaunchArgument(
+            "params_file", default_value=os.path.join(share, "config", "observer.yaml"),
+            description="ROS 2 parameter YAML of the observer (its four physical parameters "
+                        "must match the vehicle)"),
+        DeclareLaunchArgument("use_sim_time", default_value="true", description=(
+            "true: the nodes run on the plant's /clock (scenario time); false: wall time")),
+        DeclareLaunchArgument("closed_loop", default_value="false", description=(
+            "true: the traction controller commands the plant's torque and the scenario's "
+            "torque becomes the driver's demand")),
+        DeclareLaunchArgument("managed", default_value="false", description=(
+            "true: the lifecycle observer (adhesion_observer_managed), configured and "
+            "activated by this launch")),
+        observer, managed_observer, configure, activate_when_configured,
         Node(package="adhesion_sensor", executable="traction_controller",
              name="traction_controller", output="screen", condition=IfCondition(closed_loop),
              parameters=[{"demand_scenario": scenario, "use_sim_time": use_sim_time}]),
-        Node(package="adhesion_sensor", executable="plant_node", name="adhesion_plant",
-             output="screen", parameters=[{"scenario": scenario,
-                                           "torque_source": torque_source,
-                                           "wait_for_subscribers": 1}]),
+        plant,
+        RegisterEventHandler(OnProcessExit(target_action=plant, on_exit=[EmitEvent(
+            event=Shutdown(reason="the plant's scenario ended"))])),
     ])

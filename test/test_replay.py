@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import csv
 import json
+import os
+import re
 import shutil
+import stat
 
 import pytest
 
@@ -37,7 +40,9 @@ def test_csv_has_one_row_per_sample_per_joint(six_axle_replay):
     assert len(rows) - 1 == 5000 * 6
     first = rows[1]
     assert float(first[0]) == pytest.approx(0.001) and first[1] == "axle_1_motor_joint"
-    assert first[6] in ("0", "1")
+    assert first[6] in ("0", "1") and first[7] in ("0", "1")
+    valid = [row[7] for row in rows[1:]]
+    assert valid[0] == "0" and valid[-1] == "1", "valid turns on once the observer converged"
 
 
 def test_estimate_bag_matches_csv(six_axle_replay):
@@ -58,6 +63,29 @@ def test_report_has_metrics_with_truth(six_axle_replay):
     assert set(report["metrics"]) == set(report["joints"])
     assert all(m["mu_rmse"] < 0.003 for m in report["metrics"].values())
     assert report["rejections"] == {}
+
+
+def test_existing_out_is_refused_unless_forced(bags, params_file, tmp_path, capsys):
+    """An existing --out is not replaced silently; --force replaces it. The folder's mode
+    follows the umask (not mkdtemp's 0700); printed and reported figures are rounded."""
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / "mine.txt").write_text("keep me")
+    args = [str(bags / "case1_dry_to_wet"), "--params-file", str(params_file), "--out",
+            str(out), "--no-plot"]
+    assert main(args) == 2
+    assert "exists" in capsys.readouterr().err and (out / "mine.txt").exists()
+    old = os.umask(0o022)
+    try:
+        assert main([*args, "--force"]) == 0
+    finally:
+        os.umask(old)
+    printed = capsys.readouterr().out
+    assert not (out / "mine.txt").exists() and (out / "report.json").exists()
+    assert stat.S_IMODE(out.stat().st_mode) == 0o755
+    assert not re.search(r"\d\.\d{10,}", printed), printed
+    report = (out / "report.json").read_text()
+    assert not re.search(r"\d\.\d*(\d)\1{6,}\d\b", report), "float noise in report.json"
 
 
 def test_missing_topic_lists_existing(bags, params_file, tmp_path, capsys):

@@ -1,0 +1,262 @@
+"""The nodes under the ROS 2 command line, as a user meets them (issue #11): --help, Ctrl-C and
+SIGTERM at any moment, parameter services of a running plant, integer parameters, read-only
+and effective parameters, the managed (lifecycle) observer. Real processes over real DDS."""
+
+from __future__ import annotations
+
+import os
+import random
+import signal
+import subprocess
+import time
+
+import pytest
+from nodes_util import RELIABLE_OBSERVER, Probe, executable, ros_env, start, stop, wait_for_text
+
+NODE_EXECUTABLES = {
+    "adhesion_observer": "observer_bandwidth",
+    "adhesion_observer_managed": "observer_bandwidth",
+    "plant_node": "speed_factor",
+    "traction_controller": "cut_fraction",
+}
+
+
+@pytest.mark.parametrize("name, parameter", sorted(NODE_EXECUTABLES.items()))
+def test_every_node_answers_help(name, parameter):
+    """Usage, its parameters and an example; exit 0; nothing runs (before: the plant ran its
+    scenario, the observer failed on a missing parameter)."""
+    started = time.monotonic()
+    done = subprocess.run([executable(name), "--help"], capture_output=True, text=True,
+                          timeout=60, env=ros_env())
+    assert done.returncode == 0, done.stderr
+    out = done.stdout
+    assert out.startswith(f"usage: {name}"), out[:200]
+    assert "parameters" in out and parameter in out and "example:" in out
+    assert "ros2 run adhesion_sensor" in out
+    assert "scenario done" not in out + done.stderr and "observing" not in out + done.stderr
+    assert time.monotonic() - started < 30
+
+
+def _quiet_exit(proc: subprocess.Popen, log, what: str) -> None:
+    text = log.read_text(errors="replace")
+    assert proc.returncode == 0, f"{what}: exit {proc.returncode}\n{text[-3000:]}"
+    for bad in ("Traceback", "RCLError", "KeyboardInterrupt", "Exception"):
+        assert bad not in text, f"{what}: {bad} in the output\n{text[-3000:]}"
+
+
+def test_nodes_exit_quietly_on_sigint_and_sigterm_at_any_moment(tmp_path, params_file):
+    """Plant and observer started in one process group (as ``ros2 run``/a shell runs them),
+    then SIGINT to the group, SIGINT to one process, or SIGTERM, at moments from start-up
+    (imports, numba warm-up) to mid-scenario: every process exits 0, without a traceback."""
+    rng = random.Random(11)
+    moments = [0.05, 0.4, 0.9, 1.6, 2.4, 3.2, 4.0, rng.uniform(0.0, 4.0)]
+    kinds = ["group-int", "one-int", "term", "group-int", "one-int", "term", "group-int",
+             "group-int"]
+    for k, (moment, kind) in enumerate(zip(moments, kinds)):
+        env = ros_env()
+        plant_log, obs_log = tmp_path / f"plant{k}.log", tmp_path / f"obs{k}.log"
+        plant = subprocess.Popen(
+            [executable("plant_node"), "--ros-args", "-p", "start_delay:=0.2"],
+            stdout=plant_log.open("w"), stderr=subprocess.STDOUT, env=env, process_group=0)
+        observer = subprocess.Popen(
+            [executable("adhesion_observer"), "--ros-args", "--params-file", str(params_file)],
+            stdout=obs_log.open("w"), stderr=subprocess.STDOUT, env=env,
+            process_group=plant.pid)
+        try:
+            time.sleep(moment)
+            if kind == "group-int":
+                os.killpg(plant.pid, signal.SIGINT)
+            elif kind == "one-int":
+                plant.send_signal(signal.SIGINT)
+                observer.send_signal(signal.SIGINT)
+            else:
+                os.killpg(plant.pid, signal.SIGTERM)
+            plant.wait(timeout=20)
+            observer.wait(timeout=20)
+        finally:
+            for proc in (plant, observer):
+                if proc.poll() is None:
+                    proc.kill()
+                    proc.wait()
+        what = f"{kind} at {moment:.2f} s"
+        _quiet_exit(plant, plant_log, f"plant, {what}")
+        _quiet_exit(observer, obs_log, f"observer, {what}")
+
+
+def _call(node, executor, srv_type, name, request, timeout=5.0):
+    client = node.create_client(srv_type, name)
+    assert client.wait_for_service(timeout_sec=15.0), f"{name} not offered"
+    started = time.monotonic()
+    future = client.call_async(request)
+    executor.spin_until_future_complete(future, timeout_sec=timeout)
+    assert future.done(), f"{name} did not answer within {timeout} s"
+    node.destroy_client(client)
+    return future.result(), time.monotonic() - started
+
+
+def _parameter_value(value):
+    from rclpy.parameter import parameter_value_to_python
+    return parameter_value_to_python(value)
+
+
+def test_running_plant_serves_its_parameters(rclpy_context, tmp_path):
+    """``ros2 param list/get`` answer while the scenario runs (before: they timed out), and
+    its parameters, read at start-up, refuse a change instead of ignoring it."""
+    import rclpy
+    from rcl_interfaces.msg import Parameter, ParameterValue
+    from rcl_interfaces.srv import GetParameters, ListParameters, SetParameters
+    from rclpy.qos import qos_profile_sensor_data
+    from sensor_msgs.msg import JointState
+
+    node = rclpy.create_node("param_probe", context=rclpy_context)
+    executor = rclpy.executors.SingleThreadedExecutor(context=rclpy_context)
+    executor.add_node(node)
+    got = []
+    node.create_subscription(JointState, "joint_states", got.append, qos_profile_sensor_data)
+    log = tmp_path / "plant.log"
+    proc = start([executable("plant_node"), "--ros-args", "-p", "scenario:=wet_recovery",
+                  "-p", "wait_for_subscribers:=1", "-p", "publish_rate:=1000"], log, ros_env())
+    try:
+        deadline = time.monotonic() + 30
+        while len(got) < 200:
+            assert time.monotonic() < deadline and proc.poll() is None, log.read_text()
+            executor.spin_once(timeout_sec=0.05)
+        listed, took = _call(node, executor, ListParameters, "/adhesion_plant/list_parameters",
+                             ListParameters.Request())
+        assert "speed_factor" in listed.result.names and "scenario" in listed.result.names
+        assert took < 1.0, f"list_parameters took {took:.2f} s"
+        values, _ = _call(node, executor, GetParameters, "/adhesion_plant/get_parameters",
+                          GetParameters.Request(names=["scenario", "publish_rate"]))
+        assert [_parameter_value(v) for v in values.values] == ["wet_recovery", 1000]
+        change = Parameter(name="speed_factor",
+                           value=ParameterValue(type=3, double_value=2.0))
+        result, _ = _call(node, executor, SetParameters, "/adhesion_plant/set_parameters",
+                          SetParameters.Request(parameters=[change]))
+        assert not result.results[0].successful
+        assert "read-only" in result.results[0].reason
+        assert proc.poll() is None, "the scenario should still be running"
+    finally:
+        stop(proc)
+        node.destroy_node()
+
+
+def test_observer_takes_integers_from_a_params_file(tmp_path, params_file):
+    """``axle_load: 25000`` in a params file, as ROS users write it (issue #11, item 1)."""
+    text = params_file.read_text()
+    assert "axle_load:" in text
+    lines = [("    axle_load: 25000" if line.strip().startswith("axle_load:") else line)
+             for line in text.splitlines()]
+    integers = tmp_path / "integers.yaml"
+    integers.write_text("\n".join(lines) + "\n")
+    log = tmp_path / "obs.log"
+    proc = start([executable("adhesion_observer"), "--ros-args", "--params-file",
+                  str(integers)], log, ros_env())
+    try:
+        wait_for_text(log, "observing", proc)
+    finally:
+        assert stop(proc) == 0
+
+
+def test_observer_shows_effective_gains(rclpy_context, tmp_path, params_file, settings):
+    """The bandwidth and gains in use are read-only parameters (``ros2 param get
+    /adhesion_observer effective.observer_bandwidth``), updated by a runtime change."""
+    import rclpy
+    from rcl_interfaces.msg import Parameter, ParameterValue
+    from rcl_interfaces.srv import GetParameters, SetParameters
+
+    from adhesion_sensor.parameters import effective_values
+
+    expected = effective_values(settings)
+    log = tmp_path / "obs.log"
+    proc = start([executable("adhesion_observer"), "--ros-args", "--params-file",
+                  str(params_file)], log, ros_env())
+    node = rclpy.create_node("gain_probe", context=rclpy_context)
+    executor = rclpy.executors.SingleThreadedExecutor(context=rclpy_context)
+    executor.add_node(node)
+    names = ["observer_bandwidth", "effective.observer_bandwidth", "effective.gains.k1",
+             "effective.sample_period"]
+    try:
+        wait_for_text(log, "observing", proc)
+        got, _ = _call(node, executor, GetParameters, "/adhesion_observer/get_parameters",
+                       GetParameters.Request(names=names))
+        values = [_parameter_value(v) for v in got.values]
+        assert values[0] == 0.0                          # "designed"
+        assert values[1] == pytest.approx(expected["observer_bandwidth"]) and values[1] > 0
+        assert values[2] == pytest.approx(expected["gains.k1"]) and values[2] > 0
+        assert values[3] == pytest.approx(1e-3)
+        set_bw = Parameter(name="observer_bandwidth",
+                           value=ParameterValue(type=3, double_value=30.0))
+        result, _ = _call(node, executor, SetParameters, "/adhesion_observer/set_parameters",
+                          SetParameters.Request(parameters=[set_bw]))
+        assert result.results[0].successful, result.results[0].reason
+        got, _ = _call(node, executor, GetParameters, "/adhesion_observer/get_parameters",
+                       GetParameters.Request(names=names[:2]))
+        assert [_parameter_value(v) for v in got.values] == [30.0, 30.0]
+        forged = Parameter(name="effective.gains.k1",
+                           value=ParameterValue(type=3, double_value=1.0))
+        result, _ = _call(node, executor, SetParameters, "/adhesion_observer/set_parameters",
+                          SetParameters.Request(parameters=[forged]))
+        assert not result.results[0].successful and "read-only" in result.results[0].reason
+    finally:
+        assert stop(proc) == 0
+        node.destroy_node()
+
+
+def _lifecycle(node, executor, transition: str | None = None) -> tuple[bool, str]:
+    """Trigger ``transition`` (by label) if given; returns (accepted, state label)."""
+    from lifecycle_msgs.msg import Transition
+    from lifecycle_msgs.srv import ChangeState, GetState
+    accepted = True
+    if transition is not None:
+        request = ChangeState.Request(transition=Transition(
+            id=getattr(Transition, f"TRANSITION_{transition.upper()}")))
+        result, _ = _call(node, executor, ChangeState, "/adhesion_observer/change_state",
+                          request, timeout=30.0)
+        accepted = result.success
+    state, _ = _call(node, executor, GetState, "/adhesion_observer/get_state",
+                     GetState.Request())
+    return accepted, state.current_state.label
+
+
+def test_managed_observer_follows_the_lifecycle(rclpy_context, tmp_path, params_file):
+    """unconfigured -> configure (gains designed, effective parameters set) -> inactive (no
+    estimates) -> activate (estimates flow) -> deactivate (they stop) -> cleanup -> shutdown;
+    a configure without the physical parameters fails and leaves it unconfigured."""
+    from rcl_interfaces.srv import GetParameters
+
+    probe = Probe(rclpy_context)
+    log = tmp_path / "managed.log"
+    proc = start([executable("adhesion_observer_managed"), "--ros-args", "--params-file",
+                  str(params_file), *RELIABLE_OBSERVER], log, ros_env())
+    bare_log = tmp_path / "bare.log"
+    try:
+        assert _lifecycle(probe.node, probe.executor) == (True, "unconfigured")
+        assert _lifecycle(probe.node, probe.executor, "configure") == (True, "inactive")
+        got, _ = _call(probe.node, probe.executor, GetParameters,
+                       "/adhesion_observer/get_parameters",
+                       GetParameters.Request(names=["effective.observer_bandwidth"]))
+        assert _parameter_value(got.values[0]) > 0
+        assert probe.node.count_subscribers("joint_states") == 0
+        assert _lifecycle(probe.node, probe.executor, "activate") == (True, "active")
+        probe.wait_matched()
+        for k in range(50):
+            probe.send(1.0 + 1e-3 * k, ["axle_1_motor_joint"], [1e-2 * k], [1000.0])
+        probe.wait_estimates(50)
+        assert _lifecycle(probe.node, probe.executor, "deactivate") == (True, "inactive")
+        before = len(probe.estimates)
+        for k in range(50, 100):
+            probe.send(1.0 + 1e-3 * k, ["axle_1_motor_joint"], [1e-2 * k], [1000.0])
+        probe.spin(1.0)
+        assert len(probe.estimates) == before, "an inactive node must not publish"
+        assert _lifecycle(probe.node, probe.executor, "cleanup") == (True, "unconfigured")
+        assert _lifecycle(probe.node, probe.executor, "unconfigured_shutdown") == (True,
+                                                                         "finalized")
+        assert stop(proc) == 0
+        _quiet_exit(proc, log, "managed observer")
+        # without the physical parameters configure fails, the node stays unconfigured
+        proc = start([executable("adhesion_observer_managed")], bare_log, ros_env())
+        assert _lifecycle(probe.node, probe.executor, "configure") == (False, "unconfigured")
+        assert "motor_inertia" in bare_log.read_text()
+    finally:
+        stop(proc)
+        probe.close()
