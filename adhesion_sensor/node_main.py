@@ -109,7 +109,10 @@ def run_node(name: str, make: Callable, argv: list[str] | None,
     """
     argv = list(sys.argv if argv is None else argv)
     if help_text is not None and wants_help(argv):
-        print(help_text)
+        try:
+            print(help_text, flush=True)
+        except BrokenPipeError:       # ``--help | head``
+            sys.stdout = None
         return 0
     stop = threading.Event()
     for sig in STOP_SIGNALS:

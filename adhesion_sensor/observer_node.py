@@ -295,6 +295,7 @@ class ManagedObserverNode(ObserverMixin, LifecycleNode):
             self.get_logger().error(f"configure failed: {exc}")
             self.settings = self.pipeline = None
             return TransitionCallbackReturn.FAILURE
+        self.get_logger().info("configured: parameters valid, gains designed (inactive)")
         return TransitionCallbackReturn.SUCCESS
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
@@ -305,10 +306,12 @@ class ManagedObserverNode(ObserverMixin, LifecycleNode):
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
         result = super().on_deactivate(state)
         self._close()
+        self.get_logger().info("deactivated: not subscribing, not publishing")
         return result
 
     def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
         self.settings = self.pipeline = None
+        self.get_logger().info("cleaned up (unconfigured)")
         return TransitionCallbackReturn.SUCCESS
 
     def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
