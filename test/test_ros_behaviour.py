@@ -9,6 +9,7 @@ import random
 import signal
 import subprocess
 import time
+from pathlib import Path
 
 import pytest
 from nodes_util import RELIABLE_OBSERVER, Probe, executable, ros_env, start, stop, wait_for_text
@@ -44,12 +45,30 @@ def _quiet_exit(proc: subprocess.Popen, log, what: str) -> None:
         assert bad not in text, f"{what}: {bad} in the output\n{text[-3000:]}"
 
 
+def _catches_sigterm(pid: int) -> bool:
+    """Whether the process has a SIGTERM handler (only the entry point installs one)."""
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("SigCgt:"):
+            return bool(int(line.split()[1], 16) >> (signal.SIGTERM - 1) & 1)
+    return False
+
+
+def _wait_for_own_handlers(*procs, timeout: float = 10.0) -> None:
+    """Until each process runs its entry point (a few tens of ms after exec: before that the
+    interpreter is starting and the OS default applies, the process ends by the signal)."""
+    deadline = time.monotonic() + timeout
+    while not all(_catches_sigterm(p.pid) for p in procs):
+        assert time.monotonic() < deadline and all(p.poll() is None for p in procs)
+        time.sleep(0.002)
+
+
 def test_nodes_exit_quietly_on_sigint_and_sigterm_at_any_moment(tmp_path, params_file):
     """Plant and observer started in one process group (as ``ros2 run``/a shell runs them),
-    then SIGINT to the group, SIGINT to one process, or SIGTERM, at moments from start-up
-    (imports, numba warm-up) to mid-scenario: every process exits 0, without a traceback."""
+    then SIGINT to the group, SIGINT to one process, or SIGTERM, at moments from the entry
+    point's start (then rclpy and numba are being imported) to mid-scenario: every process
+    exits 0, without a traceback."""
     rng = random.Random(11)
-    moments = [0.05, 0.4, 0.9, 1.6, 2.4, 3.2, 4.0, rng.uniform(0.0, 4.0)]
+    moments = [0.0, 0.3, 0.8, 1.5, 2.4, 3.2, 4.0, rng.uniform(0.0, 4.0)]
     kinds = ["group-int", "one-int", "term", "group-int", "one-int", "term", "group-int",
              "group-int"]
     for k, (moment, kind) in enumerate(zip(moments, kinds)):
@@ -63,6 +82,7 @@ def test_nodes_exit_quietly_on_sigint_and_sigterm_at_any_moment(tmp_path, params
             stdout=obs_log.open("w"), stderr=subprocess.STDOUT, env=env,
             process_group=plant.pid)
         try:
+            _wait_for_own_handlers(plant, observer)
             time.sleep(moment)
             if kind == "group-int":
                 os.killpg(plant.pid, signal.SIGINT)
