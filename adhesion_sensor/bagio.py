@@ -101,11 +101,57 @@ class BagWriter:
         """Write already serialised CDR bytes on a topic opened by ``write`` or ``open``."""
         self._writer.write(self._connections[topic], log_time_ns, data)
 
+    def write_block(self, topic: str, data: bytes, size: int, log_time_ns: np.ndarray) -> None:
+        """Write len(log_time_ns) messages of ``size`` bytes each, concatenated in ``data``
+        (``encode_estimates``), on a topic opened by ``write`` or ``open``: in one sqlite
+        ``executemany`` where ``_bulk_sqlite_insert`` can, else message by message (the same
+        bag either way; a test compares the bytes)."""
+        view = memoryview(data)
+        stamps = log_time_ns.tolist()
+        connection = self._connections[topic]
+        rows = ((t, view[k * size:(k + 1) * size]) for k, t in enumerate(stamps))
+        if not _bulk_sqlite_insert(self._writer, connection, stamps, rows):
+            write = self._writer.write
+            for k, stamp in enumerate(stamps):
+                write(connection, stamp, view[k * size:(k + 1) * size])
+
     def open(self, topic: str, msgtype: str) -> None:
         """Declare a topic before writing raw bytes to it."""
         if topic not in self._connections:
             self._connections[topic] = self._writer.add_connection(topic, msgtype,
                                                                    typestore=self.store)
+
+
+#: rosbags versions whose Writer internals ``_bulk_sqlite_insert`` was checked against
+BULK_SQLITE_VERSIONS = ("0.11.",)
+
+
+@lru_cache(maxsize=1)
+def _rosbags_version() -> str:
+    from importlib.metadata import version
+    return version("rosbags")
+
+
+def _bulk_sqlite_insert(writer: Writer, connection, stamps: list[int], rows) -> bool:
+    """Insert (log time, data) ``rows`` of ``connection`` with one ``executemany``, as
+    rosbags' sqlite3 storage inserts them one by one, and keep the writer's counts and time
+    range. Only for the rosbags versions in BULK_SQLITE_VERSIONS, an uncompressed sqlite3
+    bag and the attributes found there; False (nothing written) otherwise."""
+    from rosbags.rosbag2.enums import CompressionMode
+    from rosbags.rosbag2.storage_sqlite3 import Sqlite3Writer
+    storage = getattr(writer, "storage", None)
+    if not (_rosbags_version().startswith(BULK_SQLITE_VERSIONS) and stamps
+            and isinstance(storage, Sqlite3Writer) and hasattr(storage, "cursor")
+            and getattr(writer, "compression_mode", None) == CompressionMode.NONE
+            and all(hasattr(writer, a) for a in ("counts", "min_timestamp", "max_timestamp"))):
+        return False
+    storage.cursor.executemany(
+        "INSERT INTO messages (topic_id, timestamp, data) VALUES(?, ?, ?)",
+        ((connection.id, t, data) for t, data in rows))
+    writer.counts[connection.id] += len(stamps)
+    writer.min_timestamp = min(min(stamps), writer.min_timestamp)
+    writer.max_timestamp = max(max(stamps), writer.max_timestamp)
+    return True
 
 
 def joint_state_message(seconds: float, names, position, effort):
@@ -139,6 +185,76 @@ def estimate_message(seconds: float, names, out):
         valid=np.asarray(out.valid, bool))
 
 
+ESTIMATE_FLOATS = ("mu", "mu_dot", "load_torque", "load_torque_dot", "motor_speed")
+ESTIMATE_BOOLS = ("peak", "valid")
+
+
+def _cdr_string_end(pos: int, text: str) -> int:
+    """End of a CDR string that starts (before alignment) at data offset ``pos``."""
+    pos += -pos % 4
+    return pos + 4 + len(text.encode()) + 1
+
+
+@lru_cache(maxsize=64)
+def estimate_layout(joints: tuple[str, ...], frame_id: str = "") -> tuple[bytes, dict]:
+    """A little-endian CDR AdhesionEstimate of ``joints`` with zero values (serialised by
+    rosbags) and the byte offset in it of the stamp ('stamp': sec, nanosec) and of the data
+    of every float64 and bool sequence (each of length len(joints))."""
+    n = len(joints)
+    zeros = np.zeros(n)
+    t = typestore().types
+    empty = t[ESTIMATE](header=header(0.0, frame_id), joint_names=list(joints),
+                        **{f: zeros for f in ESTIMATE_FLOATS},
+                        **{f: np.zeros(n, bool) for f in ESTIMATE_BOOLS})
+    template = bytes(typestore().serialize_cdr(empty, ESTIMATE))
+    offsets = {"stamp": 4}
+    data = _cdr_string_end(8, frame_id)                 # data offsets: after the stamp
+    data += -data % 4
+    data += 4                                           # joint_names count
+    for name in joints:
+        data = _cdr_string_end(data, name)
+    for name in ESTIMATE_FLOATS:
+        data += -data % 4
+        data += 4
+        if n:
+            data += -data % 8
+        offsets[name] = 4 + data
+        data += 8 * n
+    for name in ESTIMATE_BOOLS:
+        data += -data % 4
+        data += 4
+        offsets[name] = 4 + data
+        data += n
+    if 4 + data != len(template):
+        raise AssertionError(f"AdhesionEstimate layout {4 + data} != {len(template)} bytes")
+    return template, offsets
+
+
+def encode_estimates(stamp_ns: np.ndarray, joints: list[str], values: dict[str, np.ndarray],
+                     frame_id: str = "") -> tuple[np.ndarray, int]:
+    """m AdhesionEstimate messages of the same ``joints`` serialised at once with numpy:
+    ``values`` holds every field of ESTIMATE_FLOATS and ESTIMATE_BOOLS as arrays (m, n).
+    Returns a (m, size) uint8 table, row k the CDR bytes of message k (the same bytes as
+    rosbags' serialiser gives), and size."""
+    template, offsets = estimate_layout(tuple(joints), frame_id)
+    m, size, n = len(stamp_ns), len(template), len(joints)
+    table = np.empty((m, size), np.uint8)
+    table[:] = np.frombuffer(template, np.uint8)
+    stamp_ns = np.asarray(stamp_ns, np.int64)
+    stamps = np.empty((m, 2), "<u4")
+    stamps[:, 0] = (stamp_ns // 1_000_000_000).astype("<i4").view("<u4")
+    stamps[:, 1] = stamp_ns % 1_000_000_000
+    table[:, 4:12] = stamps.view(np.uint8).reshape(m, 8)
+    for name in ESTIMATE_FLOATS:
+        o = offsets[name]
+        table[:, o:o + 8 * n] = np.ascontiguousarray(values[name], "<f8").view(
+            np.uint8).reshape(m, 8 * n)
+    for name in ESTIMATE_BOOLS:
+        o = offsets[name]
+        table[:, o:o + n] = np.asarray(values[name], bool)
+    return table, size
+
+
 @dataclass
 class BagMessage:
     """One decoded message with its topic and log time."""
@@ -167,9 +283,10 @@ def read_topics(path: str | Path, topics: list[str]) -> Iterator[BagMessage]:
     return _messages(path, topics, {})
 
 
-def _messages(path: str | Path, topics: list[str], decoders: dict) -> Iterator[BagMessage]:
-    """Messages of ``topics``; a topic in ``decoders`` is decoded by that function of the raw
-    CDR bytes, the others by rosbags' deserialiser."""
+def _raw_messages(path: str | Path, topics: list[str]) -> Iterator[tuple]:
+    """(topic, log time [ns], raw CDR bytes, deserialise) of ``topics`` in log-time order,
+    ``deserialise(raw)`` being rosbags' for that topic; BagError if a topic is absent or the
+    bag is corrupt (naming the file and listing the topics that exist)."""
     reader = open_reader(path)
     try:
         available = {c.topic for c in reader.connections}
@@ -178,12 +295,11 @@ def _messages(path: str | Path, topics: list[str], decoders: dict) -> Iterator[B
             raise BagError(f"{path}: topic {missing[0]} not in bag; topics: "
                            f"{', '.join(sorted(available)) or '(none)'}")
         connections = [c for c in reader.connections if c.topic in topics]
+        decoders = {c.id: (lambda raw, t=c.msgtype: reader.deserialize(raw, t))
+                    for c in connections}
         try:
             for connection, timestamp, raw in reader.messages(connections=connections):
-                decode = decoders.get(connection.topic)
-                yield BagMessage(connection.topic, timestamp,
-                                 decode(raw) if decode else
-                                 reader.deserialize(raw, connection.msgtype))
+                yield connection.topic, timestamp, raw, decoders[connection.id]
         except BagError:
             raise
         except Exception as exc:
@@ -191,6 +307,21 @@ def _messages(path: str | Path, topics: list[str], decoders: dict) -> Iterator[B
                            ) from exc
     finally:
         reader.close()
+
+
+def _messages(path: str | Path, topics: list[str], decoders: dict) -> Iterator[BagMessage]:
+    """Messages of ``topics``; a topic in ``decoders`` is decoded by that function of the raw
+    CDR bytes, the others by rosbags' deserialiser."""
+    for topic, timestamp, raw, deserialise in _raw_messages(path, topics):
+        decode = decoders.get(topic)
+        try:
+            message = decode(raw) if decode else deserialise(raw)
+        except BagError:
+            raise
+        except Exception as exc:
+            raise BagError(f"{path}: corrupt or truncated bag ({type(exc).__name__}: {exc})"
+                           ) from exc
+        yield BagMessage(topic, timestamp, message)
 
 
 @dataclass
@@ -301,26 +432,34 @@ def read_joint_state_blocks(path: str | Path, topic: str, extra_topics: list[str
     """Like ``read_joint_states``, but runs of up to ``block`` JointState messages of one
     layout come as one ``JointBlock`` (log time of its first message); the others as
     JointSample. Messages of ``extra_topics`` are yielded as they are read."""
-    pending: list[tuple[int, bytes]] = []
+    times: list[int] = []
+    raws: list = []
 
     def flush():
         try:
-            decoded = decode_joint_state_block([raw for _, raw in pending])
-            items = [BagMessage(topic, pending[0][0], decoded)] if decoded is not None else \
-                [BagMessage(topic, t, decode_joint_state(raw)) for t, raw in pending]
+            decoded = decode_joint_state_block(raws)
+            items = [BagMessage(topic, times[0], decoded)] if decoded is not None else \
+                [BagMessage(topic, t, decode_joint_state(raw)) for t, raw in zip(times, raws)]
         except ValueError as exc:
             raise BagError(f"{path}: corrupt or truncated bag (ValueError: {exc})") from exc
-        pending.clear()
+        times.clear()
+        raws.clear()
         return items
 
-    for item in _messages(path, [topic, *extra_topics], {topic: bytes}):
-        if item.topic != topic:
-            yield item
+    for name, timestamp, raw, deserialise in _raw_messages(path, [topic, *extra_topics]):
+        if name != topic:
+            try:
+                message = deserialise(raw)
+            except Exception as exc:
+                raise BagError(f"{path}: corrupt or truncated bag ({type(exc).__name__}: "
+                               f"{exc})") from exc
+            yield BagMessage(name, timestamp, message)
             continue
-        pending.append((item.log_time_ns, item.message))
-        if len(pending) >= block:
+        times.append(timestamp)
+        raws.append(raw)
+        if len(raws) >= block:
             yield from flush()
-    if pending:
+    if raws:
         yield from flush()
 
 

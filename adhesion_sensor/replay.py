@@ -9,27 +9,23 @@ when complete.
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import os
 import shutil
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
 
 from adhesion_sensor.bagio import (
-    ESTIMATE,
     ESTIMATE_TOPIC,
     JOINT_STATES_TOPIC,
     TRUTH_TOPIC,
     BagError,
-    BagWriter,
     JointBlock,
     bag_topics,
-    estimate_message,
     read_joint_state_blocks,
     read_topics,
     stamp_seconds,
@@ -38,9 +34,8 @@ from adhesion_sensor.kernels import CONVERGED, MU, MU_DOT, PEAK, SPEED
 from adhesion_sensor.metrics import axle_metrics, flag_metrics, score_mask
 from adhesion_sensor.parameters import ObserverSettings, load_params_file, settings_from
 from adhesion_sensor.pipeline import AdhesionPipeline, SensorOutput, describe
+from adhesion_sensor.replay_outputs import BackgroundWriter, OutputWriter
 
-CSV_COLUMNS = ("stamp", "joint", "mu", "mu_dot", "load_torque", "load_torque_dot", "peak",
-               "valid")
 SIGNIFICANT_DIGITS = 9   # figures of report.json and the summary (float noise removed)
 
 
@@ -181,7 +176,9 @@ class _Run:
                 self.sample(sample)
             return
         m = len(stamp)
-        if self.sink is not None or self.keep_outputs:
+        if self.sink is not None and hasattr(self.sink, "block") and not self.keep_outputs:
+            self.sink.block(block)
+        elif self.sink is not None or self.keep_outputs:
             for k in range(m):
                 self._emit(block.output(k))
         kept = np.flatnonzero((self.count + 1 + np.arange(m)) % self.every == 0)
@@ -305,30 +302,14 @@ def read_live_bag(bag: str | Path, estimate_topic: str = ESTIMATE_TOPIC,
     return series, truth
 
 
-class OutputWriter:
-    """Streams outputs to DIR/estimates.csv (one row per estimated joint sample) and the
-    DIR/estimates rosbag2 (AdhesionEstimate, log time = input stamp)."""
+PLOT_POINTS = 20_000
 
-    def __init__(self, directory: Path, storage: str):
-        self._csv_file = (directory / "estimates.csv").open("w", newline="")
-        self._csv = csv.writer(self._csv_file)
-        self._csv.writerow(CSV_COLUMNS)
-        self._bag = BagWriter(directory / "estimates", storage).__enter__()
 
-    def __call__(self, out: SensorOutput) -> None:
-        e = out.output.estimate
-        for k, joint in enumerate(out.joints):
-            self._csv.writerow((f"{out.stamp:.9f}", joint, repr(float(e.mu[k])),
-                                repr(float(e.mu_dot[k])), repr(float(e.load_torque[k])),
-                                repr(float(e.load_torque_dot[k])), int(out.output.peak[k]),
-                                int(out.output.valid[k])))
-        self._bag.write(ESTIMATE_TOPIC, ESTIMATE, estimate_message(out.stamp, out.joints,
-                                                                   out.output),
-                        round(out.stamp * 1e9))
-
-    def close(self) -> None:
-        self._csv_file.close()
-        self._bag.__exit__(None, None, None)
+def _thinned(s: Series, every: int) -> Series:
+    """Every ``every``-th sample of ``s``, for the plot."""
+    if every == 1:
+        return s
+    return Series(*(getattr(s, f.name)[::every] for f in fields(Series)))
 
 
 def plot_report(path: Path, series: dict[str, Series], truth: dict, title: str,
@@ -339,10 +320,13 @@ def plot_report(path: Path, series: dict[str, Series], truth: dict, title: str,
     import matplotlib.pyplot as plt
 
     joints = list(series)[:max_axles]
+    # at most about PLOT_POINTS points per line: a 20 kHz half hour would otherwise draw
+    # tens of millions of points for the same picture
+    every = max(1, max((len(s.stamp) for s in series.values()), default=0) // PLOT_POINTS)
     fig, axes = plt.subplots(4, len(joints), figsize=(4.2 * len(joints) + 1, 10),
                              squeeze=False, sharex="col")
     for col, joint in enumerate(joints):
-        s = series[joint]
+        s = _thinned(series[joint], every)
         t = np.array(s.stamp)
         tr = truth_series(truth, joint, t)
         ax = axes[:, col]
@@ -375,12 +359,16 @@ def plot_report(path: Path, series: dict[str, Series], truth: dict, title: str,
 def run_replay(bag: str | Path, params_file: str | Path, out_dir: str | Path,
                topic: str = JOINT_STATES_TOPIC, truth_topic: str = TRUTH_TOPIC,
                storage: str = "sqlite3", plot: bool = True, progress: bool = False,
-               estimator: str | None = None, force: bool = False) -> dict:
-    """The whole tool: replay, then write every output atomically into ``out_dir``.
+               estimator: str | None = None, force: bool = False,
+               background: bool = True) -> dict:
+    """The whole tool: replay, then write every output atomically into ``out_dir``;
+    ``background``: the CSV and the estimate bag are written by a second process
+    (``replay_outputs.BackgroundWriter``), else in this one.
 
     Raises:
         FileExistsError: ``out_dir`` exists (not empty) and ``force`` is false.
         BagError, ValueError: unreadable bag, bad parameters.
+        OSError: the outputs could not be written.
     """
     out_dir = Path(out_dir)
     if out_dir.exists() and not force and (not out_dir.is_dir() or any(out_dir.iterdir())):
@@ -396,12 +384,14 @@ def run_replay(bag: str | Path, params_file: str | Path, out_dir: str | Path,
     shutil.rmtree(staging, ignore_errors=True)
     staging.mkdir()
     try:
-        writer = OutputWriter(staging, storage)
+        writer = (BackgroundWriter if background else OutputWriter)(staging, storage)
         try:
             result = replay(bag, settings, topic, truth_topic, keep_outputs=False,
                             progress=progress, sink=writer)
-        finally:
-            writer.close()
+        except BaseException:
+            writer.close(abort=True)
+            raise
+        writer.close()
         report = rounded(build_report(result, bag, settings))
         (staging / "report.json").write_text(json.dumps(report, indent=2, default=float))
         if plot:
@@ -448,7 +438,7 @@ def main(argv: list[str] | None = None) -> int:
         report = run_replay(args.bag, args.params_file, args.out, args.topic, args.truth_topic,
                             args.storage, not args.no_plot, progress=sys.stderr.isatty(),
                             estimator=args.estimator, force=args.force)
-    except (BagError, ValueError, FileExistsError) as exc:
+    except (BagError, ValueError, OSError) as exc:
         print(f"adhesion-replay: error: {exc}", file=sys.stderr)
         return 2
     print(f"{report['messages']} messages, {report['estimates_published']} estimates, "

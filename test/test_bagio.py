@@ -65,3 +65,30 @@ def test_block_decoder_matches_one_by_one(rows, vary_names):
         assert sample.stamp == one.stamp and sample.name == one.name
         for a, b in ((sample.position, one.position), (sample.effort, one.effort)):
             np.testing.assert_array_equal(a, b)
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.lists(st.text(max_size=12), min_size=0, max_size=7), st.text(max_size=9),
+       st.integers(1, 5), st.integers(0, (2 ** 31 - 10) * 10 ** 9), st.data())
+def test_bulk_estimate_encoder_matches_rosbags(joints, frame, m, first_ns, data):
+    """``encode_estimates`` gives, row by row, the bytes of rosbags' serialiser."""
+    from adhesion_sensor.bagio import ESTIMATE, ESTIMATE_BOOLS, ESTIMATE_FLOATS, encode_estimates
+    n = len(joints)
+    stamps = np.array([first_ns + k * 1_000_003 for k in range(m)], np.int64)
+    values = {f: np.array(data.draw(st.lists(st.floats(allow_nan=True, allow_infinity=True),
+                                             min_size=m * n, max_size=m * n)),
+                          float).reshape(m, n) for f in ESTIMATE_FLOATS}
+    values.update({f: np.array(data.draw(st.lists(st.booleans(), min_size=m * n,
+                                                  max_size=m * n)), bool).reshape(m, n)
+                   for f in ESTIMATE_BOOLS})
+    table, size = encode_estimates(stamps, joints, values, frame)
+    t = typestore().types
+    for k in range(m):
+        msg = t[ESTIMATE](
+            header=t["std_msgs/msg/Header"](stamp=t["builtin_interfaces/msg/Time"](
+                sec=int(stamps[k] // 10 ** 9), nanosec=int(stamps[k] % 10 ** 9)),
+                frame_id=frame),
+            joint_names=joints, **{f: values[f][k] for f in ESTIMATE_FLOATS},
+            **{f: values[f][k] for f in ESTIMATE_BOOLS})
+        assert table[k].tobytes() == bytes(typestore().serialize_cdr(msg, ESTIMATE))
+        assert size == table.shape[1]

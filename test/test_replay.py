@@ -12,7 +12,9 @@ import stat
 import pytest
 
 from adhesion_sensor.bagio import ESTIMATE_TOPIC, BagError, bag_topics, read_topics
-from adhesion_sensor.replay import CSV_COLUMNS, main, run_replay
+from adhesion_sensor.parameters import load_params_file, settings_from
+from adhesion_sensor.replay import main, run_replay
+from adhesion_sensor.replay_outputs import CSV_COLUMNS
 
 
 @pytest.fixture(scope="module")
@@ -184,3 +186,45 @@ def test_block_replay_equals_message_by_message(tmp_path, settings, monkeypatch)
     health = {j: (h.samples, h.resets, h.last_reset_reason) for j, h in pipeline.health.items()}
     assert health == {j: (h.samples, h.resets, h.last_reset_reason)
                       for j, h in result.pipeline.health.items()}
+
+
+def test_block_outputs_equal_message_outputs(tmp_path, bags, params_file, monkeypatch):
+    """The block writer (bulk CDR, one-pass CSV) writes the same CSV text and the same
+    estimate-bag bytes as the message-by-message writer."""
+    from adhesion_sensor.bagio import open_reader
+    from adhesion_sensor.pipeline import AdhesionPipeline
+
+    def raw(bag):
+        reader = open_reader(bag)
+        try:
+            return [(t, bytes(d)) for _, t, d in reader.messages()]
+        finally:
+            reader.close()
+
+    for storage, background in (("sqlite3", True), ("mcap", False)):
+        fast, slow = tmp_path / f"fast_{storage}", tmp_path / f"slow_{storage}"
+        run_replay(bags / "six_axles", params_file, fast, storage=storage, plot=False,
+                   background=background)
+        with monkeypatch.context() as patch:
+            patch.setattr(AdhesionPipeline, "process_block", lambda self, *a: None)
+            run_replay(bags / "six_axles", params_file, slow, storage=storage, plot=False,
+                       background=not background)
+        assert (fast / "estimates.csv").read_text() == (slow / "estimates.csv").read_text()
+        a, b = raw(fast / "estimates"), raw(slow / "estimates")
+        assert len(a) == 5000 and a == b
+
+
+def test_a_failing_csv_process_is_an_error(tmp_path, bags, params_file):
+    """The CSV is written by a second process; when it cannot write, the replay reports it
+    (OSError naming the file) instead of leaving a short CSV behind."""
+    from adhesion_sensor.replay import replay
+    from adhesion_sensor.replay_outputs import BackgroundWriter
+
+    (tmp_path / "estimates.csv").mkdir()       # the CSV cannot be opened
+    writer = BackgroundWriter(tmp_path, "sqlite3")
+    with pytest.raises(OSError, match=r"estimates\.csv"):
+        try:
+            replay(bags / "case1_dry_to_wet", settings_from(load_params_file(params_file)),
+                   keep_outputs=False, sink=writer)
+        finally:
+            writer.close()
