@@ -72,6 +72,7 @@ class RailTrack:
         self._cache: dict[tuple, CurveParams] = {}
         self._state: tuple | None = None
         self._curve: BlendedCurve | None = None
+        self._segments: tuple | None = None
 
     def add(self, patch: RailPatch) -> None:
         """Lay a patch (positions must be added in increasing order per axle)."""
@@ -81,40 +82,50 @@ class RailTrack:
             self.patches[i].append((patch.start, patch.condition))
             self.patches[i].sort(key=lambda p: p[0])
         self._state = None
+        self._segments = None
 
     def _params(self, names: tuple[str, ...]) -> CurveParams:
         if names not in self._cache:
             self._cache[names] = CurveParams.for_conditions(self.model, list(names))
         return self._cache[names]
 
-    def _lookup(self, axle_positions: np.ndarray):
-        """Per axle: (start [m] of the patch it is on, -inf for the initial one; the previous
-        condition; the patch's condition)."""
-        out = []
-        for i, x in enumerate(axle_positions):
+    def _lookup(self, axle_positions: np.ndarray) -> tuple:
+        """Per axle: the start [m] of the patch it is on (-inf for the initial one), the
+        previous condition, the patch's condition, and the next patch's start (inf if none).
+        Cached while every axle stays on its patch (the patches change only by ``add``)."""
+        x = np.asarray(axle_positions, float)
+        cached = self._segments
+        if cached is not None and np.all(x >= cached[4]) and np.all(x < cached[3]):
+            return cached
+        starts, before, after, upper, lower = [], [], [], [], []
+        for i, xi in enumerate(x):
             patches = self.patches[i]
-            k = max(j for j, (start, _) in enumerate(patches) if start <= x)
+            k = max(j for j, (start, _) in enumerate(patches) if start <= xi)
             start, name = patches[k]
-            out.append((start if k > 0 else -np.inf, patches[k - 1][1] if k > 0 else name, name))
-        return out
+            starts.append(start if k > 0 else -np.inf)
+            before.append(patches[k - 1][1] if k > 0 else name)
+            after.append(name)
+            upper.append(patches[k + 1][0] if k + 1 < len(patches) else np.inf)
+            lower.append(start)
+        self._segments = (np.array(starts, float), tuple(before), tuple(after),
+                          np.array(upper, float), np.array(lower, float))
+        return self._segments
 
     def segment(self, axle_positions: np.ndarray
                 ) -> tuple[CurveParams, CurveParams, np.ndarray]:
         """Curve parameters before and after the patch each axle is on, and that patch's start
         [m] (-inf for the initial condition), valid until an axle reaches the next start."""
-        starts, before, after = zip(*self._lookup(axle_positions))
-        return self._params(before), self._params(after), np.array(starts, float)
+        starts, before, after, _, _ = self._lookup(axle_positions)
+        return self._params(before), self._params(after), starts
 
     def curve(self, axle_positions: np.ndarray) -> BlendedCurve:
         """The blended adhesion curve of every axle at these positions [m]."""
-        before, after, weight = [], [], np.empty(self.n_axles)
-        for i, (x, (start, previous, name)) in enumerate(
-                zip(axle_positions, self._lookup(axle_positions))):
-            w = min(1.0, (x - start) / self.blend_length)
-            before.append(previous if w < 1.0 else name)
-            after.append(name)
-            weight[i] = w
-        state = (tuple(before), tuple(after), tuple(np.round(weight, 12)))
+        starts, previous, names, _, _ = self._lookup(axle_positions)
+        weight = np.minimum(1.0, (np.asarray(axle_positions, float) - starts)
+                            / self.blend_length)
+        blended = weight < 1.0
+        before = tuple(p if b else a for p, a, b in zip(previous, names, blended.tolist()))
+        state = (before, names, tuple(np.round(weight, 12).tolist()))
         if state != self._state:
             self._state = state
             self._curve = BlendedCurve(self._params(state[0]), self._params(state[1]), weight)
@@ -131,9 +142,8 @@ class RailTrack:
 
     def next_boundary(self, axle_positions: np.ndarray) -> float:
         """Distance the train can travel before any axle reaches a patch start [m]."""
-        ahead = [start - x for i, x in enumerate(axle_positions)
-                 for start, _ in self.patches[i] if start > x]
-        return min(ahead, default=np.inf)
+        upper = self._lookup(axle_positions)[3]
+        return float(np.min(upper - np.asarray(axle_positions, float)))
 
 
 class Plant:
