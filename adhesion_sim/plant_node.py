@@ -1,7 +1,8 @@
 """ROS 2 node ``adhesion_plant``: the wheel-rail simulator publishing what a drive measures.
 
 Publishes ``joint_states`` (sensor_msgs/JointState: position = motor encoder angle [rad],
-effort = motor torque [N m], velocity empty), ``plant/truth`` (adhesion_msgs/PlantState) and,
+effort = motor torque [N m], velocity empty), ``plant/truth`` (adhesion_msgs/PlantState; built
+and sent only while it has a subscriber: use ``wait_for_truth_subscribers`` to get all) and,
 as the time source, ``/clock``. Torque follows the scenario, or with
 ``torque_source:=command`` the latest ``plant/torque_command`` (JointState, effort per joint).
 """
@@ -110,6 +111,8 @@ class PlantNode(Node):
         js.position = sample.motor_angle.tolist()
         js.effort = sample.motor_torque.tolist()
         self.pub_joints.publish(js)
+        if self.pub_truth.get_subscription_count() == 0:
+            return       # nobody listens (volatile QoS: a late subscriber gets no old samples)
         t = sample.truth
         truth = PlantState()
         truth.header.stamp = stamp
