@@ -308,9 +308,9 @@ def write_long_bag(path: Path, seconds: float, n_axles: int = 6, rate: float = 1
     return n
 
 
-def replay_throughput(bag: Path) -> tuple[float, float, float, float]:
+def replay_throughput(bag: Path, reader_only: bool = False):
     """Messages/s of: the rosbags reader alone (raw bytes), decoding with rosbags, decoding with
-    the fast decoder, the end-to-end replay (no output files)."""
+    the fast decoder, the end-to-end replay (no output files); ``reader_only``: the first."""
     from adhesion_sensor.bagio import (
         JOINT_STATES_TOPIC,
         _messages,
@@ -324,10 +324,38 @@ def replay_throughput(bag: Path) -> tuple[float, float, float, float]:
         t0 = time.perf_counter()
         n = sum(1 for _ in reader())
         rates.append(n / (time.perf_counter() - t0))
+        if reader_only:
+            return rates[0]
     settings = settings_for("smo")
     warm_up(settings.estimator)           # numba's cache is loaded once per process
     result = replay(bag, settings, keep_outputs=False)
     return (*rates, result.messages / result.seconds)
+
+
+def replay_command(bag: Path, reference: bool = False) -> tuple[float, float]:
+    """(wall [s], peak RSS [MB]) of the whole replay command on ``bag`` with its default
+    outputs (CSV, estimate bag, report.json, report.png), as a separate process including its
+    start-up. ``reference``: the same outputs written message by message in one process (the
+    path before the bulk outputs)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        params, out = str(config_path("observer.yaml")), tmp + "/out"
+        if reference:
+            code = ("from adhesion_sensor.replay import run_replay; "
+                    f"run_replay({str(bag)!r}, {params!r}, {out!r}, background=False, "
+                    "bulk_outputs=False)")
+            args = [sys.executable, "-c", code]
+        else:
+            args = [executable("adhesion-replay"), str(bag), "--params-file", params,
+                    "--out", out]
+        # a fresh wrapper whose only child is the command reports the command's peak RSS
+        wrapper = ("import resource, subprocess, sys; subprocess.run(sys.argv[1:], check=True, "
+                   "stdout=subprocess.DEVNULL); "
+                   "print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)")
+        t0 = time.perf_counter()
+        done = subprocess.run([sys.executable, "-c", wrapper, *args], capture_output=True,
+                              text=True, check=True)
+        wall = time.perf_counter() - t0
+        return wall, int(done.stdout.strip().splitlines()[-1]) / 1024.0
 
 
 def replay_memory(bag: Path) -> float:
@@ -479,7 +507,31 @@ def node_run(rate: float, seconds: float, n_axles: int = 6, reliable: bool = Fal
             "send_late_p99_ms": float(np.percentile(lateness, 99)) * 1e3}
 
 
-SECTIONS = ("core", "replay", "memory", "node", "hold", "soak")
+SECTIONS = ("core", "replay", "memory", "plant", "node", "hold", "soak")
+
+
+def plant_speed(scenario: str, truth_subscriber: bool) -> float:
+    """Real-time factor the plant node logs running ``scenario`` as fast as it can
+    (``speed_factor:=0``), with or without a subscriber to plant/truth (its own process)."""
+    import re
+    with tempfile.TemporaryDirectory() as tmp:
+        env = ros_env()
+        sink = None
+        if truth_subscriber:
+            sink = start([executable("adhesion-record"), tmp + "/truth", "--topics",
+                          "/plant/truth", "--reliability", "reliable"], Path(tmp) / "rec.log",
+                         env)
+        log = Path(tmp) / "plant.log"
+        plant = start([executable("plant_node"), "--ros-args", "-p", f"scenario:={scenario}",
+                       "-p", "speed_factor:=0.0", "-p", "start_delay:=0.5", "-p",
+                       f"wait_for_truth_subscribers:={int(truth_subscriber)}"], log, env)
+        plant.wait(timeout=300)
+        if sink is not None:
+            stop(sink)
+        found = re.search(r"\(([0-9.]+)x real time\)", log.read_text())
+        if found is None:
+            raise RuntimeError(f"plant_node gave no real-time factor: {log.read_text()}")
+        return float(found.group(1))
 
 
 def run_performance(out: Path, soak_seconds: float, hold_seconds: float,
@@ -517,6 +569,26 @@ def run_performance(out: Path, soak_seconds: float, hold_seconds: float,
                 f"validate, estimate; no output files) {e2e:,.0f}/s. Target 500,000/s: "
                 f"{'met' if e2e >= 5e5 else 'missed'}; reading the bag takes "
                 f"{100 * e2e / reader:.0f} % of the replay's time.")
+            say("\n## Replay command, whole process with its default outputs\n")
+            say("`adhesion-replay BAG --params-file config/observer.yaml --out DIR`: CSV, "
+                "estimate bag (sqlite3), report.json, report.png, timed from process start to "
+                "exit (imports included). *Reference*: the same outputs written message by "
+                "message in one process (the path before the bulk outputs). Target: >= "
+                "500,000 messages/s and >= 0.6x the rosbags reader on the same bag.\n")
+            say("| bag | messages | rosbags reader alone | command: wall, messages/s, x "
+                "reader, peak RSS | reference: wall, messages/s, peak RSS |")
+            say("|---|---|---|---|---|")
+            for label, seconds, axles, rate in (("1 axle, 20 kHz, 30 s", 30.0, 1, 20000.0),
+                                                ("6 axles, 1 kHz, 100 s", 100.0, 6, 1000.0)):
+                cbag = Path(tmp) / f"cmd{axles}"
+                n = write_long_bag(cbag, seconds, axles, rate)
+                reader = replay_throughput(cbag, reader_only=True)
+                wall, rss = replay_command(cbag)
+                ref_wall, ref_rss = replay_command(cbag, reference=True)
+                say(f"| {label} | {n:,} | {reader:,.0f}/s | {wall:.2f} s, {n / wall:,.0f}/s, "
+                    f"{n / wall / reader:.2f}x, {rss:.0f} MB | {ref_wall:.2f} s, "
+                    f"{n / ref_wall:,.0f}/s, {ref_rss:.0f} MB |")
+                shutil.rmtree(cbag)
         if "memory" in sections:
             say("\n## Replay memory (streaming, full tool incl. CSV and estimate bag)\n")
             for minutes in memory_minutes:
@@ -525,6 +597,15 @@ def run_performance(out: Path, soak_seconds: float, hold_seconds: float,
                 say(f"- {minutes:g} min of 1 kHz x 6 axles: peak RSS "
                     f"{replay_memory(mbag):.0f} MB")
                 shutil.rmtree(mbag)
+    if "plant" in sections:
+        say("\n## Plant node as fast as it can (`speed_factor:=0`, RK4 at 50 us, 1 kHz "
+            "publishing; the node's logged real-time factor)\n")
+        say("Target: >= 20x real time for six axles.\n")
+        say("| scenario | no plant/truth subscriber | a plant/truth subscriber (recorder) |")
+        say("|---|---|---|")
+        for scenario in ("case1_dry_to_wet", "six_axles"):
+            say(f"| {scenario} | {plant_speed(scenario, False):.1f}x | "
+                f"{plant_speed(scenario, True):.1f}x |")
     qos = "reliable" if reliable else "default sensor-data (best effort)"
     if "node" in sections:
         say("\n## Observer node (real DDS, loopback; a feeder process publishes, a separate "

@@ -209,6 +209,8 @@ def _truth_row(msg) -> tuple:
 def truth_series(truth: dict, joint: str, stamps: np.ndarray) -> dict | None:
     """Truth arrays of ``joint`` at those ``stamps`` that have a truth sample (their mask under
     'matched'); None when none has."""
+    if not truth:
+        return None
     rows, matched = [], np.zeros(len(stamps), bool)
     for k, t in enumerate(stamps):
         row = truth.get(round(t * 1e9))
@@ -360,10 +362,11 @@ def run_replay(bag: str | Path, params_file: str | Path, out_dir: str | Path,
                topic: str = JOINT_STATES_TOPIC, truth_topic: str = TRUTH_TOPIC,
                storage: str = "sqlite3", plot: bool = True, progress: bool = False,
                estimator: str | None = None, force: bool = False,
-               background: bool = True) -> dict:
+               background: bool = True, bulk_outputs: bool = True) -> dict:
     """The whole tool: replay, then write every output atomically into ``out_dir``;
-    ``background``: the CSV and the estimate bag are written by a second process
-    (``replay_outputs.BackgroundWriter``), else in this one.
+    ``background``: the CSV is written by a second process
+    (``replay_outputs.BackgroundWriter``), else in this one; ``bulk_outputs`` false writes
+    every output message by message (the benchmark's reference path).
 
     Raises:
         FileExistsError: ``out_dir`` exists (not empty) and ``force`` is false.
@@ -387,16 +390,17 @@ def run_replay(bag: str | Path, params_file: str | Path, out_dir: str | Path,
         writer = (BackgroundWriter if background else OutputWriter)(staging, storage)
         try:
             result = replay(bag, settings, topic, truth_topic, keep_outputs=False,
-                            progress=progress, sink=writer)
+                            progress=progress, sink=writer if bulk_outputs else writer.__call__)
+            # report and plot while the CSV process finishes its queue
+            report = rounded(build_report(result, bag, settings))
+            (staging / "report.json").write_text(json.dumps(report, indent=2, default=float))
+            if plot:
+                plot_report(staging / "report.png", result.series, result.truth,
+                            f"adhesion replay: {Path(bag).name}")
         except BaseException:
             writer.close(abort=True)
             raise
         writer.close()
-        report = rounded(build_report(result, bag, settings))
-        (staging / "report.json").write_text(json.dumps(report, indent=2, default=float))
-        if plot:
-            plot_report(staging / "report.png", result.series, result.truth,
-                        f"adhesion replay: {Path(bag).name}")
         if out_dir.is_dir():
             shutil.rmtree(out_dir)
         elif out_dir.exists():
