@@ -7,6 +7,7 @@ parameters, or a ROS 2 parameter YAML file) into a validated configuration.
 
 from __future__ import annotations
 
+import importlib
 import math
 from dataclasses import dataclass, field, fields, replace
 
@@ -32,7 +33,7 @@ class EstimatorConfig:
     bandwidth: float = 0.0                  # [rad/s] observer bandwidth; 0 = default rule
     gain_overrides: dict = field(default_factory=dict)
     flag: PeakFlagConfig = field(default_factory=PeakFlagConfig)
-    estimator: str = "smo"                  # key of ESTIMATORS
+    estimator: str = "smo"                  # a name of ESTIMATORS
 
     @classmethod
     def from_parameters(cls, values: dict) -> EstimatorConfig:
@@ -87,17 +88,36 @@ class EstimatorConfig:
                            self.max_load_torque, self.max_load_torque_rate)
 
 
-def _estimators() -> dict:
-    from adhesion_sensor.baselines import (
-        DisturbanceObserver,
-        KalmanObserver,
-        SuperTwistingObserver,
-    )
-    return {"smo": CascadedSMO, "dob": DisturbanceObserver, "kalman": KalmanObserver,
-            "sto": SuperTwistingObserver}
+@dataclass(frozen=True)
+class EstimatorEntry:
+    """One selectable estimator: its ``estimator`` parameter value, where its class lives
+    (imported on first use) and a one-line description for parameters and help."""
+
+    name: str
+    module: str
+    cls: str
+    summary: str
 
 
-ESTIMATOR_NAMES = ("smo", "dob", "kalman", "sto")
+#: The one registry of estimators: the ``estimator`` parameter, the replay's ``--estimator``,
+#: the benchmarks and the tests all read it. Every class takes (axle, gains, n_axles).
+ESTIMATORS = (
+    EstimatorEntry("smo", "adhesion_sensor.observer", "CascadedSMO",
+                   "the paper's cascaded SMO"),
+    EstimatorEntry("dob", "adhesion_sensor.baselines", "DisturbanceObserver",
+                   "baseline: load-torque disturbance observer, eq. (13)"),
+    EstimatorEntry("kalman", "adhesion_sensor.baselines", "KalmanObserver",
+                   "baseline: Kalman filter of the same bandwidth"),
+    EstimatorEntry("sto", "adhesion_sensor.baselines", "SuperTwistingObserver",
+                   "baseline: super-twisting (Levant) observer"),
+)
+ESTIMATOR_NAMES = tuple(e.name for e in ESTIMATORS)
+
+
+def estimator_class(name: str) -> type:
+    """The class registered under ``name`` (ValueError if none is)."""
+    entry = {e.name: e for e in ESTIMATORS}.get(estimator_name(name))
+    return getattr(importlib.import_module(entry.module), entry.cls)
 
 
 def estimator_name(name) -> str:
@@ -133,8 +153,8 @@ class AdhesionEstimator:
                  divergence_samples: int = 0):
         self.config = config
         self.sample_period = sample_period
-        self.observer = _estimators()[config.estimator](config.axle, config.gains(sample_period),
-                                                        n_axles)
+        self.observer = estimator_class(config.estimator)(config.axle,
+                                                          config.gains(sample_period), n_axles)
         self.flag = PeakFlag(config.flag, n_axles,
                              config.axle.wheel_radius / config.axle.gear_ratio,
                              config.axle.gravity)

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import yaml
 
-from adhesion_sensor.estimator import EstimatorConfig, estimator_name
+from adhesion_sensor.estimator import ESTIMATORS, EstimatorConfig, estimator_name
 from adhesion_sensor.gains import SmoGains
 from adhesion_sensor.input_gate import GateConfig
 from adhesion_sensor.paths import SOURCE_ROOT, share_candidates
@@ -53,8 +53,7 @@ _FLAG_DOCS = {
 
 SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("joints", [], "axle motor joints to observe (empty: those of the first message)"),
-    ParamSpec("estimator", "smo", "smo (the paper's cascaded SMO), or a baseline: dob, kalman, "
-              "sto"),
+    ParamSpec("estimator", "smo", "; ".join(f"{e.name}: {e.summary}" for e in ESTIMATORS)),
     ParamSpec("motor_inertia", 0.0, "[kg m^2] J_m at the motor shaft (rotor + reflected "
               "wheelset)", 1e-6, 1e6, required=True),
     ParamSpec("gear_ratio", 0.0, "[-] R_g, motor turns per wheel turn", 1e-3, 1e3,

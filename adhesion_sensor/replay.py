@@ -30,6 +30,7 @@ from adhesion_sensor.bagio import (
     read_topics,
     stamp_seconds,
 )
+from adhesion_sensor.estimator import ESTIMATOR_NAMES
 from adhesion_sensor.kernels import CONVERGED, MU, MU_DOT, PEAK, SPEED
 from adhesion_sensor.metrics import axle_metrics, flag_metrics, score_mask
 from adhesion_sensor.parameters import ObserverSettings, load_params_file, settings_from
@@ -435,7 +436,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--storage", default="sqlite3", choices=("sqlite3", "mcap"),
                         help="storage of DIR/estimates")
     parser.add_argument("--no-plot", action="store_true", help="skip report.png")
-    parser.add_argument("--estimator", default=None, choices=("smo", "dob", "kalman", "sto"),
+    parser.add_argument("--estimator", default=None, choices=ESTIMATOR_NAMES,
                         help="override the parameter file's estimator")
     args = parser.parse_args(argv)
     try:

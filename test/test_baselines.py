@@ -34,6 +34,24 @@ def test_constant_and_ramping_load(name):
     assert e.motor_speed[0] == pytest.approx(30.0, abs=0.05)
 
 
+def test_one_registry_feeds_every_place_that_names_estimators():
+    """The ``estimator`` parameter's description, the replay's ``--estimator`` choices and the
+    estimator built all come from ``estimator.ESTIMATORS``."""
+    from adhesion_sensor.estimator import ESTIMATORS, estimator_class
+    from adhesion_sensor.parameters import SPEC_BY_NAME
+    from adhesion_sensor.replay import main
+
+    description = SPEC_BY_NAME["estimator"].description
+    for entry in ESTIMATORS:
+        assert f"{entry.name}: {entry.summary}" in description
+        est = AdhesionEstimator(settings_for(entry.name).estimator, 1, 1e-3)
+        assert type(est.observer) is estimator_class(entry.name)
+        assert type(est.observer).__name__ == entry.cls
+    with pytest.raises(SystemExit) as refused:
+        main(["bag", "--params-file", "p.yaml", "--out", "o", "--estimator", "magic"])
+    assert refused.value.code == 2
+
+
 def test_unknown_estimator_is_refused():
     with pytest.raises(ValueError, match="estimator must be one of smo, dob, kalman, sto"):
         settings_for("magic")
