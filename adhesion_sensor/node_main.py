@@ -142,6 +142,19 @@ def run_node(name: str, make: Callable, argv: list[str] | None,
     return 0
 
 
+def take_queued(subscription, msg_type):
+    """The next message already queued on ``subscription``, taken without a round through
+    the executor, or None when none is queued or this rclpy lacks the call (then the executor
+    delivers every message as usual). The one place that uses rclpy's internal
+    ``Subscription.handle.take_message`` (rclpy 7, Jazzy)."""
+    handle = getattr(subscription, "handle", None)
+    if handle is None or not hasattr(handle, "take_message"):
+        return None
+    with handle:
+        taken = handle.take_message(msg_type, subscription.raw)
+    return None if taken is None else taken[0]
+
+
 def spin_until(executor: SingleThreadedExecutor, stop: threading.Event,
                deadline: Callable[[], bool] | None = None) -> None:
     """Serve callbacks until ``stop`` is set (or ``deadline()`` turns true)."""

@@ -22,7 +22,7 @@ from sensor_msgs.msg import JointState
 
 from adhesion_sensor.estimator import warm_up
 from adhesion_sensor.metrics import LatencyHistogram
-from adhesion_sensor.node_main import run_node, usage
+from adhesion_sensor.node_main import run_node, take_queued, usage
 from adhesion_sensor.parameters import (
     EFFECTIVE_DOCS,
     NODE_NAME,
@@ -237,13 +237,11 @@ class ObserverMixin:
         rebuild, task) costs more than the estimate, so a loaded node catches up instead of
         falling behind; timers and parameter services still run between bursts."""
         self._estimate(msg)
-        handle = self.subscription.handle
         for _ in range(DRAIN_LIMIT):
-            with handle:
-                taken = handle.take_message(JointState, False)
-            if taken is None:
+            msg = take_queued(self.subscription, JointState)
+            if msg is None:
                 return
-            self._estimate(taken[0])
+            self._estimate(msg)
 
     def _estimate(self, msg: JointState) -> None:
         stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
