@@ -37,7 +37,7 @@ from adhesion_sensor.replay import build_metrics, replay
 from adhesion_sim.scenario import list_scenarios, parse_scenario
 from adhesion_sim.simulation import Simulation
 
-BAGS = Path(__file__).resolve().parent.parent / "test" / "data" / "bags"
+DEFAULT_BAGS = Path("test/data/bags")   # the shipped bags, relative to a source checkout
 
 
 def machine() -> str:
@@ -128,10 +128,10 @@ def sweep_case(label, rate, counts, noise):
     return rows
 
 
-def scenario_rows(name):
+def scenario_rows(name, bags: Path):
     rows = []
     for est in ESTIMATOR_NAMES:
-        result = replay(BAGS / name, settings_for(est), keep_outputs=False)
+        result = replay(bags / name, settings_for(est), keep_outputs=False)
         metrics = build_metrics(result.series, result.truth)
         worst = max(metrics.values(), key=lambda m: m["mu_rmse"])
         delays = [d for m in metrics.values() for d in m["flag"]["detection_delays"]]
@@ -200,11 +200,18 @@ def write_accuracy(rows, out: Path, header: str) -> None:
     plt.close(fig)
 
 
-def run_accuracy(out: Path) -> None:
+def run_accuracy(out: Path, bags: Path = DEFAULT_BAGS) -> None:
+    """The accuracy table over the scenario bags in ``bags`` (one folder per shipped scenario)
+    and the sensor sweep; ValueError naming the folder if a bag is missing."""
+    missing = [name for name in list_scenarios() if not (bags / name).is_dir()]
+    if missing:
+        raise ValueError(f"{bags}: no bag of scenario(s) {', '.join(missing)}; pass --bags "
+                         f"DIR (a source checkout's test/data/bags, or write them with "
+                         f"adhesion-make-bags --out DIR)")
     t0 = time.perf_counter()
     rows = []
     for name in list_scenarios():
-        rows += scenario_rows(name)
+        rows += scenario_rows(name, bags)
         print(f"  scenario {name} done ({time.perf_counter() - t0:.0f} s)", flush=True)
     for case in SWEEP:
         rows += sweep_case(*case)
@@ -647,6 +654,8 @@ def main(argv: list[str] | None = None) -> int:
     sub = parser.add_subparsers(dest="what", required=True)
     acc = sub.add_parser("accuracy")
     acc.add_argument("--out", type=Path, default=Path("results"))
+    acc.add_argument("--bags", type=Path, default=DEFAULT_BAGS,
+                     help="folder of the scenario bags (default: test/data/bags)")
     camp = sub.add_parser("campaign", help="randomised flag and accuracy campaign")
     camp.add_argument("--runs", type=int, default=200)
     camp.add_argument("--seed", type=int, default=2026)
@@ -670,7 +679,11 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     print(machine(), flush=True)
     if args.what == "accuracy":
-        run_accuracy(args.out)
+        try:
+            run_accuracy(args.out, args.bags)
+        except ValueError as exc:
+            print(f"adhesion-benchmark: error: {exc}", file=sys.stderr)
+            return 2
     elif args.what == "campaign":
         run_campaign_command(args)
     else:

@@ -10,7 +10,7 @@ from pathlib import Path
 from adhesion_sim.offline import write_scenario_bag
 from adhesion_sim.scenario import list_scenarios, load_scenario
 
-DEFAULT_OUT = Path(__file__).resolve().parent.parent / "test" / "data" / "bags"
+DEFAULT_OUT = Path("test/data/bags")   # relative to the current folder (a source checkout)
 #: Shipped bags alternate storages so both formats are exercised by the tests.
 STORAGE = {"case1_dry_to_wet": "sqlite3", "case2_torque_ramp": "mcap",
            "ramp_past_peak": "sqlite3", "wet_recovery": "mcap", "noisy_sensors": "sqlite3",
@@ -21,7 +21,9 @@ STORAGE = {"case1_dry_to_wet": "sqlite3", "case2_torque_ramp": "mcap",
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("scenarios", nargs="*", help="scenario names (default: all shipped)")
-    parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output directory")
+    parser.add_argument("--out", type=Path, default=DEFAULT_OUT,
+                        help="output directory (default: test/data/bags under the current "
+                             "folder)")
     parser.add_argument("--plots", type=Path, default=None,
                         help="also write <scenario>.png truth plots (mu, v_s, T_m) here")
     args = parser.parse_args(argv)
