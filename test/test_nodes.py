@@ -88,7 +88,7 @@ def test_observer_node_agrees_with_replay_sample_for_sample(bags, params_file, s
 
 def test_plant_node_rate_and_monotonic_stamps(rclpy_context, tmp_path):
     import rclpy
-    from rclpy.qos import qos_profile_sensor_data
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
 
     scenario = tmp_path / "short.yaml"
@@ -96,8 +96,11 @@ def test_plant_node_rate_and_monotonic_stamps(rclpy_context, tmp_path):
                         "torque: {type: constant, value: 3000}\n")
     node = rclpy.create_node("rate_probe", context=rclpy_context)
     got = []
+    # best effort as the plant publishes, but a deep reader queue: a probe delayed a few ms
+    # (a neighbour process exiting) must not lose samples on its own side (depth 5)
+    qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT)
     node.create_subscription(JointState, "joint_states",
-                             lambda m: got.append((time.monotonic(), m)), qos_profile_sensor_data)
+                             lambda m: got.append((time.monotonic(), m)), qos)
     executor = rclpy.executors.SingleThreadedExecutor(context=rclpy_context)
     executor.add_node(node)
     log = tmp_path / "plant.log"
