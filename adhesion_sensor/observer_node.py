@@ -20,8 +20,8 @@ from rclpy.qos import qos_profile_sensor_data
 from rclpy.qos_overriding_options import QoSOverridingOptions
 from sensor_msgs.msg import JointState
 
+from adhesion_sensor.diagnostics import HealthReporter
 from adhesion_sensor.estimator import warm_up
-from adhesion_sensor.metrics import LatencyHistogram
 from adhesion_sensor.node_main import run_node, take_queued, usage
 from adhesion_sensor.parameters import (
     EFFECTIVE_DOCS,
@@ -35,7 +35,6 @@ from adhesion_sensor.parameters import (
 from adhesion_sensor.pipeline import AdhesionPipeline
 
 DRAIN_LIMIT = 100      # queued joint_states taken per callback beyond the first
-DIVERGENCE_HOLD = 5.0  # [s] an axle's diagnostic stays ERROR this long after a divergence
 
 
 def _descriptor(spec, dynamic: bool = False) -> ParameterDescriptor:
@@ -120,12 +119,9 @@ class ObserverMixin:
             JointState, "joint_states", self._on_joint_states, qos_profile_sensor_data,
             qos_overriding_options=qos)
         self.diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self._diag_last = self.get_clock().now()
-        self._diag_received = 0
-        self._diag_samples: dict[str, int] = {}
-        self._diag_divergence: dict[str, tuple] = {}
+        self.reporter = HealthReporter(self.pipeline, NODE_NAME,
+                                     self.get_clock().now().nanoseconds * 1e-9)
         # input stamp to estimate published, on this node's clock (wall or /clock)
-        self.latency = LatencyHistogram()
         self._ages: list[float] = []
         self.diagnostics_timer = self.create_timer(1.0, self._publish_diagnostics)
         bandwidth = self.get_parameter(EFFECTIVE + "observer_bandwidth").value
@@ -170,65 +166,18 @@ class ObserverMixin:
             self._applied(self.settings)
 
     def _publish_diagnostics(self) -> None:
-        """diagnostic_msgs/DiagnosticArray on /diagnostics: one status per axle plus the input."""
+        """diagnostic_msgs/DiagnosticArray on /diagnostics: the statuses of
+        ``diagnostics.HealthReporter`` (one for the input, one per axle)."""
         now = self.get_clock().now()
-        elapsed = (now - self._diag_last).nanoseconds * 1e-9
-        self._diag_last = now
+        self.reporter.latency.add(self._ages)
+        self._ages.clear()
         array = DiagnosticArray()
         array.header.stamp = now.to_msg()
-        counts = self.pipeline.counts
-        overall = DiagnosticStatus(name=f"{NODE_NAME}: input", hardware_id=NODE_NAME)
-        received = self.pipeline.gate.received
-        rate = (received - self._diag_received) / elapsed if elapsed > 0 else 0.0
-        self._diag_received = received
-        overall.level = DiagnosticStatus.OK if rate > 0 else DiagnosticStatus.WARN
-        overall.message = "receiving" if rate > 0 else "no joint_states"
-        self.latency.add(self._ages)
-        self._ages.clear()
-        lat = self.latency
-        overall.values = [KeyValue(key="messages_received", value=str(received)),
-                          KeyValue(key="estimates_published", value=str(self.pipeline.published)),
-                          KeyValue(key="input_rate_hz", value=f"{rate:.1f}"),
-                          KeyValue(key="latency_p50_ms", value=f"{1e3 * lat.percentile(50):.2f}"),
-                          KeyValue(key="latency_p99_ms", value=f"{1e3 * lat.percentile(99):.2f}"),
-                          KeyValue(key="latency_max_ms", value=f"{1e3 * lat.maximum:.2f}")]
-        overall.values += [KeyValue(key=f"rejected.{k}", value=str(v))
-                           for k, v in sorted(counts.items())]
-        array.status.append(overall)
-        for joint, h in self.pipeline.health.items():
-            st = DiagnosticStatus(name=f"{NODE_NAME}: {joint}", hardware_id=joint)
-            samples = h.samples - self._diag_samples.get(joint, 0)
-            self._diag_samples[joint] = h.samples
-            axle_rate = samples / elapsed if elapsed > 0 else 0.0
-            if h.events["divergence"] > self._diag_divergence.get(joint, (0, None))[0]:
-                self._diag_divergence[joint] = (h.events["divergence"], now)
-            seen = self._diag_divergence.get(joint, (0, None))[1]
-            recent_divergence = seen is not None and \
-                (now - seen).nanoseconds * 1e-9 < DIVERGENCE_HOLD
-            rejected = sum(self.pipeline.gate.axle_counts.get(joint, {}).values())
-            if recent_divergence or samples == 0:
-                st.level = DiagnosticStatus.ERROR
-                st.message = "observer diverged and was reset" if recent_divergence \
-                    else "no samples"
-            elif not h.converged:
-                st.level, st.message = DiagnosticStatus.WARN, "converging"
-            else:
-                st.level = DiagnosticStatus.OK
-                st.message = "at adhesion peak" if h.peak else "ok"
-            st.values = [
-                KeyValue(key="input_rate_hz", value=f"{axle_rate:.1f}"),
-                KeyValue(key="converged", value=str(h.converged)),
-                KeyValue(key="peak", value=str(h.peak)),
-                KeyValue(key="residual_rad", value=f"{h.residual:.3e}"),
-                KeyValue(key="rejected_samples", value=str(rejected)),
-                KeyValue(key="resets", value=str(h.resets)),
-                KeyValue(key="last_reset_stamp", value="" if h.last_reset_stamp is None
-                         else f"{h.last_reset_stamp:.6f}"),
-                KeyValue(key="last_reset_reason", value=h.last_reset_reason),
-            ]
-            st.values += [KeyValue(key=f"rejected.{k}", value=str(v)) for k, v in
-                          sorted(self.pipeline.gate.axle_counts.get(joint, {}).items())]
-            array.status.append(st)
+        for status in self.reporter.report(now.nanoseconds * 1e-9):
+            array.status.append(DiagnosticStatus(
+                level=bytes([status.level]), name=status.name, message=status.message,
+                hardware_id=status.hardware_id,
+                values=[KeyValue(key=k, value=v) for k, v in status.values]))
         self.diagnostics.publish(array)
 
     def _on_joint_states(self, msg: JointState) -> None:

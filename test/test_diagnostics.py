@@ -1,0 +1,66 @@
+"""The observer's health policy without DDS (``diagnostics.HealthReporter``): levels,
+messages and counts per period, the divergence hold."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from adhesion_sensor.diagnostics import DIVERGENCE_HOLD, ERROR, OK, WARN, HealthReporter
+from adhesion_sensor.pipeline import AdhesionPipeline
+
+JOINTS = ["axle_1_motor_joint", "axle_2_motor_joint"]
+
+
+def feed(pipeline, first, last, stuck_from=None):
+    """Samples first..last-1 at 1 kHz: 40 rad/s, 2000 N m; axle 1's encoder sticks from
+    ``stuck_from`` on (a fault the divergence watch resets)."""
+    for k in range(first, last):
+        angle = [40e-3 * k, 40e-3 * k + 0.5]
+        if stuck_from is not None and k >= stuck_from:
+            angle[0] = 40e-3 * stuck_from + 50.0
+        pipeline.process(1.0 + 1e-3 * k, JOINTS, np.array(angle), np.full(2, 2000.0))
+
+
+def by_name(statuses):
+    return {s.name.split(": ")[1]: s for s in statuses}
+
+
+def test_levels_follow_the_input_and_the_estimate(settings):
+    pipeline = AdhesionPipeline(settings)
+    reporter = HealthReporter(pipeline, "adhesion_observer", since=0.0)
+    first = by_name(reporter.report(1.0))
+    assert first["input"].level == WARN and first["input"].message == "no joint_states"
+    assert set(first) == {"input"}, "no axle before the first message"
+    feed(pipeline, 0, 20)                        # converging
+    period = by_name(reporter.report(2.0))
+    assert period["input"].level == OK and dict(period["input"].values)["input_rate_hz"] == \
+        "20.0"
+    assert period[JOINTS[0]].level == WARN and period[JOINTS[0]].message == "converging"
+    feed(pipeline, 20, 1000)
+    period = by_name(reporter.report(3.0))
+    assert [period[j].level for j in JOINTS] == [OK, OK]
+    assert dict(period["input"].values)["messages_received"] == "1000"
+    silent = by_name(reporter.report(4.0))       # nothing arrived in this period
+    assert silent["input"].level == WARN
+    assert [silent[j].message for j in JOINTS] == ["no samples", "no samples"]
+    assert all(silent[j].level == ERROR for j in JOINTS)
+
+
+def test_a_divergence_is_held_as_error(settings):
+    pipeline = AdhesionPipeline(settings)
+    reporter = HealthReporter(pipeline, "adhesion_observer", since=0.0)
+    feed(pipeline, 0, 400)
+    feed(pipeline, 400, 700, stuck_from=400)
+    period = by_name(reporter.report(1.0))
+    axle = period[JOINTS[0]]
+    assert axle.level == ERROR and "diverged" in axle.message
+    assert dict(axle.values)["last_reset_reason"] == "divergence"
+    assert period[JOINTS[1]].level == OK
+    t = 1.0
+    while t < 1.0 + DIVERGENCE_HOLD - 1.0:       # healthy samples again, still held
+        t += 1.0
+        feed(pipeline, round(1000 * t), round(1000 * t) + 500)
+        assert by_name(reporter.report(t))[JOINTS[0]].level == ERROR, t
+    t += 1.5
+    feed(pipeline, round(1000 * t), round(1000 * t) + 500)
+    assert by_name(reporter.report(t))[JOINTS[0]].level == OK
