@@ -8,12 +8,12 @@ parameters, or a ROS 2 parameter YAML file) into a validated configuration.
 from __future__ import annotations
 
 import importlib
-import math
 from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
 from adhesion_sensor import kernels as kn
+from adhesion_sensor.checks import checked_number
 from adhesion_sensor.gains import AxleParameters, SmoGains, check_gains, design_gains
 from adhesion_sensor.kernels import CONVERGED, DIVERGED, OUT_ROWS, PEAK, RESIDUAL
 from adhesion_sensor.observer import CascadedSMO, Estimate, as_block
@@ -55,12 +55,8 @@ class EstimatorConfig:
                               values.get("gravity", 9.81))
 
         def optional(name: str) -> float:
-            value = values.get(name, 0.0)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) \
-                    or not math.isfinite(value) or value < 0:
-                raise ValueError(f"{name} must be a finite number >= 0 (0 = default), got "
-                                 f"{value!r}")
-            return float(value)
+            return checked_number(name, values.get(name, 0.0), non_negative=True,
+                                  note=" (0 = default)")
 
         gains = {n[6:]: optional(n) for n in values if n.startswith("gains.")}
         gains = {k: v for k, v in gains.items() if v > 0}

@@ -36,6 +36,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields
 
+from adhesion_sensor.checks import checked_number
+
 SQRT2 = math.sqrt(2.0)
 DEFAULT_BANDWIDTH = 50.0       # [rad/s] omega_o when the sample rate allows
 DEFAULT_MARGIN = 3.0           # rho
@@ -56,10 +58,7 @@ class AxleParameters:
 
     def __post_init__(self) -> None:
         for f in fields(self):
-            value = getattr(self, f.name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) \
-                    or not math.isfinite(value) or value <= 0:
-                raise ValueError(f"{f.name} must be a finite number > 0, got {value!r}")
+            checked_number(f.name, getattr(self, f.name), positive=True)
 
     @property
     def mu_per_load_torque(self) -> float:
@@ -95,10 +94,8 @@ class SmoGains:
 
     def __post_init__(self) -> None:
         for f in fields(self):
-            value = getattr(self, f.name)
-            if not math.isfinite(value) or value < 0 or (value == 0 and f.name !=
-                                                                   "lag_compensation"):
-                raise ValueError(f"gain {f.name} must be a finite number > 0, got {value!r}")
+            checked_number(f"gain {f.name}", getattr(self, f.name),
+                           positive=f.name != "lag_compensation", non_negative=True)
 
 
 def default_bandwidth(sample_period: float) -> float:

@@ -12,6 +12,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from adhesion_sensor.checks import checked_number
+
 REASONS = {
     "mismatched_arrays": "position/effort length differs from name length: message rejected",
     "bad_stamp": "stamp not finite: message rejected",
@@ -44,11 +46,9 @@ class GateConfig:
 
     def __post_init__(self) -> None:
         for name in ("gap_threshold", "time_reset_threshold", "max_abs_torque"):
-            value = getattr(self, name)
-            if not math.isfinite(value) or value <= 0:
-                raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
-        if not math.isfinite(self.unwrap_period) or self.unwrap_period < 0:
-            raise ValueError(f"unwrap_period must be >= 0 (0 = off), got {self.unwrap_period!r}")
+            checked_number(name, getattr(self, name), positive=True)
+        checked_number("unwrap_period", self.unwrap_period, non_negative=True,
+                       note=" (0 = off)")
 
 
 @dataclass

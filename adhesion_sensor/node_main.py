@@ -11,7 +11,6 @@ as well.
 from __future__ import annotations
 
 import gc
-import math
 import signal
 import sys
 import threading
@@ -23,6 +22,8 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
+
+from adhesion_sensor.checks import checked_number
 
 POLL = 0.1            # [s] longest the run loop waits before it looks at a stop request
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
@@ -55,10 +56,7 @@ class NodeParam:
     def check(self, value: object) -> object:
         """The value in the parameter's type; ValueError naming the parameter if it is not."""
         if isinstance(self.default, float):
-            if isinstance(value, bool) or not isinstance(value, (int, float)) \
-                    or not math.isfinite(value):
-                raise ValueError(f"{self.name} must be a finite number, got {value!r}")
-            value = float(value)
+            value = checked_number(self.name, value)
             if self.low is not None and not self.low <= value <= self.high:
                 raise ValueError(f"{self.name}={value} is outside its range "
                                  f"[{self.low}, {self.high}]")

@@ -3,12 +3,12 @@ parameter YAML files and the README (namespace ``adhesion_observer``)."""
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, fields
 from pathlib import Path
 
 import yaml
 
+from adhesion_sensor.checks import checked_number
 from adhesion_sensor.estimator import ESTIMATORS, EstimatorConfig, estimator_name
 from adhesion_sensor.gains import SmoGains
 from adhesion_sensor.input_gate import GateConfig
@@ -140,9 +140,7 @@ def validate_value(name: str, value) -> object:
         return list(value)
     if name == "estimator":
         return estimator_name(value)
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ValueError(f"{name} must be a finite number, got {value!r}")
-    value = float(value)
+    value = checked_number(name, value)
     zero_means_default = spec.default == 0.0 and not spec.required
     if not (zero_means_default and value == 0.0):
         if spec.low is not None and value < spec.low:

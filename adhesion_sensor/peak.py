@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from adhesion_sensor import kernels as kn
+from adhesion_sensor.checks import checked_number
 from adhesion_sensor.observer import as_axles
 
 
@@ -51,12 +52,9 @@ class PeakFlagConfig:
                      "reference_time_constant", "torque_rate_blanking", "relative_threshold",
                      "envelope_time_constant", "train_accel_margin", "direction_threshold",
                      "settle_time", "noise_factor", "stall_time"):
-            value = getattr(self, name)
-            if not np.isfinite(value) or value < 0 or (value == 0 and name in (
-                    "reference_time_constant", "steady_clear_time", "envelope_time_constant",
-                    "stall_time")):
-                raise ValueError(f"{name} must be a finite number >= 0 (> 0 for time "
-                                 f"constants), got {value!r}")
+            checked_number(name, getattr(self, name), non_negative=True, positive=name in (
+                "reference_time_constant", "steady_clear_time", "envelope_time_constant",
+                "stall_time"))
 
 
 class PeakFlag:

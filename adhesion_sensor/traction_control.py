@@ -17,10 +17,11 @@ All torques at the motor shaft [N m]; rates [N m/s].
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, fields
 
 import numpy as np
+
+from adhesion_sensor.checks import checked_number
 
 
 @dataclass(frozen=True)
@@ -35,10 +36,7 @@ class ControllerConfig:
 
     def __post_init__(self) -> None:
         for f in fields(self):
-            value = getattr(self, f.name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) \
-                    or not math.isfinite(value) or value < 0:
-                raise ValueError(f"{f.name} must be a finite number >= 0, got {value!r}")
+            checked_number(f.name, getattr(self, f.name), non_negative=True)
         if self.cut_fraction >= 1.0:
             raise ValueError(f"cut_fraction must be < 1, got {self.cut_fraction}")
         if self.cut_rate == 0 or self.rise_rate == 0:

@@ -79,3 +79,18 @@ def test_physical_parameters_are_validated():
         AxleParameters(40.0, 0.0, 0.625, 25000.0)
     with pytest.raises(ValueError, match="motor_inertia"):
         AxleParameters(float("nan"), 2.6, 0.625, 25000.0)
+
+
+@pytest.mark.parametrize("value, kwargs, ok", [
+    (2, {}, True), (2.5, {"positive": True}, True), (0.0, {"non_negative": True}, True),
+    (0.0, {"positive": True}, False), (-1.0, {"non_negative": True}, False),
+    (True, {}, False), ("3", {}, False), (float("nan"), {}, False), (float("inf"), {}, False),
+])
+def test_the_one_number_check(value, kwargs, ok):
+    """``checks.checked_number``: every configured number of the core goes through it."""
+    from adhesion_sensor.checks import checked_number
+    if ok:
+        assert checked_number("x", value, **kwargs) == float(value)
+    else:
+        with pytest.raises(ValueError, match="x must be a finite number"):
+            checked_number("x", value, **kwargs)
