@@ -40,10 +40,14 @@ SMO_ROWS = ("x1", "x2", "z1", "z2", "z3", "load_torque", "load_torque_dot", "tor
             "v1", "v2", "v3", "v4", "v5")
 X1, X2, Z1, Z2, Z3, LOAD, LOAD_DOT, TORQUE_PREV, V1, V2, V3, V4, V5 = range(13)
 
-#: Gain vector of the SMO kernel (see ``smo_gain_vector``).
+#: Gain vector of the SMO kernel, filled by name (``CascadedSMO.retune``) and read by the
+#: index constants below.
 SMO_GAINS = ("k1", "delta1", "k2", "delta2", "kappa1", "delta3", "kappa2", "delta4", "kappa3",
              "delta5", "filter_bandwidth", "load_filter_bandwidth", "lag_compensation",
              "motor_inertia", "settle_time", "mu_per_load_torque")
+G_K1, G_DELTA1, G_K2, G_DELTA2, G_KAPPA1, G_DELTA3, G_KAPPA2, G_DELTA4, G_KAPPA3, G_DELTA5, \
+    G_BANDWIDTH, G_LOAD_BANDWIDTH, G_LAG, G_INERTIA, G_SETTLE, G_MU_PER_LOAD = \
+    range(len(SMO_GAINS))
 
 #: PeakFlag state rows. ``direction`` is the sign of the adhesion (+1 traction, -1 braking).
 #: ``age`` runs from the first converged sample; ``*_slow`` are the slow parts and ``*_noise``
@@ -76,6 +80,9 @@ FLAG_CONFIG = ("mu_rate_threshold", "creep_accel_threshold", "dwell", "steady_cl
                "reference_time_constant", "torque_rate_blanking", "relative_threshold",
                "envelope_time_constant", "train_accel_margin", "direction_threshold",
                "settle_time", "noise_factor", "stall_time", "speed_per_motor_speed", "gravity")
+C_MU_RATE, C_ACCEL, C_DWELL, C_STEADY_CLEAR, C_REFERENCE_TC, C_BLANKING, C_RELATIVE, \
+    C_ENVELOPE_TC, C_MARGIN, C_DIRECTION, C_SETTLE, C_NOISE_FACTOR, C_STALL_TIME, \
+    C_SPEED_PER_MOTOR_SPEED, C_GRAVITY = range(len(FLAG_CONFIG))
 
 #: Output rows of one sample (``Estimate`` fields, then the flag).
 OUT_ROWS = ("mu", "mu_dot", "load_torque", "load_torque_dot", "motor_speed", "motor_accel",
@@ -223,9 +230,11 @@ def smo_axle(s, base, g, i, theta, torque, dt, out):
     """One sample of axle i of the cascaded SMO: load-torque observer (14)-(16), (24), (29),
     derivative observer (30)-(32), (43), (48), (53), mu and d(mu)/dt by (9)-(10); fills out[:8]
     (``OUT_ROWS``) and out[CONVERGED]."""
-    k1, d1, k2, d2, kappa1, d3, kappa2, d4, kappa3, d5 = g[0], g[1], g[2], g[3], g[4], g[5], \
-        g[6], g[7], g[8], g[9]
-    w, w_load, j, settle, k_mu = g[10], g[11], g[13], g[14], g[15]
+    k1, d1, k2, d2 = g[G_K1], g[G_DELTA1], g[G_K2], g[G_DELTA2]
+    kappa1, d3, kappa2, d4 = g[G_KAPPA1], g[G_DELTA3], g[G_KAPPA2], g[G_DELTA4]
+    kappa3, d5 = g[G_KAPPA3], g[G_DELTA5]
+    w, w_load, j = g[G_BANDWIDTH], g[G_LOAD_BANDWIDTH], g[G_INERTIA]
+    settle, k_mu = g[G_SETTLE], g[G_MU_PER_LOAD]
     phase, speed = start_axle(base, i, theta, torque, dt)
     if phase == FRESH:
         s[X1, i] = s[Z1, i] = theta
@@ -264,7 +273,7 @@ def smo_axle(s, base, g, i, theta, torque, dt, out):
     smo_estimates(s, g, i, out)
     out[SPEED] = s[Z2, i] + (v3 if phase == RUN else 0.0)
     out[ACCEL], out[TORQUE_RATE], out[TORQUE_SURGE], converged = flag_signals(
-        base, i, torque, h, s[LOAD, i], lag(s[V1, i], g[2], g[3], g[11]), j, w, settle, k_mu)
+        base, i, torque, h, s[LOAD, i], lag(s[V1, i], k2, d2, w_load), j, w, settle, k_mu)
     out[RESIDUAL] = residual
     out[CONVERGED] = 1.0 if converged else 0.0
 
@@ -274,9 +283,10 @@ def smo_estimates(s, g, i, out):
     """T_L, dT_L/dt, mu (9) and d(mu)/dt (10) of axle i from its state into out. Rule 5 of
     gains: T_L is the filtered equivalent control (29) plus the DC group delay at the operating
     point v1 times dT_L/dt (53)."""
-    load = s[LOAD, i] + g[12] * lag(s[V1, i], g[2], g[3], g[11]) * s[LOAD_DOT, i]
-    out[MU] = g[15] * load
-    out[MU_DOT] = g[15] * s[LOAD_DOT, i]
+    lag_time = lag(s[V1, i], g[G_K2], g[G_DELTA2], g[G_LOAD_BANDWIDTH])
+    load = s[LOAD, i] + g[G_LAG] * lag_time * s[LOAD_DOT, i]
+    out[MU] = g[G_MU_PER_LOAD] * load
+    out[MU_DOT] = g[G_MU_PER_LOAD] * s[LOAD_DOT, i]
     out[OUT_LOAD] = load
     out[OUT_LOAD_DOT] = s[LOAD_DOT, i]
 
@@ -289,7 +299,7 @@ def smo_hold(s, base, g, i, out):
     out[ACCEL] = base[ACCEL_MATCHED, i]
     out[TORQUE_RATE] = out[TORQUE_SURGE] = 0.0
     out[RESIDUAL] = 0.0
-    out[CONVERGED] = 1.0 if converged_axle(base, i, g[14]) else 0.0
+    out[CONVERGED] = 1.0 if converged_axle(base, i, g[G_SETTLE]) else 0.0
 
 
 @jit
@@ -325,10 +335,12 @@ def peak_axle(f, c, i, mu, mu_dot, motor_accel, torque_rate, torque_surge, torqu
     Sign-symmetric: evidence is read in the direction of the adhesion, d|mu|/dt against
     d|v_s|/dt = direction x (wheel acceleration - train-acceleration reference), so braking
     slides flag as traction slips do."""
-    mu_rate_thr, accel_thr, dwell, steady_clear = c[0], c[1], c[2], c[3]
-    reference_tc, blanking, relative, envelope_tc = c[4], c[5], c[6], c[7]
-    margin, direction_thr, settle, noise_factor, stall_time = c[8], c[9], c[10], c[11], c[12]
-    speed_per_motor_speed, gravity = c[13], c[14]
+    mu_rate_thr, accel_thr, dwell = c[C_MU_RATE], c[C_ACCEL], c[C_DWELL]
+    steady_clear, reference_tc, blanking = c[C_STEADY_CLEAR], c[C_REFERENCE_TC], c[C_BLANKING]
+    relative, envelope_tc, margin = c[C_RELATIVE], c[C_ENVELOPE_TC], c[C_MARGIN]
+    direction_thr, settle, noise_factor = c[C_DIRECTION], c[C_SETTLE], c[C_NOISE_FACTOR]
+    stall_time, speed_per_motor_speed = c[C_STALL_TIME], c[C_SPEED_PER_MOTOR_SPEED]
+    gravity = c[C_GRAVITY]
     accel = speed_per_motor_speed * motor_accel
     # traction (+1) or braking (-1): changes when the motor torque and mu both say so (an
     # estimate that overshoots through zero after a torque cut does not flip it)
