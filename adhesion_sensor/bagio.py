@@ -17,6 +17,7 @@ from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
+from adhesion_sensor.interfaces import estimate_fields, plant_state_fields
 from adhesion_sensor.paths import SOURCE_ROOT, share_candidates
 
 JOINT_STATE = "sensor_msgs/msg/JointState"
@@ -164,25 +165,14 @@ def joint_state_message(seconds: float, names, position, effort):
 
 def plant_state_message(seconds: float, names, truth):
     """adhesion_msgs/PlantState from a ``PlantTruth``-like object."""
-    t = typestore().types
-    return t[PLANT_STATE](
-        header=header(seconds), joint_names=list(names), mu=truth.mu, mu_dot=truth.mu_dot,
-        load_torque=truth.load_torque, load_torque_dot=truth.load_torque_dot,
-        motor_torque=truth.motor_torque, motor_angle=truth.motor_angle,
-        motor_speed=truth.motor_speed, wheel_speed=truth.wheel_speed,
-        creep_speed=truth.creep_speed, slope=truth.slope, mu_max=truth.mu_max,
-        rail_condition=list(truth.rail_condition), train_speed=float(truth.train_speed))
+    return typestore().types[PLANT_STATE](header=header(seconds), joint_names=list(names),
+                                          **plant_state_fields(truth))
 
 
 def estimate_message(seconds: float, names, out):
     """adhesion_msgs/AdhesionEstimate from an ``AxleOutput`` (selected axles)."""
-    t = typestore().types
-    e = out.estimate
-    return t[ESTIMATE](
-        header=header(seconds), joint_names=list(names), mu=e.mu, mu_dot=e.mu_dot,
-        load_torque=e.load_torque, load_torque_dot=e.load_torque_dot,
-        motor_speed=e.motor_speed, peak=np.asarray(out.peak, bool),
-        valid=np.asarray(out.valid, bool))
+    return typestore().types[ESTIMATE](header=header(seconds), joint_names=list(names),
+                                       **estimate_fields(out))
 
 
 ESTIMATE_FLOATS = ("mu", "mu_dot", "load_torque", "load_torque_dot", "motor_speed")

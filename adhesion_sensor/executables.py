@@ -1,18 +1,12 @@
-"""Console entry points of the ROS 2 nodes. Each first makes a stop signal (SIGINT, SIGTERM)
-during start-up, while rclpy and numba are imported (about a second), end the process quietly
-with exit 0; then it imports its node module and runs its ``main``, whose
-``node_main.run_node`` takes the signals over. This module imports nothing heavy itself."""
+"""Console entry points of the ROS 2 nodes. Each first routes SIGINT/SIGTERM to the stop
+request (``stopping.install``), so a signal during start-up, while rclpy, numpy and numba are
+imported (about a second), is only remembered; then it imports its node module and runs its
+``main``, whose ``node_main.run_node`` ends quietly with exit 0 once it sees the request. This
+module imports nothing heavy itself."""
 
 from __future__ import annotations
 
-import signal
-
-
-def _exit_quietly_on_signals() -> None:
-    def leave(signum, frame):
-        raise SystemExit(0)
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, leave)
+from adhesion_sensor.stopping import install as _exit_quietly_on_signals
 
 
 def observer() -> int:

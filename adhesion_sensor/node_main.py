@@ -11,7 +11,6 @@ as well.
 from __future__ import annotations
 
 import gc
-import signal
 import sys
 import threading
 from collections.abc import Callable, Iterable
@@ -23,10 +22,10 @@ from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValu
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 
+from adhesion_sensor import stopping
 from adhesion_sensor.checks import checked_number
 
 POLL = 0.1            # [s] longest the run loop waits before it looks at a stop request
-STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
 @dataclass(frozen=True)
@@ -102,8 +101,9 @@ def run_node(name: str, make: Callable, argv: list[str] | None,
 
     ``--help``: prints ``help_text``, returns 0. A configuration error (``errors`` or a
     rejected parameter value) prints ``name: error: ...`` and returns 2. Otherwise
-    ``run(node, executor, stop)`` (default: serve the node's callbacks until ``stop``, a
-    ``threading.Event`` set by SIGINT/SIGTERM); returns 0.
+    ``run(node, executor, stop)`` (default: serve the node's callbacks until ``stop``, the
+    ``stopping.STOP`` event set by SIGINT/SIGTERM); returns 0, also when the stop came during
+    start-up.
     """
     argv = list(sys.argv if argv is None else argv)
     if help_text is not None and wants_help(argv):
@@ -112,9 +112,9 @@ def run_node(name: str, make: Callable, argv: list[str] | None,
         except BrokenPipeError:       # ``--help | head``
             sys.stdout = None
         return 0
-    stop = threading.Event()
-    for sig in STOP_SIGNALS:
-        signal.signal(sig, lambda signum, frame: stop.set())
+    stop = stopping.install()         # already installed by the entry point: the same event
+    if stop.is_set():                 # a signal during start-up
+        return 0
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     try:
         node = make()

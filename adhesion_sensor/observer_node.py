@@ -8,7 +8,6 @@ and parameters; all numerics live in ``adhesion_sensor.pipeline``.
 
 from __future__ import annotations
 
-import numpy as np
 from adhesion_msgs.msg import AdhesionEstimate
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
@@ -22,6 +21,7 @@ from sensor_msgs.msg import JointState
 
 from adhesion_sensor.diagnostics import HealthReporter
 from adhesion_sensor.estimator import warm_up
+from adhesion_sensor.interfaces import estimate_fields
 from adhesion_sensor.node_main import run_node, take_queued, usage
 from adhesion_sensor.parameters import (
     EFFECTIVE_DOCS,
@@ -197,18 +197,12 @@ class ObserverMixin:
         out = self.pipeline.process(stamp, msg.name, msg.position, msg.effort)
         if out is None:
             return
-        e = out.output.estimate
         est = AdhesionEstimate()
         est.header.stamp = msg.header.stamp
         est.header.frame_id = msg.header.frame_id
         est.joint_names = out.joints
-        est.mu = e.mu.tolist()
-        est.mu_dot = e.mu_dot.tolist()
-        est.load_torque = e.load_torque.tolist()
-        est.load_torque_dot = e.load_torque_dot.tolist()
-        est.motor_speed = e.motor_speed.tolist()
-        est.peak = np.asarray(out.output.peak, bool).tolist()
-        est.valid = np.asarray(out.output.valid, bool).tolist()
+        for name, value in estimate_fields(out.output).items():
+            setattr(est, name, value.tolist())
         self.publisher.publish(est)
         self._ages.append(self.get_clock().now().nanoseconds * 1e-9 - stamp)
 

@@ -19,6 +19,7 @@ from rclpy.qos_overriding_options import QoSOverridingOptions
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
+from adhesion_sensor.interfaces import plant_state_fields
 from adhesion_sensor.node_main import POLL, NodeParam, declare, run_node, usage
 from adhesion_sim.scenario import ScenarioError, load_scenario
 from adhesion_sim.simulation import Sample, Simulation
@@ -113,16 +114,11 @@ class PlantNode(Node):
         self.pub_joints.publish(js)
         if self.pub_truth.get_subscription_count() == 0:
             return       # nobody listens (volatile QoS: a late subscriber gets no old samples)
-        t = sample.truth
         truth = PlantState()
         truth.header.stamp = stamp
         truth.joint_names = list(self.scenario.joints)
-        for name in ("mu", "mu_dot", "load_torque", "load_torque_dot", "motor_torque",
-                     "motor_angle", "motor_speed", "wheel_speed", "creep_speed", "slope",
-                     "mu_max"):
-            setattr(truth, name, getattr(t, name).tolist())
-        truth.rail_condition = list(t.rail_condition)
-        truth.train_speed = float(t.train_speed)
+        for name, value in plant_state_fields(sample.truth).items():
+            setattr(truth, name, value.tolist() if isinstance(value, np.ndarray) else value)
         self.pub_truth.publish(truth)
 
     def _wait_for_peers(self, executor, stop, timeout: float = 30.0) -> None:

@@ -1,0 +1,29 @@
+"""Field values of the package's messages from the core's results (no ROS, no rosbags): the one
+mapping that both the nodes (rclpy messages) and the bag tools (rosbags messages) fill from."""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: adhesion_msgs/PlantState per-axle float64[] fields, all attributes of ``PlantTruth``.
+PLANT_STATE_ARRAYS = ("mu", "mu_dot", "load_torque", "load_torque_dot", "motor_torque",
+                      "motor_angle", "motor_speed", "wheel_speed", "creep_speed", "slope",
+                      "mu_max")
+
+
+def estimate_fields(out) -> dict[str, np.ndarray]:
+    """adhesion_msgs/AdhesionEstimate fields (but header and joint_names) of an
+    ``AxleOutput``: float64 arrays mu, mu_dot, load_torque, load_torque_dot, motor_speed and
+    bool arrays peak, valid."""
+    e = out.estimate
+    return {"mu": e.mu, "mu_dot": e.mu_dot, "load_torque": e.load_torque,
+            "load_torque_dot": e.load_torque_dot, "motor_speed": e.motor_speed,
+            "peak": np.asarray(out.peak, bool), "valid": np.asarray(out.valid, bool)}
+
+
+def plant_state_fields(truth) -> dict:
+    """adhesion_msgs/PlantState fields (but header and joint_names) of a ``PlantTruth``."""
+    fields = {name: np.asarray(getattr(truth, name), float) for name in PLANT_STATE_ARRAYS}
+    fields["rail_condition"] = list(truth.rail_condition)
+    fields["train_speed"] = float(truth.train_speed)
+    return fields
