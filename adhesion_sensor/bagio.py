@@ -7,18 +7,24 @@ installed share directory (venv or ROS prefix) or, in a source tree, in ``msg_de
 from __future__ import annotations
 
 import struct
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
 from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from adhesion_sensor.interfaces import estimate_fields, plant_state_fields
 from adhesion_sensor.paths import SOURCE_ROOT, share_candidates
+
+if TYPE_CHECKING:   # annotations only (rosbags messages are typed by the typestore: object)
+    from adhesion_sensor.estimator import AxleOutput
+    from adhesion_sim.physics import PlantTruth
 
 JOINT_STATE = "sensor_msgs/msg/JointState"
 ESTIMATE = "adhesion_msgs/msg/AdhesionEstimate"
@@ -55,14 +61,14 @@ def typestore():
                    + ", ".join(str(d) for d in _msg_dirs()))
 
 
-def to_ros_time(seconds: float):
+def to_ros_time(seconds: float) -> object:
     """builtin_interfaces/Time for a time in seconds (rounded to the nanosecond)."""
     ns = round(seconds * 1e9)
     return typestore().types["builtin_interfaces/msg/Time"](sec=ns // 1_000_000_000,
                                                             nanosec=ns % 1_000_000_000)
 
 
-def header(seconds: float, frame_id: str = ""):
+def header(seconds: float, frame_id: str = "") -> object:
     """std_msgs/Header stamped at ``seconds``."""
     return typestore().types["std_msgs/msg/Header"](stamp=to_ros_time(seconds),
                                                    frame_id=frame_id)
@@ -155,7 +161,8 @@ def _bulk_sqlite_insert(writer: Writer, connection, stamps: list[int], rows) -> 
     return True
 
 
-def joint_state_message(seconds: float, names, position, effort):
+def joint_state_message(seconds: float, names: Sequence[str], position: ArrayLike,
+                        effort: ArrayLike) -> object:
     """sensor_msgs/JointState with position and effort, velocity empty."""
     t = typestore().types
     return t[JOINT_STATE](header=header(seconds), name=list(names),
@@ -163,13 +170,13 @@ def joint_state_message(seconds: float, names, position, effort):
                           velocity=np.zeros(0), effort=np.asarray(effort, float))
 
 
-def plant_state_message(seconds: float, names, truth):
+def plant_state_message(seconds: float, names: Sequence[str], truth: PlantTruth) -> object:
     """adhesion_msgs/PlantState from a ``PlantTruth``-like object."""
     return typestore().types[PLANT_STATE](header=header(seconds), joint_names=list(names),
                                           **plant_state_fields(truth))
 
 
-def estimate_message(seconds: float, names, out):
+def estimate_message(seconds: float, names: Sequence[str], out: AxleOutput) -> object:
     """adhesion_msgs/AdhesionEstimate from an ``AxleOutput`` (selected axles)."""
     return typestore().types[ESTIMATE](header=header(seconds), joint_names=list(names),
                                        **estimate_fields(out))

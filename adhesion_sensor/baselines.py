@@ -52,7 +52,8 @@ class DisturbanceObserver(ObserverBase):
         w = self.gains.load_filter_bandwidth
         self.inner[mask] = torque[mask] + w * self.params.motor_inertia * speed[mask]
 
-    def step(self, theta, torque, dt, active=None) -> Estimate:
+    def step(self, theta: np.ndarray, torque: np.ndarray, dt: np.ndarray,
+             active: np.ndarray | None = None) -> Estimate:
         act = np.ones(self.n, bool) if active is None else np.asarray(active, bool)
         dt = as_axles(dt, self.n)
         theta = np.where(act, theta, self.last_theta)
@@ -125,7 +126,8 @@ class KalmanObserver(ObserverBase):
         self.p[mask] = p0
         self.torque_prev[mask] = torque[mask]
 
-    def step(self, theta, torque, dt, active=None) -> Estimate:
+    def step(self, theta: np.ndarray, torque: np.ndarray, dt: np.ndarray,
+             active: np.ndarray | None = None) -> Estimate:
         act = np.ones(self.n, bool) if active is None else np.asarray(active, bool)
         dt = as_axles(dt, self.n)
         theta = np.where(act, theta, self.x[:, 0])
@@ -170,7 +172,8 @@ class SuperTwistingObserver(ObserverBase):
     def _on_second(self, mask, theta, torque, speed) -> None:
         self.z0[mask], self.z1[mask] = theta[mask], speed[mask]
 
-    def step(self, theta, torque, dt, active=None) -> Estimate:
+    def step(self, theta: np.ndarray, torque: np.ndarray, dt: np.ndarray,
+             active: np.ndarray | None = None) -> Estimate:
         act = np.ones(self.n, bool) if active is None else np.asarray(active, bool)
         dt = as_axles(dt, self.n)
         theta = np.where(act, theta, self.z0)
