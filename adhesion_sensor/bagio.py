@@ -19,7 +19,12 @@ from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-from adhesion_sensor.interfaces import estimate_fields, plant_state_fields
+from adhesion_sensor.interfaces import (
+    ESTIMATE_BOOLS,
+    ESTIMATE_FLOATS,
+    estimate_fields,
+    plant_state_fields,
+)
 from adhesion_sensor.paths import SOURCE_ROOT, share_candidates
 
 if TYPE_CHECKING:   # annotations only (rosbags messages are typed by the typestore: object)
@@ -182,10 +187,6 @@ def estimate_message(seconds: float, names: Sequence[str], out: AxleOutput) -> o
                                        **estimate_fields(out))
 
 
-ESTIMATE_FLOATS = ("mu", "mu_dot", "load_torque", "load_torque_dot", "motor_speed")
-ESTIMATE_BOOLS = ("peak", "valid")
-
-
 def _cdr_string_end(pos: int, text: str) -> int:
     """End of a CDR string that starts (before alignment) at data offset ``pos``."""
     pos += -pos % 4
@@ -292,7 +293,7 @@ def _raw_messages(path: str | Path, topics: list[str]) -> Iterator[tuple]:
             raise BagError(f"{path}: topic {missing[0]} not in bag; topics: "
                            f"{', '.join(sorted(available)) or '(none)'}")
         connections = [c for c in reader.connections if c.topic in topics]
-        decoders = {c.id: (lambda raw, t=c.msgtype: reader.deserialize(raw, t))
+        decoders = {c.id: _decoding(path, lambda raw, t=c.msgtype: reader.deserialize(raw, t))
                     for c in connections}
         try:
             for connection, timestamp, raw in reader.messages(connections=connections):
@@ -300,25 +301,33 @@ def _raw_messages(path: str | Path, topics: list[str]) -> Iterator[tuple]:
         except BagError:
             raise
         except Exception as exc:
-            raise BagError(f"{path}: corrupt or truncated bag ({type(exc).__name__}: {exc})"
-                           ) from exc
+            raise _corrupt(path, exc) from exc
     finally:
         reader.close()
+
+
+def _corrupt(path: str | Path, exc: Exception) -> BagError:
+    return BagError(f"{path}: corrupt or truncated bag ({type(exc).__name__}: {exc})")
+
+
+def _decoding(path: str | Path, decode):
+    """``decode`` raising BagError (naming the bag) instead of whatever it raises."""
+    def checked(raw):
+        try:
+            return decode(raw)
+        except BagError:
+            raise
+        except Exception as exc:
+            raise _corrupt(path, exc) from exc
+    return checked
 
 
 def _messages(path: str | Path, topics: list[str], decoders: dict) -> Iterator[BagMessage]:
     """Messages of ``topics``; a topic in ``decoders`` is decoded by that function of the raw
     CDR bytes, the others by rosbags' deserialiser."""
+    checked = {topic: _decoding(path, decode) for topic, decode in decoders.items()}
     for topic, timestamp, raw, deserialise in _raw_messages(path, topics):
-        decode = decoders.get(topic)
-        try:
-            message = decode(raw) if decode else deserialise(raw)
-        except BagError:
-            raise
-        except Exception as exc:
-            raise BagError(f"{path}: corrupt or truncated bag ({type(exc).__name__}: {exc})"
-                           ) from exc
-        yield BagMessage(topic, timestamp, message)
+        yield BagMessage(topic, timestamp, checked.get(topic, deserialise)(raw))
 
 
 @dataclass
@@ -438,19 +447,14 @@ def read_joint_state_blocks(path: str | Path, topic: str, extra_topics: list[str
             items = [BagMessage(topic, times[0], decoded)] if decoded is not None else \
                 [BagMessage(topic, t, decode_joint_state(raw)) for t, raw in zip(times, raws)]
         except ValueError as exc:
-            raise BagError(f"{path}: corrupt or truncated bag (ValueError: {exc})") from exc
+            raise _corrupt(path, exc) from exc
         times.clear()
         raws.clear()
         return items
 
     for name, timestamp, raw, deserialise in _raw_messages(path, [topic, *extra_topics]):
         if name != topic:
-            try:
-                message = deserialise(raw)
-            except Exception as exc:
-                raise BagError(f"{path}: corrupt or truncated bag ({type(exc).__name__}: "
-                               f"{exc})") from exc
-            yield BagMessage(name, timestamp, message)
+            yield BagMessage(name, timestamp, deserialise(raw))
             continue
         times.append(timestamp)
         raws.append(raw)

@@ -6,32 +6,31 @@ module imports nothing heavy itself."""
 
 from __future__ import annotations
 
-from adhesion_sensor.stopping import install as _exit_quietly_on_signals
+import importlib
+
+from adhesion_sensor import stopping
+
+
+def _run(module: str, function: str = "main") -> int:
+    stopping.install()
+    return getattr(importlib.import_module(module), function)()
 
 
 def observer() -> int:
     """``adhesion_observer``: the plain observer node."""
-    _exit_quietly_on_signals()
-    from adhesion_sensor.observer_node import main
-    return main()
+    return _run("adhesion_sensor.observer_node")
 
 
 def managed_observer() -> int:
     """``adhesion_observer_managed``: the lifecycle (managed) observer node."""
-    _exit_quietly_on_signals()
-    from adhesion_sensor.observer_node import main_managed
-    return main_managed()
+    return _run("adhesion_sensor.observer_node", "main_managed")
 
 
 def plant() -> int:
     """``plant_node``: the wheel-rail simulator."""
-    _exit_quietly_on_signals()
-    from adhesion_sim.plant_node import main
-    return main()
+    return _run("adhesion_sim.plant_node")
 
 
 def traction_controller() -> int:
     """``traction_controller``: the example re-adhesion controller."""
-    _exit_quietly_on_signals()
-    from adhesion_sensor.controller_node import main
-    return main()
+    return _run("adhesion_sensor.controller_node")

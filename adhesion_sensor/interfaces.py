@@ -5,6 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 
+#: adhesion_msgs/AdhesionEstimate per-axle float64[] and bool[] fields.
+ESTIMATE_FLOATS = ("mu", "mu_dot", "load_torque", "load_torque_dot", "motor_speed")
+ESTIMATE_BOOLS = ("peak", "valid")
 #: adhesion_msgs/PlantState per-axle float64[] fields, all attributes of ``PlantTruth``.
 PLANT_STATE_ARRAYS = ("mu", "mu_dot", "load_torque", "load_torque_dot", "motor_torque",
                       "motor_angle", "motor_speed", "wheel_speed", "creep_speed", "slope",
@@ -15,10 +18,9 @@ def estimate_fields(out) -> dict[str, np.ndarray]:
     """adhesion_msgs/AdhesionEstimate fields (but header and joint_names) of an
     ``AxleOutput``: float64 arrays mu, mu_dot, load_torque, load_torque_dot, motor_speed and
     bool arrays peak, valid."""
-    e = out.estimate
-    return {"mu": e.mu, "mu_dot": e.mu_dot, "load_torque": e.load_torque,
-            "load_torque_dot": e.load_torque_dot, "motor_speed": e.motor_speed,
-            "peak": np.asarray(out.peak, bool), "valid": np.asarray(out.valid, bool)}
+    fields = {name: getattr(out.estimate, name) for name in ESTIMATE_FLOATS}
+    fields.update({name: np.asarray(getattr(out, name), bool) for name in ESTIMATE_BOOLS})
+    return fields
 
 
 def plant_state_fields(truth) -> dict:

@@ -11,8 +11,10 @@ as well.
 from __future__ import annotations
 
 import gc
+import math
 import sys
 import threading
+import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
@@ -129,7 +131,7 @@ def run_node(name: str, make: Callable, argv: list[str] | None,
     executor.add_node(node)
     try:
         if run is None:
-            spin_until(executor, stop)
+            serve_until(executor, stop)
         else:
             run(node, executor, stop)
     finally:
@@ -153,8 +155,12 @@ def take_queued(subscription, msg_type):
     return None if taken is None else taken[0]
 
 
-def spin_until(executor: SingleThreadedExecutor, stop: threading.Event,
-               deadline: Callable[[], bool] | None = None) -> None:
-    """Serve callbacks until ``stop`` is set (or ``deadline()`` turns true)."""
-    while not stop.is_set() and not (deadline and deadline()):
-        executor.spin_once(timeout_sec=POLL)
+def serve_until(executor: SingleThreadedExecutor, stop: threading.Event,
+                due: float = math.inf, clock: Callable[[], float] = time.monotonic) -> None:
+    """Serve callbacks until ``stop`` is set or ``clock()`` reaches ``due`` [s], looking at
+    ``stop`` at least every POLL seconds."""
+    while not stop.is_set():
+        remaining = due - clock()
+        if remaining <= 0:
+            return
+        executor.spin_once(timeout_sec=min(remaining, POLL))

@@ -78,7 +78,6 @@ class ObserverMixin:
             self.declare_parameter(EFFECTIVE + name, 0.0, ParameterDescriptor(
                 description=f"(read-only, set by the node) {description}"))
         self._writing_effective = False
-        self._pending_effective = False
         self.settings: ObserverSettings | None = None
         self.pipeline: AdhesionPipeline | None = None
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -154,15 +153,13 @@ class ObserverMixin:
             self.get_logger().warning(f"parameter change refused: {exc}")
             return SetParametersResult(successful=False, reason=str(exc))
         self.values, self.settings = candidate, settings
-        self._pending_effective = True
         self.get_logger().info(f"parameters applied: {changes}")
         return SetParametersResult(successful=True)
 
     def _after_set_parameters(self, params: list[Parameter]) -> None:
-        """Publish the effective parameters of an applied change (outside the on-set
-        callback, which must not set parameters itself)."""
-        if self._pending_effective:
-            self._pending_effective = False
+        """After an accepted change of a configured node, publish its effective parameters
+        (outside the on-set callback, which must not set parameters itself)."""
+        if self.pipeline is not None and not self._writing_effective:
             self._applied(self.settings)
 
     def _publish_diagnostics(self) -> None:

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -55,6 +56,16 @@ class PlantTruth:
     train_speed: float
 
 
+class _Segments(NamedTuple):
+    """Per axle, the rail patch it is on: its start [m] (-inf for the initial condition), the
+    condition before it and its own, and the next patch's start (inf if none)."""
+
+    start: np.ndarray
+    before: tuple[str, ...]
+    after: tuple[str, ...]
+    next_start: np.ndarray
+
+
 class RailTrack:
     """Rail condition under each axle as a blend over distance travelled.
 
@@ -72,7 +83,7 @@ class RailTrack:
         self._cache: dict[tuple, CurveParams] = {}
         self._state: tuple | None = None
         self._curve: BlendedCurve | None = None
-        self._segments: tuple | None = None
+        self._segments: _Segments | None = None
 
     def add(self, patch: RailPatch) -> None:
         """Lay a patch (positions must be added in increasing order per axle)."""
@@ -89,38 +100,37 @@ class RailTrack:
             self._cache[names] = CurveParams.for_conditions(self.model, list(names))
         return self._cache[names]
 
-    def _lookup(self, axle_positions: np.ndarray) -> tuple:
+    def _lookup(self, axle_positions: np.ndarray) -> _Segments:
         """Per axle: the start [m] of the patch it is on (-inf for the initial one), the
         previous condition, the patch's condition, and the next patch's start (inf if none).
         Cached while every axle stays on its patch (the patches change only by ``add``)."""
         x = np.asarray(axle_positions, float)
         cached = self._segments
-        if cached is not None and np.all(x >= cached[4]) and np.all(x < cached[3]):
+        if cached is not None and np.all(x >= cached.start) and np.all(x < cached.next_start):
             return cached
-        starts, before, after, upper, lower = [], [], [], [], []
+        starts, before, after, upper = [], [], [], []
         for i, xi in enumerate(x):
-            patches = self.patches[i]
+            patches = self.patches[i]          # the first one starts at -inf
             k = max(j for j, (start, _) in enumerate(patches) if start <= xi)
             start, name = patches[k]
-            starts.append(start if k > 0 else -np.inf)
+            starts.append(start)
             before.append(patches[k - 1][1] if k > 0 else name)
             after.append(name)
             upper.append(patches[k + 1][0] if k + 1 < len(patches) else np.inf)
-            lower.append(start)
-        self._segments = (np.array(starts, float), tuple(before), tuple(after),
-                          np.array(upper, float), np.array(lower, float))
+        self._segments = _Segments(np.array(starts, float), tuple(before), tuple(after),
+                                   np.array(upper, float))
         return self._segments
 
     def segment(self, axle_positions: np.ndarray
                 ) -> tuple[CurveParams, CurveParams, np.ndarray]:
         """Curve parameters before and after the patch each axle is on, and that patch's start
         [m] (-inf for the initial condition), valid until an axle reaches the next start."""
-        starts, before, after, _, _ = self._lookup(axle_positions)
+        starts, before, after, _ = self._lookup(axle_positions)
         return self._params(before), self._params(after), starts
 
     def curve(self, axle_positions: np.ndarray) -> BlendedCurve:
         """The blended adhesion curve of every axle at these positions [m]."""
-        starts, previous, names, _, _ = self._lookup(axle_positions)
+        starts, previous, names, _ = self._lookup(axle_positions)
         weight = np.minimum(1.0, (np.asarray(axle_positions, float) - starts)
                             / self.blend_length)
         blended = weight < 1.0
@@ -142,7 +152,7 @@ class RailTrack:
 
     def next_boundary(self, axle_positions: np.ndarray) -> float:
         """Distance the train can travel before any axle reaches a patch start [m]."""
-        upper = self._lookup(axle_positions)[3]
+        upper = self._lookup(axle_positions).next_start
         return float(np.min(upper - np.asarray(axle_positions, float)))
 
 

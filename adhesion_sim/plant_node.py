@@ -20,7 +20,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from adhesion_sensor.interfaces import plant_state_fields
-from adhesion_sensor.node_main import POLL, NodeParam, declare, run_node, usage
+from adhesion_sensor.node_main import NodeParam, declare, run_node, serve_until, usage
 from adhesion_sim.scenario import ScenarioError, load_scenario
 from adhesion_sim.simulation import Sample, Simulation
 
@@ -169,15 +169,6 @@ class PlantNode(Node):
         self.get_logger().info(f"scenario done: {self.sim.index} samples in {elapsed:.2f} s "
                                f"wall ({factor:.2f}x real time)")
         return factor
-
-
-def serve_until(executor, stop, due: float, clock=time.monotonic) -> None:
-    """Serve callbacks until ``clock()`` reaches ``due`` (or ``stop`` is set)."""
-    while not stop.is_set():
-        remaining = due - clock()
-        if remaining <= 0:
-            return
-        executor.spin_once(timeout_sec=min(remaining, POLL))
 
 
 def main(argv: list[str] | None = None) -> int:
