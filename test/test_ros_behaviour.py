@@ -222,19 +222,20 @@ def test_observer_shows_effective_gains(rclpy_context, tmp_path, params_file, se
         node.destroy_node()
 
 
-def _lifecycle(node, executor, transition: str | None = None) -> tuple[bool, str]:
-    """Trigger ``transition`` (by label) if given; returns (accepted, state label)."""
+def _lifecycle(node, executor, transition: str | None = None,
+               name: str = "adhesion_observer") -> tuple[bool, str]:
+    """Trigger ``transition`` (by label) of node ``name`` if given; returns (accepted, state
+    label)."""
     from lifecycle_msgs.msg import Transition
     from lifecycle_msgs.srv import ChangeState, GetState
     accepted = True
     if transition is not None:
         request = ChangeState.Request(transition=Transition(
             id=getattr(Transition, f"TRANSITION_{transition.upper()}")))
-        result, _ = _call(node, executor, ChangeState, "/adhesion_observer/change_state",
-                          request, timeout=30.0)
+        result, _ = _call(node, executor, ChangeState, f"/{name}/change_state", request,
+                          timeout=30.0)
         accepted = result.success
-    state, _ = _call(node, executor, GetState, "/adhesion_observer/get_state",
-                     GetState.Request())
+    state, _ = _call(node, executor, GetState, f"/{name}/get_state", GetState.Request())
     return accepted, state.current_state.label
 
 
@@ -273,9 +274,12 @@ def test_managed_observer_follows_the_lifecycle(rclpy_context, tmp_path, params_
                                                                          "finalized")
         assert stop(proc) == 0
         _quiet_exit(proc, log, "managed observer")
-        # without the physical parameters configure fails, the node stays unconfigured
-        proc = start([executable("adhesion_observer_managed")], bare_log, ros_env())
-        assert _lifecycle(probe.node, probe.executor, "configure") == (False, "unconfigured")
+        # without the physical parameters configure fails, the node stays unconfigured (its
+        # own name: discovery may still list the services of the node just stopped)
+        proc = start([executable("adhesion_observer_managed"), "--ros-args", "-r",
+                      "__node:=bare_observer"], bare_log, ros_env())
+        assert _lifecycle(probe.node, probe.executor, "configure", "bare_observer") == (
+            False, "unconfigured")
         assert "motor_inertia" in bare_log.read_text()
     finally:
         stop(proc)

@@ -66,7 +66,9 @@ def test_live_closed_loop_demo(tmp_path):
                               env=ros_env(), capture_output=True, text=True, timeout=300)
         assert proc.returncode == 0, proc.stdout + proc.stderr
         rows = json.loads((out / "closed_loop.json").read_text())["axle_1_motor_joint"]
-        if rows["closed_loop"]["peak_creep_speed"] <= MAX_CREEP:
+        closed = rows["closed_loop"]
+        if closed["peak_creep_speed"] <= MAX_CREEP \
+                and closed["overload_utilisation"] >= MIN_UTILISATION:
             break
     assert rows["open_loop"]["peak_creep_speed"] > 10.0
     assert rows["closed_loop"]["peak_creep_speed"] <= MAX_CREEP
