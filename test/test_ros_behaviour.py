@@ -8,6 +8,7 @@ import os
 import random
 import signal
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -284,3 +285,19 @@ def test_managed_observer_follows_the_lifecycle(rclpy_context, tmp_path, params_
     finally:
         stop(proc)
         probe.close()
+
+
+def test_a_hung_shutdown_still_ends_with_exit_0():
+    """The stop watchdog (``stopping.GRACE``): a process whose main thread never gets back to
+    its loop after SIGINT still ends, with exit 0, and says why."""
+    from adhesion_sensor.stopping import GRACE
+    code = ("import sys, time; from adhesion_sensor import stopping; stopping.install(); "
+            "print('ready', flush=True); time.sleep(60); sys.exit(3)")
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().strip() == "ready"
+    started = time.monotonic()
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=GRACE + 10)
+    assert proc.returncode == 0 and "exiting" in err
+    assert GRACE - 0.5 < time.monotonic() - started < GRACE + 5
