@@ -19,7 +19,7 @@ setup(
         (f"share/{PACKAGE}/launch", glob("launch/*.launch.py")),
     ],
     install_requires=["numpy", "numba", "rosbags", "PyYAML"],
-    extras_require={"plots": ["matplotlib"]},
+    extras_require={"plots": ["matplotlib"], "survey": ["dask[distributed]", "pyarrow"]},
     python_requires=">=3.10",
     zip_safe=True,
     maintainer="adhesion_sensor maintainers",
@@ -37,6 +37,8 @@ setup(
             "adhesion-benchmark = adhesion_sensor.benchmark:main",
             "adhesion-make-bags = adhesion_sim.make_bags:main",
             "adhesion-record = adhesion_sim.recorder:main",
+            "adhesion-survey = adhesion_sensor.survey:main",
+            "adhesion-make-fleet = adhesion_sim.fleet:main",
         ],
     },
 )

@@ -34,12 +34,15 @@ if TYPE_CHECKING:   # annotations only (rosbags messages are typed by the typest
 JOINT_STATE = "sensor_msgs/msg/JointState"
 ESTIMATE = "adhesion_msgs/msg/AdhesionEstimate"
 PLANT_STATE = "adhesion_msgs/msg/PlantState"
+NAVSATFIX = "sensor_msgs/msg/NavSatFix"
 STORAGES = {"sqlite3": StoragePlugin.SQLITE3, "mcap": StoragePlugin.MCAP}
 
 #: Default topics (absolute, as recorded).
 JOINT_STATES_TOPIC = "/joint_states"
 TRUTH_TOPIC = "/plant/truth"
 ESTIMATE_TOPIC = "/adhesion/estimate"
+POSITION_TOPIC = "/gnss/fix"
+GNSS_FRAME = "gnss_link"
 
 
 class BagError(RuntimeError):
@@ -185,6 +188,22 @@ def estimate_message(seconds: float, names: Sequence[str], out: AxleOutput) -> o
     """adhesion_msgs/AdhesionEstimate from an ``AxleOutput`` (selected axles)."""
     return typestore().types[ESTIMATE](header=header(seconds), joint_names=list(names),
                                        **estimate_fields(out))
+
+
+def navsatfix_message(seconds: float, latitude: float, longitude: float, altitude: float,
+                      noise: float = 0.0, frame_id: str = GNSS_FRAME) -> object:
+    """sensor_msgs/NavSatFix of a GPS fix; ``noise`` [m] is the RMS horizontal error, given as
+    a diagonal covariance (COVARIANCE_TYPE_DIAGONAL_KNOWN when > 0, else UNKNOWN)."""
+    t = typestore().types
+    fix, status = t[NAVSATFIX], t["sensor_msgs/msg/NavSatStatus"]
+    variance = noise * noise
+    return fix(header=header(seconds, frame_id),
+               status=status(status=status.STATUS_FIX, service=status.SERVICE_GPS),
+               latitude=float(latitude), longitude=float(longitude), altitude=float(altitude),
+               position_covariance=np.array([variance, 0, 0, 0, variance, 0, 0, 0,
+                                             variance], float),
+               position_covariance_type=fix.COVARIANCE_TYPE_DIAGONAL_KNOWN if noise
+               else fix.COVARIANCE_TYPE_UNKNOWN)
 
 
 def _cdr_string_end(pos: int, text: str) -> int:

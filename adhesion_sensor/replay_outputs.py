@@ -22,7 +22,16 @@ from adhesion_sensor.bagio import (
     encode_estimates,
     estimate_message,
 )
-from adhesion_sensor.kernels import CONVERGED, MU, MU_DOT, OUT_LOAD, OUT_LOAD_DOT, PEAK, SPEED
+from adhesion_sensor.kernels import (
+    ACCEL,
+    CONVERGED,
+    MU,
+    MU_DOT,
+    OUT_LOAD,
+    OUT_LOAD_DOT,
+    PEAK,
+    SPEED,
+)
 from adhesion_sensor.pipeline import BlockOutput, SensorOutput
 
 CSV_COLUMNS = ("stamp", "joint", "mu", "mu_dot", "load_torque", "load_torque_dot", "peak",
@@ -30,12 +39,14 @@ CSV_COLUMNS = ("stamp", "joint", "mu", "mu_dot", "load_torque", "load_torque_dot
 _CSV_ROW = "%.9f,%s,%r,%r,%r,%r,%d,%d"      # CSV_COLUMNS; floats round-trip exactly (repr)
 
 
-def _block_values(block: BlockOutput) -> dict[str, np.ndarray]:
-    """The AdhesionEstimate fields of a block, arrays (m, n)."""
+def block_values(block: BlockOutput) -> dict[str, np.ndarray]:
+    """The AdhesionEstimate fields of a block, plus the motor acceleration [rad/s^2], arrays
+    (m, n)."""
     rows = block.rows
     return {"mu": rows[:, MU], "mu_dot": rows[:, MU_DOT], "load_torque": rows[:, OUT_LOAD],
             "load_torque_dot": rows[:, OUT_LOAD_DOT], "motor_speed": rows[:, SPEED],
-            "peak": rows[:, PEAK] == 1.0, "valid": rows[:, CONVERGED] == 1.0}
+            "motor_accel": rows[:, ACCEL], "peak": rows[:, PEAK] == 1.0,
+            "valid": rows[:, CONVERGED] == 1.0}
 
 
 class CsvWriter:
@@ -55,7 +66,7 @@ class CsvWriter:
         self._file.write("\n".join(rows) + "\n")
 
     def block(self, block: BlockOutput) -> None:
-        values, m, n = _block_values(block), len(block.stamp), len(block.joints)
+        values, m, n = block_values(block), len(block.stamp), len(block.joints)
         stamps = np.repeat(block.stamp, n).tolist()
         columns = [values[f].reshape(-1).tolist() for f in ("mu", "mu_dot", "load_torque",
                                                              "load_torque_dot")]
@@ -82,7 +93,7 @@ class EstimateBagWriter:
 
     def block(self, block: BlockOutput) -> None:
         stamp_ns = np.rint(block.stamp * 1e9).astype(np.int64)
-        table, size = encode_estimates(stamp_ns, block.joints, _block_values(block))
+        table, size = encode_estimates(stamp_ns, block.joints, block_values(block))
         self._bag.write_block(ESTIMATE_TOPIC, table.tobytes(), size, stamp_ns)
 
     def close(self, abort: bool = False) -> None:

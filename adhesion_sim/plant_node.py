@@ -3,8 +3,10 @@
 Publishes ``joint_states`` (sensor_msgs/JointState: position = motor encoder angle [rad],
 effort = motor torque [N m], velocity empty), ``plant/truth`` (adhesion_msgs/PlantState; built
 and sent only while it has a subscriber: use ``wait_for_truth_subscribers`` to get all) and,
-as the time source, ``/clock``. Torque follows the scenario, or with
-``torque_source:=command`` the latest ``plant/torque_command`` (JointState, effort per joint).
+as the time source, ``/clock``; with a scenario ``route``, ``gnss/fix`` (sensor_msgs/NavSatFix,
+frame ``gnss_link``, the leading axle's position at the route's rate). Torque follows the
+scenario, or with ``torque_source:=command`` the latest ``plant/torque_command`` (JointState,
+effort per joint).
 """
 
 from __future__ import annotations
@@ -17,8 +19,9 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rclpy.qos_overriding_options import QoSOverridingOptions
 from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import JointState
+from sensor_msgs.msg import JointState, NavSatFix, NavSatStatus
 
+from adhesion_sensor.bagio import GNSS_FRAME
 from adhesion_sensor.interfaces import plant_state_fields
 from adhesion_sensor.node_main import NodeParam, declare, run_node, serve_until, usage
 from adhesion_sim.scenario import ScenarioError, load_scenario
@@ -81,6 +84,9 @@ class PlantNode(Node):
                                                qos_overriding_options=qos)
         self.pub_clock = self.create_publisher(Clock, "/clock", 10) if p["publish_clock"] \
             else None
+        self.pub_fix = self.create_publisher(NavSatFix, "gnss/fix", qos_profile_sensor_data,
+                                             qos_overriding_options=qos) \
+            if self.scenario.route else None
         self.command = None
         if p["torque_source"] == "command":
             self.command = np.zeros(self.scenario.n_axles)
@@ -112,6 +118,8 @@ class PlantNode(Node):
         js.position = sample.motor_angle.tolist()
         js.effort = sample.motor_torque.tolist()
         self.pub_joints.publish(js)
+        if sample.fix is not None:
+            self._publish_fix(stamp, sample.fix)
         if self.pub_truth.get_subscription_count() == 0:
             return       # nobody listens (volatile QoS: a late subscriber gets no old samples)
         truth = PlantState()
@@ -120,6 +128,19 @@ class PlantNode(Node):
         for name, value in plant_state_fields(sample.truth).items():
             setattr(truth, name, value.tolist() if isinstance(value, np.ndarray) else value)
         self.pub_truth.publish(truth)
+
+    def _publish_fix(self, stamp, fix: tuple[float, float, float]) -> None:
+        msg = NavSatFix()
+        msg.header.stamp = stamp
+        msg.header.frame_id = GNSS_FRAME
+        msg.status.status = NavSatStatus.STATUS_FIX
+        msg.status.service = NavSatStatus.SERVICE_GPS
+        msg.latitude, msg.longitude, msg.altitude = fix
+        variance = self.scenario.route.noise ** 2
+        msg.position_covariance = [variance, 0.0, 0.0, 0.0, variance, 0.0, 0.0, 0.0, variance]
+        msg.position_covariance_type = NavSatFix.COVARIANCE_TYPE_DIAGONAL_KNOWN if variance \
+            else NavSatFix.COVARIANCE_TYPE_UNKNOWN
+        self.pub_fix.publish(msg)
 
     def _wait_for_peers(self, executor, stop, timeout: float = 30.0) -> None:
         """Wait until the expected subscribers (and, in command mode, a commander) match."""

@@ -23,14 +23,17 @@ from adhesion_sensor.bagio import (
     ESTIMATE_TOPIC,
     JOINT_STATE,
     JOINT_STATES_TOPIC,
+    NAVSATFIX,
     PLANT_STATE,
+    POSITION_TOPIC,
     TRUTH_TOPIC,
     BagWriter,
 )
 
 TYPES = {JOINT_STATES_TOPIC: (JOINT_STATE, "sensor_msgs.msg", "JointState"),
          TRUTH_TOPIC: (PLANT_STATE, "adhesion_msgs.msg", "PlantState"),
-         ESTIMATE_TOPIC: (ESTIMATE, "adhesion_msgs.msg", "AdhesionEstimate")}
+         ESTIMATE_TOPIC: (ESTIMATE, "adhesion_msgs.msg", "AdhesionEstimate"),
+         POSITION_TOPIC: (NAVSATFIX, "sensor_msgs.msg", "NavSatFix")}
 
 
 class Recorder(Node):

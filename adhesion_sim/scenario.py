@@ -15,6 +15,7 @@ import numpy as np
 import yaml
 
 from adhesion_sim.adhesion_curves import MODELS, conditions
+from adhesion_sim.route import Route
 from adhesion_sim.vehicle import Vehicle
 
 SCENARIO_DIR = Path(__file__).parent / "scenarios"
@@ -83,6 +84,7 @@ class Scenario:
     initial_speed: float = 10.0
     gradient: float = 0.0                 # [-] rise over run of the track, > 0 uphill
     publish_from: float = 0.0             # [s] samples before this time are simulated only
+    route: Route | None = None            # where the track lies: GNSS fixes (``route``)
     description: str = ""
     source: str = "<scenario>"
 
@@ -132,7 +134,7 @@ def load_scenario(name_or_path: str | Path, **overrides) -> Scenario:
 
 _TOP_FIELDS = {"name", "description", "duration", "axles", "n_axles", "vehicle", "torque",
                "torque_per_axle", "adhesion_model", "rail", "sensors", "publish_rate",
-               "integration_step", "initial_speed", "gradient", "publish_from"}
+               "integration_step", "initial_speed", "gradient", "publish_from", "route"}
 
 
 def parse_scenario(data: dict, source: str = "<scenario>", default_name: str = "scenario"
@@ -201,6 +203,7 @@ def parse_scenario(data: dict, source: str = "<scenario>", default_name: str = "
         initial_speed=number("initial_speed", data.get("initial_speed", 10.0), 0.0),
         gradient=number("gradient", data.get("gradient", 0.0), -0.1, high=0.1),
         publish_from=_publish_from(data, duration, source, number),
+        route=_parse_route(data.get("route"), source, number),
         description=str(data.get("description", "")), source=source)
 
 
@@ -210,6 +213,61 @@ def _publish_from(data: dict, duration: float, source: str, number) -> float:
         raise ScenarioError(source, "publish_from", f"must be below duration {duration}, got "
                             f"{value}")
     return value
+
+
+_ROUTE_FIELDS = ("points", "start", "heading", "start_distance", "altitude", "rate", "noise",
+                 "seed")
+
+
+def _parse_route(raw, source: str, number) -> Route | None:
+    """``route``: ``points`` [[lat, lon], ...] or ``start`` [lat, lon] plus ``heading`` [deg],
+    and optionally start_distance [m], altitude [m], rate [Hz], noise [m], seed."""
+    if raw is None:
+        return None
+    if not isinstance(raw, dict):
+        raise ScenarioError(source, "route", "must be a mapping with points, or start and "
+                            "heading")
+    unknown = sorted(set(raw) - set(_ROUTE_FIELDS))
+    if unknown:
+        raise ScenarioError(source, f"route.{unknown[0]}", f"unknown; allowed: "
+                            f"{', '.join(_ROUTE_FIELDS)}")
+
+    def point(key, value):
+        if not isinstance(value, (list, tuple)) or len(value) != 2:
+            raise ScenarioError(source, key, f"must be [latitude, longitude] in degrees, got "
+                                f"{value!r}")
+        lat = number(f"{key}[0]", value[0], -90.0, high=90.0)
+        lon = number(f"{key}[1]", value[1], -180.0, high=180.0)
+        return lat, lon
+
+    seed = raw.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ScenarioError(source, "route.seed", f"must be an integer >= 0, got {seed!r}")
+    options = {
+        "start_distance": number("route.start_distance", raw.get("start_distance", 0.0), 0.0),
+        "altitude": number("route.altitude", raw.get("altitude", 0.0)),
+        "rate": number("route.rate", raw.get("rate", 10.0), 0.0, low_open=True, high=1000.0),
+        "noise": number("route.noise", raw.get("noise", 0.0), 0.0, high=100.0),
+        "seed": seed}
+    if ("points" in raw) == ("start" in raw):
+        raise ScenarioError(source, "route", "give either points or start (with heading)")
+    try:
+        if "points" in raw:
+            points = raw["points"]
+            if not isinstance(points, list) or len(points) < 2:
+                raise ScenarioError(source, "route.points", "must list at least two "
+                                    "[latitude, longitude] points")
+            return Route(tuple(point(f"route.points[{i}]", p) for i, p in enumerate(points)),
+                         **options)
+        if "heading" not in raw:
+            raise ScenarioError(source, "route.heading", "required with start: degrees "
+                                "clockwise from north")
+        return Route.straight(point("route.start", raw["start"]),
+                              number("route.heading", raw["heading"]), **options)
+    except ValueError as exc:
+        if isinstance(exc, ScenarioError):
+            raise
+        raise ScenarioError(source, "route.points", str(exc)) from exc
 
 
 def _parse_axles(data: dict, source: str) -> tuple[str, ...]:

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from adhesion_sim.physics import Plant, PlantTruth, RailPatch, RailTrack
+from adhesion_sim.route import Gnss
 from adhesion_sim.scenario import Scenario, SensorModel
 
 
@@ -25,6 +26,8 @@ class Sample:
     motor_angle: np.ndarray     # measured theta [rad]
     motor_torque: np.ndarray    # measured T_m [N m]
     truth: PlantTruth
+    fix: tuple[float, float, float] | None = None   # GNSS (latitude, longitude, altitude)
+    #                                                 when one is due (scenarios with a route)
 
 
 class Sensors:
@@ -83,6 +86,7 @@ class Simulation:
         self.index = 0
         self.n_samples = round(scenario.duration * scenario.publish_rate)
         self._torque = self.scenario_torque(0.0)
+        self.gnss = Gnss(scenario.route) if scenario.route else None
 
     def scenario_torque(self, t: float) -> np.ndarray:
         """Scenario motor torque of every axle at time t [N m]."""
@@ -118,7 +122,8 @@ class Simulation:
         self.index += 1
         truth = self.plant.truth()
         angle, torque = self.sensors.measure(truth.motor_angle, truth.motor_torque)
-        return Sample(self.index, t1, angle, torque, truth)
+        fix = self.gnss.fix(t1, self.plant.position) if self.gnss else None
+        return Sample(self.index, t1, angle, torque, truth, fix)
 
     def skip_unpublished(self) -> None:
         """Simulate, open loop, the samples before the scenario's ``publish_from`` (the sensor
@@ -127,8 +132,11 @@ class Simulation:
                 - 1e-12:
             self.step()
 
-    def run(self) -> Iterator[Sample]:
-        """Every published sample of the scenario, open loop."""
+    def run(self, command=None) -> Iterator[Sample]:
+        """Every published sample of the scenario: open loop, or with ``command(simulation,
+        previous sample or None)`` giving the torque [N m] to hold over each next period."""
         self.skip_unpublished()
+        previous = None
         while not self.done:
-            yield self.step()
+            previous = self.step(None if command is None else command(self, previous))
+            yield previous
