@@ -667,6 +667,12 @@ def main(argv: list[str] | None = None) -> int:
     camp.add_argument("--write-bags", type=Path, default=None,
                       help="write the bags of --only (or of the 5 worst runs) here")
     camp.add_argument("--out", type=Path, default=Path("results"))
+    survey = sub.add_parser("survey", help="fleet survey: 1 and 2 workers, memory, validation")
+    survey.add_argument("--fleet", type=Path, default=Path("build/fleet"),
+                        help="validation fleet (made here with adhesion-make-fleet defaults "
+                             "when it has no fleet.json)")
+    survey.add_argument("--out", type=Path, default=Path("results"))
+    survey.add_argument("--figures", type=Path, default=Path("docs/figures"))
     perf = sub.add_parser("performance")
     perf.add_argument("--out", type=Path, default=Path("results"))
     perf.add_argument("--soak-seconds", type=float, default=600.0)
@@ -686,6 +692,9 @@ def main(argv: list[str] | None = None) -> int:
             return 2
     elif args.what == "campaign":
         run_campaign_command(args)
+    elif args.what == "survey":
+        from adhesion_sensor.survey_benchmark import run_survey_benchmark
+        run_survey_benchmark(args.fleet, args.out, args.figures)
     else:
         run_performance(args.out, args.soak_seconds, args.hold_seconds, args.memory_minutes,
                         args.sections, args.reliable, args.append)

@@ -58,7 +58,8 @@ PATCHES = (Patch("leaves", 650.0, 690.0, ("autumn", "autumn_rain")),
 
 
 class Driver:
-    """Closed loop of one trip: notch x speed governor x per-axle wheel-slip protection (when
+    """Closed loop of one trip: notch x speed governor (a driver holding the line speed
+    smoothly) x per-axle wheel-slip protection (when
     |v_s| > 1.5 m/s the axle's torque is cut to 10 % until |v_s| < 0.3 m/s, then restored at
     50 %/s); books the time past the peak over each patch."""
 
@@ -77,8 +78,9 @@ class Driver:
             self.wsp, self.cut = np.ones(len(demand)), np.zeros(len(demand), bool)
         if previous is not None:
             truth = previous.truth
-            over = truth.train_speed > self.max_speed
-            self.governor = float(np.clip(self.governor + (-0.5 if over else 0.5) * dt, 0.1, 1))
+            # full notch up to 2 m/s below the limit, none at it; followed at <= 0.5 /s
+            target = float(np.clip((self.max_speed - truth.train_speed) / 2.0, 0.05, 1.0))
+            self.governor += float(np.clip(target - self.governor, -0.5 * dt, 0.5 * dt))
             creep = np.abs(truth.creep_speed)
             self.cut = (self.cut | (creep > 1.5)) & (creep > 0.3)
             self.wsp = np.where(self.cut, 0.1, np.minimum(1.0, self.wsp + 0.5 * dt))

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from nodes_util import executable, ros_env, start, start_observer, stop, wait_for_text
 
-from adhesion_sensor.bagio import JOINT_STATES_TOPIC, TRUTH_TOPIC, read_topics
+from adhesion_sensor.bagio import JOINT_STATES_TOPIC, POSITION_TOPIC, TRUTH_TOPIC, read_topics
 from adhesion_sensor.replay import replay
 from adhesion_sim.offline import write_scenario_bag
 from adhesion_sim.scenario import load_scenario
@@ -133,10 +133,12 @@ def test_live_recording_matches_offline_bag(tmp_path):
     scenario = tmp_path / "rec.yaml"
     scenario.write_text("duration: 1.0\nn_axles: 2\ntorque: {type: ramp, rate: 4000}\n"
                         "rail: {initial: dry, changes: [{condition: wet, at_time: 0.5}]}\n"
-                        "sensors: {encoder_counts: 4096, torque_noise_rms: 20, seed: 3}\n")
+                        "sensors: {encoder_counts: 4096, torque_noise_rms: 20, seed: 3}\n"
+                        "route: {start: [52.0, 5.0], heading: 30, rate: 10, noise: 2.0}\n")
     live = tmp_path / "live"
     rec_log = tmp_path / "rec.log"
     recorder = start([executable("adhesion-record"), str(live), "--reliability", "reliable",
+                      "--topics", JOINT_STATES_TOPIC, TRUTH_TOPIC, POSITION_TOPIC,
                       "--ros-args", "-p", "use_sim_time:=true"], rec_log, ros_env())
     try:
         wait_for_text(rec_log, "recording", recorder)
@@ -144,7 +146,8 @@ def test_live_recording_matches_offline_bag(tmp_path):
                        "-p", "start_delay:=1.5", "-p", "wait_for_subscribers:=1",
                        "-p", "wait_for_truth_subscribers:=1",
                        "-p", "qos_overrides./joint_states.publisher.reliability:=reliable",
-                       "-p", "qos_overrides./joint_states.publisher.depth:=1000"],
+                       "-p", "qos_overrides./joint_states.publisher.depth:=1000",
+                       "-p", "qos_overrides./gnss/fix.publisher.reliability:=reliable"],
                       tmp_path / "plant.log", ros_env())
         assert plant.wait(timeout=60) == 0
         time.sleep(1.0)
@@ -154,7 +157,7 @@ def test_live_recording_matches_offline_bag(tmp_path):
     write_scenario_bag(load_scenario(scenario), offline, "mcap")
 
     def load(path):
-        out = {JOINT_STATES_TOPIC: [], TRUTH_TOPIC: []}
+        out = {JOINT_STATES_TOPIC: [], TRUTH_TOPIC: [], POSITION_TOPIC: []}
         for item in read_topics(path, list(out)):
             out[item.topic].append(item.message)
         return out
@@ -170,6 +173,11 @@ def test_live_recording_matches_offline_bag(tmp_path):
         assert np.array_equal(x.mu, y.mu) and np.array_equal(x.slope, y.slope)
         assert list(x.rail_condition) == list(y.rail_condition)
         assert x.train_speed == y.train_speed
+    assert len(a[POSITION_TOPIC]) == len(b[POSITION_TOPIC]) == 11   # 10 Hz, first sample on
+    for x, y in zip(a[POSITION_TOPIC], b[POSITION_TOPIC]):
+        assert (x.latitude, x.longitude, x.header.frame_id) == (y.latitude, y.longitude,
+                                                                 y.header.frame_id)
+        assert x.position_covariance[0] == y.position_covariance[0] == 4.0
 
 
 @pytest.mark.parametrize("args, message", [
