@@ -59,9 +59,9 @@ PATCHES = (Patch("leaves", 650.0, 690.0, ("autumn", "autumn_rain")),
 
 class Driver:
     """Closed loop of one trip: notch x speed governor (a driver holding the line speed
-    smoothly) x per-axle wheel-slip protection (when
-    |v_s| > 1.5 m/s the axle's torque is cut to 10 % until |v_s| < 0.3 m/s, then restored at
-    50 %/s); books the time past the peak over each patch."""
+    smoothly) x per-axle wheel-slip protection (when |v_s| > 1.5 m/s the axle's torque is cut
+    to 10 % until |v_s| < 0.3 m/s, then restored at 50 %/s); books the time past the peak over
+    each patch."""
 
     def __init__(self, start_distance: float, max_speed: float, patches: list[Patch]):
         self.start_distance, self.max_speed, self.patches = start_distance, max_speed, patches
