@@ -235,11 +235,20 @@ def test_survey_estimates_equal_the_replay_tool(surveyed, tmp_path):
 
 
 def test_survey_rerun_reuses_done_bags_unless_forced(surveyed):
+    from dask.distributed import Client, LocalCluster
+
     from adhesion_sensor.parameters import load_params_file
     from adhesion_sensor.survey import SurveyOptions, event_settings, run_survey
     root, _, first = surveyed
     inputs = [str(root / "fleet"), str(root / "broken")]
-    again = run_survey(inputs, PARAMS, root / "out", workers=1, progress=_Quiet())
+    # a cluster of the user's own (--scheduler): used as it is, left running
+    with LocalCluster(n_workers=1, threads_per_worker=1, host="127.0.0.1",
+                      dashboard_address=None) as cluster:
+        again = run_survey(inputs, PARAMS, root / "out", scheduler=cluster.scheduler_address,
+                           progress=_Quiet())
+        with Client(cluster) as client:
+            assert len(client.scheduler_info()["workers"]) == 1
+    assert again["scheduler"] == cluster.scheduler_address and again["workers"] == 1
     assert (again["reused"], again["failed"], again["messages"]) == (3, 2, 0)
     assert again["spots"] == first["spots"] and again["events"] == first["events"]
     params = load_params_file(PARAMS)
