@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from adhesion_sensor.geodesy import to_local
+from adhesion_sensor.core.geodesy import to_local
 from adhesion_sim.offline import write_scenario_bag
 from adhesion_sim.route import Route
 from adhesion_sim.scenario import parse_scenario

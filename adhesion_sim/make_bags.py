@@ -48,7 +48,7 @@ def plot_truth(bag: Path, path: Path, title: str) -> None:
     import matplotlib.pyplot as plt
     import numpy as np
 
-    from adhesion_sensor.bagio import TRUTH_TOPIC, read_topics, stamp_seconds
+    from adhesion_sensor.io.bagio import TRUTH_TOPIC, read_topics, stamp_seconds
     msgs = [m.message for m in read_topics(bag, [TRUTH_TOPIC])]
     t = np.array([stamp_seconds(m.header.stamp) for m in msgs])
     fig, ax = plt.subplots(3, 1, figsize=(7, 6.5), sharex=True)

@@ -6,7 +6,7 @@ import shutil
 import tempfile
 from pathlib import Path
 
-from adhesion_sensor.bagio import (
+from adhesion_sensor.io.bagio import (
     JOINT_STATE,
     JOINT_STATES_TOPIC,
     NAVSATFIX,

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 
-from adhesion_sensor.kernels import jit
+from adhesion_sensor.core.kernels import jit
 from adhesion_sim.adhesion_curves import exponential_mu, magic_mu, polach_mu
 
 #: Model ids of the kernel, by ``adhesion_curves.MODELS`` name.

@@ -21,9 +21,9 @@ from rclpy.qos_overriding_options import QoSOverridingOptions
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState, NavSatFix, NavSatStatus
 
-from adhesion_sensor.bagio import GNSS_FRAME
-from adhesion_sensor.interfaces import plant_state_fields
-from adhesion_sensor.node_main import NodeParam, declare, run_node, serve_until, usage
+from adhesion_sensor.core.interfaces import plant_state_fields
+from adhesion_sensor.io.bagio import GNSS_FRAME
+from adhesion_sensor.nodes.node_main import NodeParam, declare, run_node, serve_until, usage
 from adhesion_sim.scenario import ScenarioError, load_scenario
 from adhesion_sim.simulation import Sample, Simulation
 

@@ -18,7 +18,7 @@ import rclpy
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-from adhesion_sensor.bagio import (
+from adhesion_sensor.io.bagio import (
     ESTIMATE,
     ESTIMATE_TOPIC,
     JOINT_STATE,

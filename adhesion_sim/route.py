@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from adhesion_sensor.geodesy import to_geodetic, to_local
+from adhesion_sensor.core.geodesy import to_geodetic, to_local
 
 STRAIGHT_LENGTH = 1e6   # [m] extent of a route given as start and heading
 

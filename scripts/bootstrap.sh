@@ -79,8 +79,8 @@ fi
 "$py" -c "from adhesion_msgs.msg import AdhesionEstimate, PlantState" \
   || { echo "[bootstrap] adhesion_msgs does not import" >&2; exit 1; }
 # compile the estimator kernels into numba's cache once (about 2 s), not in every node
-"$py" -c "from adhesion_sensor.estimator import warm_up
-from adhesion_sensor.parameters import config_path, load_params_file, settings_from
+"$py" -c "from adhesion_sensor.core.estimator import warm_up
+from adhesion_sensor.core.parameters import config_path, load_params_file, settings_from
 warm_up(settings_from(load_params_file(config_path('observer.yaml'))).estimator)" \
   || { echo "[bootstrap] the estimator kernels do not compile" >&2; exit 1; }
 # and the plant's integrator (else the first live sample of every plant node waits for it)

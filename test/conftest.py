@@ -24,7 +24,7 @@ from pathlib import Path  # noqa: E402
 
 import pytest  # noqa: E402
 
-from adhesion_sensor.parameters import config_path, load_params_file, settings_from  # noqa: E402
+from adhesion_sensor.core.parameters import config_path, load_params_file, settings_from  # noqa: E402
 
 DATA = Path(__file__).parent / "data"
 BAGS = DATA / "bags"

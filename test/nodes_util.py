@@ -5,7 +5,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from adhesion_sensor.processes import executable, ros_env, start, stop  # noqa: F401
+from adhesion_sensor.nodes.processes import executable, ros_env, start, stop  # noqa: F401
 
 RELIABLE_OBSERVER = [
     "-p", "qos_overrides./joint_states.subscription.reliability:=reliable",

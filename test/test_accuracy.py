@@ -1,7 +1,7 @@
 """Accuracy on the shipped scenario bags and at 20 kHz (issue #4, item 7).
 
 Scoring: 1 kHz samples from 0.5 s on, the 0.2 s after an abrupt rail change excluded
-(``adhesion_sensor.metrics``). The node path is checked against the same replay sample for
+(``adhesion_sensor.core.metrics``). The node path is checked against the same replay sample for
 sample in test_nodes.py, so these figures hold for both.
 """
 
@@ -10,9 +10,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from adhesion_sensor.estimator import AdhesionEstimator
-from adhesion_sensor.metrics import axle_metrics, score_mask
-from adhesion_sensor.replay import build_metrics, replay
+from adhesion_sensor.core.estimator import AdhesionEstimator
+from adhesion_sensor.core.metrics import axle_metrics, score_mask
+from adhesion_sensor.tools.replay_report import build_metrics
+from adhesion_sensor.tools.replay_run import replay
 from adhesion_sim.scenario import load_scenario
 from adhesion_sim.simulation import Simulation
 
@@ -107,7 +108,7 @@ def test_defaults_generalise_to_another_vehicle_and_curve():
     """A lighter locomotive (20 t, r = 0.5 m, R_g = 4.5, J_m = 8 kg m^2) on Polach's curve at
     2 kHz with an 8192-count encoder and 0.5 % torque noise: only the four physical parameters
     are given to the estimator."""
-    from adhesion_sensor.parameters import settings_from
+    from adhesion_sensor.core.parameters import settings_from
     from adhesion_sim.scenario import parse_scenario
 
     veh = {"axle_load": 20000.0, "wheel_radius": 0.5, "gear_ratio": 4.5, "motor_inertia": 8.0,

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from adhesion_sensor.bagio import JOINT_STATE, decode_joint_state, typestore
+from adhesion_sensor.io.bagio import JOINT_STATE, decode_joint_state, typestore
 
 
 def serialize(sec, nanosec, frame, names, pos, vel, eff):
@@ -53,7 +53,7 @@ def test_truncated_buffer_is_an_error():
        st.booleans())
 def test_block_decoder_matches_one_by_one(rows, vary_names):
     """Same layout: the bulk decode equals the single decode; any other byte differs: None."""
-    from adhesion_sensor.bagio import decode_joint_state_block
+    from adhesion_sensor.io.bagio import decode_joint_state_block
     raws = [serialize(sec, ns, "base", ["a", "b" if not (vary_names and k % 2) else "c"],
                       pos, [], eff) for k, (sec, ns, pos, eff) in enumerate(rows)]
     block = decode_joint_state_block(raws)
@@ -72,7 +72,12 @@ def test_block_decoder_matches_one_by_one(rows, vary_names):
        st.integers(1, 5), st.integers(0, (2 ** 31 - 10) * 10 ** 9), st.data())
 def test_bulk_estimate_encoder_matches_rosbags(joints, frame, m, first_ns, data):
     """``encode_estimates`` gives, row by row, the bytes of rosbags' serialiser."""
-    from adhesion_sensor.bagio import ESTIMATE, ESTIMATE_BOOLS, ESTIMATE_FLOATS, encode_estimates
+    from adhesion_sensor.io.bagio import (
+        ESTIMATE,
+        ESTIMATE_BOOLS,
+        ESTIMATE_FLOATS,
+        encode_estimates,
+    )
     n = len(joints)
     stamps = np.array([first_ns + k * 1_000_003 for k in range(m)], np.int64)
     values = {f: np.array(data.draw(st.lists(st.floats(allow_nan=True, allow_infinity=True),

@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from adhesion_sensor.estimator import ESTIMATOR_NAMES, AdhesionEstimator
-from adhesion_sensor.parameters import settings_from
+from adhesion_sensor.core.estimator import ESTIMATOR_NAMES, AdhesionEstimator
+from adhesion_sensor.core.parameters import settings_from
 
 
 def settings_for(name):
@@ -37,9 +37,9 @@ def test_constant_and_ramping_load(name):
 def test_one_registry_feeds_every_place_that_names_estimators():
     """The ``estimator`` parameter's description, the replay's ``--estimator`` choices and the
     estimator built all come from ``estimator.ESTIMATORS``."""
-    from adhesion_sensor.estimator import ESTIMATORS, estimator_class
-    from adhesion_sensor.parameters import SPEC_BY_NAME
-    from adhesion_sensor.replay import main
+    from adhesion_sensor.core.estimator import ESTIMATORS, estimator_class
+    from adhesion_sensor.core.parameters import SPEC_BY_NAME
+    from adhesion_sensor.tools.replay import main
 
     description = SPEC_BY_NAME["estimator"].description
     for entry in ESTIMATORS:
@@ -58,7 +58,7 @@ def test_unknown_estimator_is_refused():
 
 
 def test_replay_selects_estimator(bags, params_file, tmp_path):
-    from adhesion_sensor.replay import run_replay
+    from adhesion_sensor.tools.replay import run_replay
     report = run_replay(bags / "case2_torque_ramp", params_file, tmp_path / "k", plot=False,
                         estimator="kalman")
     assert report["metrics"]["axle_1_motor_joint"]["mu_rmse"] < 0.003

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from adhesion_sensor.campaign import (
+from adhesion_sensor.tools.campaign import (
     KINDS,
     RANGES,
     draw_scenario,

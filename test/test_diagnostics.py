@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from adhesion_sensor.diagnostics import DIVERGENCE_HOLD, ERROR, OK, WARN, HealthReporter
-from adhesion_sensor.pipeline import AdhesionPipeline
+from adhesion_sensor.core.diagnostics import DIVERGENCE_HOLD, ERROR, OK, WARN, HealthReporter
+from adhesion_sensor.core.pipeline import AdhesionPipeline
 
 JOINTS = ["axle_1_motor_joint", "axle_2_motor_joint"]
 

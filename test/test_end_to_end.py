@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 
-from adhesion_sensor.processes import executable, ros_env
+from adhesion_sensor.nodes.processes import executable, ros_env
 
 
 def test_live_demo_runs_and_reports(tmp_path):

@@ -12,7 +12,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from nodes_util import Probe, start_observer, stop, wait_for_text
 
-from adhesion_sensor.input_gate import MESSAGE_REASONS
+from adhesion_sensor.core.input_gate import MESSAGE_REASONS
 
 JOINTS = ["axle_1_motor_joint", "axle_2_motor_joint"]
 T0 = 100.0

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from adhesion_sensor.metrics import CLEAR_GRACE, flag_metrics
+from adhesion_sensor.core.metrics import CLEAR_GRACE, flag_metrics
 
 
 def slip_case(rate: float = 1000.0):

@@ -5,7 +5,8 @@ from __future__ import annotations
 
 import pytest
 
-from adhesion_sensor.replay import build_metrics, replay
+from adhesion_sensor.tools.replay_report import build_metrics
+from adhesion_sensor.tools.replay_run import replay
 
 _CACHE: dict = {}
 

@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from adhesion_sensor.gains import AxleParameters, check_gains, default_bandwidth, design_gains
+from adhesion_sensor.core.gains import AxleParameters, check_gains, default_bandwidth, design_gains
 
 HXD1 = AxleParameters(motor_inertia=40.0, gear_ratio=2.6, wheel_radius=0.625, axle_load=25000.0)
 LIGHT = AxleParameters(motor_inertia=3.0, gear_ratio=4.8, wheel_radius=0.46, axle_load=14000.0)
@@ -88,7 +88,7 @@ def test_physical_parameters_are_validated():
 ])
 def test_the_one_number_check(value, kwargs, ok):
     """``checks.checked_number``: every configured number of the core goes through it."""
-    from adhesion_sensor.checks import checked_number
+    from adhesion_sensor.core.checks import checked_number
     if ok:
         assert checked_number("x", value, **kwargs) == float(value)
     else:

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from adhesion_sensor.input_gate import REASONS, GateConfig, InputGate
+from adhesion_sensor.core.input_gate import REASONS, GateConfig, InputGate
 
 J = ["a", "b"]
 

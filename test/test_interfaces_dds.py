@@ -9,7 +9,7 @@ import time
 
 import pytest
 
-from adhesion_sensor.processes import ros_env
+from adhesion_sensor.nodes.processes import ros_env
 
 PUBLISHER = textwrap.dedent("""
     import time, rclpy
@@ -87,7 +87,7 @@ def test_interfaces_match_rosbags_definitions(name):
     """The rosidl-generated Python type and the rosbags typestore agree on the fields."""
     import adhesion_msgs.msg as msgs
 
-    from adhesion_sensor.bagio import typestore
+    from adhesion_sensor.io.bagio import typestore
     generated = getattr(msgs, name).get_fields_and_field_types()
     registered = typestore().types[f"adhesion_msgs/msg/{name}"].__dataclass_fields__
     assert set(generated) == set(registered) - {"__msgtype__"}

@@ -10,9 +10,9 @@ import sys
 import numpy as np
 import pytest
 
-from adhesion_sensor import kernels as kn
-from adhesion_sensor.bagio import JOINT_STATES_TOPIC, read_joint_states
-from adhesion_sensor.estimator import AdhesionEstimator
+from adhesion_sensor.core import kernels as kn
+from adhesion_sensor.core.estimator import AdhesionEstimator
+from adhesion_sensor.io.bagio import JOINT_STATES_TOPIC, read_joint_states
 
 SCENARIO = "ramp_past_peak"
 
@@ -43,8 +43,8 @@ def test_compiled_equals_plain_python(bags, settings, params_file, tmp_path):
     compiled = run_block(settings, bags / SCENARIO)
     assert compiled[:, kn.PEAK].any(), "the comparison covers a raised flag"
     code = ("import sys, numpy as np; sys.path.insert(0, sys.argv[1]); "
-            "from test_kernels import run_block; from adhesion_sensor import kernels; "
-            "from adhesion_sensor.parameters import load_params_file, settings_from; "
+            "from test_kernels import run_block; from adhesion_sensor.core import kernels; "
+            "from adhesion_sensor.core.parameters import load_params_file, settings_from; "
             "assert not kernels.COMPILED; "
             "s = settings_from(load_params_file(sys.argv[2])); "
             "np.save(sys.argv[4], run_block(s, sys.argv[3]))")

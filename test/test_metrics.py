@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from adhesion_sensor.metrics import LatencyHistogram
+from adhesion_sensor.core.metrics import LatencyHistogram
 
 
 def test_percentiles_match_numpy_within_one_bin():

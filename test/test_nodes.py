@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from nodes_util import executable, ros_env, start, start_observer, stop, wait_for_text
 
-from adhesion_sensor.bagio import JOINT_STATES_TOPIC, POSITION_TOPIC, TRUTH_TOPIC, read_topics
-from adhesion_sensor.replay import replay
+from adhesion_sensor.io.bagio import JOINT_STATES_TOPIC, POSITION_TOPIC, TRUTH_TOPIC, read_topics
+from adhesion_sensor.tools.replay_run import replay
 from adhesion_sim.offline import write_scenario_bag
 from adhesion_sim.scenario import load_scenario
 

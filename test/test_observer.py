@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from adhesion_sensor import kernels as kn
-from adhesion_sensor.gains import AxleParameters, design_gains
-from adhesion_sensor.observer import CascadedSMO, relay
+from adhesion_sensor.core import kernels as kn
+from adhesion_sensor.core.gains import AxleParameters, design_gains
+from adhesion_sensor.core.observer import CascadedSMO, relay
 
 AXLE = AxleParameters(motor_inertia=40.0, gear_ratio=2.6, wheel_radius=0.625, axle_load=25000.0)
 J = AXLE.motor_inertia

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from adhesion_sensor.peak import PeakFlag, PeakFlagConfig
+from adhesion_sensor.core.peak import PeakFlag, PeakFlagConfig
 
 K = 0.625 / 2.6  # r / R_g [m/rad]
 H = 1e-3         # [s]

@@ -11,10 +11,10 @@ import stat
 
 import pytest
 
-from adhesion_sensor.bagio import ESTIMATE_TOPIC, BagError, bag_topics, read_topics
-from adhesion_sensor.parameters import load_params_file, settings_from
-from adhesion_sensor.replay import main, run_replay
-from adhesion_sensor.replay_outputs import CSV_COLUMNS
+from adhesion_sensor.core.parameters import load_params_file, settings_from
+from adhesion_sensor.io.bagio import ESTIMATE_TOPIC, BagError, bag_topics, read_topics
+from adhesion_sensor.io.replay_outputs import CSV_COLUMNS
+from adhesion_sensor.tools.replay import main, run_replay
 
 
 @pytest.fixture(scope="module")
@@ -131,15 +131,15 @@ def test_block_replay_equals_message_by_message(tmp_path, settings, monkeypatch)
     message path; the results and the counts equal a message-by-message run."""
     import numpy as np
 
-    from adhesion_sensor.bagio import (
+    from adhesion_sensor.core.pipeline import AdhesionPipeline
+    from adhesion_sensor.io.bagio import (
         JOINT_STATE,
         JOINT_STATES_TOPIC,
         BagWriter,
         joint_state_message,
         read_joint_states,
     )
-    from adhesion_sensor.pipeline import AdhesionPipeline
-    from adhesion_sensor.replay import replay
+    from adhesion_sensor.tools.replay_run import replay
 
     names = ["axle_1_motor_joint", "axle_2_motor_joint"]
     with BagWriter(tmp_path / "faults", "sqlite3") as bag:
@@ -191,8 +191,8 @@ def test_block_replay_equals_message_by_message(tmp_path, settings, monkeypatch)
 def test_block_outputs_equal_message_outputs(tmp_path, bags, params_file, monkeypatch):
     """The block writer (bulk CDR, one-pass CSV) writes the same CSV text and the same
     estimate-bag bytes as the message-by-message writer."""
-    from adhesion_sensor.bagio import open_reader
-    from adhesion_sensor.pipeline import AdhesionPipeline
+    from adhesion_sensor.core.pipeline import AdhesionPipeline
+    from adhesion_sensor.io.bagio import open_reader
 
     def raw(bag):
         reader = open_reader(bag)
@@ -217,8 +217,8 @@ def test_block_outputs_equal_message_outputs(tmp_path, bags, params_file, monkey
 def test_a_failing_csv_process_is_an_error(tmp_path, bags, params_file):
     """The CSV is written by a second process; when it cannot write, the replay reports it
     (OSError naming the file) instead of leaving a short CSV behind."""
-    from adhesion_sensor.replay import replay
-    from adhesion_sensor.replay_outputs import BackgroundWriter
+    from adhesion_sensor.io.replay_outputs import BackgroundWriter
+    from adhesion_sensor.tools.replay_run import replay
 
     (tmp_path / "estimates.csv").mkdir()       # the CSV cannot be opened
     writer = BackgroundWriter(tmp_path, "sqlite3")

@@ -185,7 +185,7 @@ def test_observer_shows_effective_gains(rclpy_context, tmp_path, params_file, se
     from rcl_interfaces.msg import Parameter, ParameterValue
     from rcl_interfaces.srv import GetParameters, SetParameters
 
-    from adhesion_sensor.parameters import effective_values
+    from adhesion_sensor.core.parameters import effective_values
 
     expected = effective_values(settings)
     log = tmp_path / "obs.log"
@@ -290,8 +290,8 @@ def test_managed_observer_follows_the_lifecycle(rclpy_context, tmp_path, params_
 def test_a_hung_shutdown_still_ends_with_exit_0():
     """The stop watchdog (``stopping.GRACE``): a process whose main thread never gets back to
     its loop after SIGINT still ends, with exit 0, and says why."""
-    from adhesion_sensor.stopping import GRACE
-    code = ("import sys, time; from adhesion_sensor import stopping; stopping.install(); "
+    from adhesion_sensor.nodes.stopping import GRACE
+    code = ("import sys, time; from adhesion_sensor.nodes import stopping; stopping.install(); "
             "print('ready', flush=True); time.sleep(60); sys.exit(3)")
     proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)

@@ -11,9 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from adhesion_sensor.bagio import POSITION_TOPIC, bag_topics, read_topics
-from adhesion_sensor.geodesy import to_geodetic, to_local
-from adhesion_sensor.survey_events import EventSettings, EventTracker, cluster_spots
+from adhesion_sensor.core.geodesy import to_geodetic, to_local
+from adhesion_sensor.core.survey_events import EventSettings, EventTracker, cluster_spots
+from adhesion_sensor.io.bagio import POSITION_TOPIC, bag_topics, read_topics
 from adhesion_sim.fleet import check_survey, make_fleet
 from adhesion_sim.offline import write_scenario_bag
 from adhesion_sim.route import Route
@@ -177,7 +177,7 @@ def fleet(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def surveyed(fleet):
-    from adhesion_sensor.survey import run_survey
+    from adhesion_sensor.tools.survey import run_survey
     root, manifest = fleet
     totals = run_survey([str(root / "fleet"), str(root / "broken")], PARAMS, root / "out",
                         workers=2, progress=_Quiet())
@@ -217,7 +217,7 @@ def test_survey_finds_the_patch_and_reports_the_bad_bags(surveyed):
 def test_survey_estimates_equal_the_replay_tool(surveyed, tmp_path):
     import pyarrow.dataset as ds
 
-    from adhesion_sensor.replay import run_replay
+    from adhesion_sensor.tools.replay import run_replay
     root, _, _ = surveyed
     data = ds.dataset(root / "out" / "estimates", partitioning="hive").to_table()
     assert set(data.column("bag").to_pylist()) == {"trip_000", "trip_001", "trip_002"}
@@ -237,8 +237,8 @@ def test_survey_estimates_equal_the_replay_tool(surveyed, tmp_path):
 def test_survey_rerun_reuses_done_bags_unless_forced(surveyed):
     from dask.distributed import Client, LocalCluster
 
-    from adhesion_sensor.parameters import load_params_file
-    from adhesion_sensor.survey import SurveyOptions, event_settings, run_survey
+    from adhesion_sensor.core.parameters import load_params_file
+    from adhesion_sensor.tools.survey import SurveyOptions, event_settings, run_survey
     root, _, first = surveyed
     inputs = [str(root / "fleet"), str(root / "broken")]
     # a cluster of the user's own (--scheduler): used as it is, left running

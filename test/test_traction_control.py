@@ -9,9 +9,9 @@ import subprocess
 import numpy as np
 import pytest
 
-from adhesion_sensor.closed_loop import run
-from adhesion_sensor.processes import executable, ros_env
-from adhesion_sensor.traction_control import ControllerConfig, ReadhesionController
+from adhesion_sensor.core.traction_control import ControllerConfig, ReadhesionController
+from adhesion_sensor.nodes.processes import executable, ros_env
+from adhesion_sensor.tools.closed_loop import run
 from adhesion_sim.scenario import load_scenario
 
 #: Stated bounds (README "Traction-controller integration").

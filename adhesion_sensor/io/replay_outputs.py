@@ -1,9 +1,10 @@
 """The replay tool's output files: DIR/estimates.csv and the DIR/estimates rosbag2.
 
-``OutputWriter`` writes both in this process. ``BackgroundWriter`` (the replay tool's default)
-writes the bag here and the CSV in a second process fed through a bounded queue, so formatting
-the CSV (the costliest output) overlaps with reading, estimating and the bag (two cores); both
-write the same bytes (a test compares them).
+Every writer is an ``EstimateSink`` (the replay loop's output interface; the survey's Parquet
+sink is another). ``OutputWriter`` writes both in this process. ``BackgroundWriter`` (the
+replay tool's default) writes the bag here and the CSV in a second process fed through a
+bounded queue, so formatting the CSV (the costliest output) overlaps with reading, estimating
+and the bag (two cores); both write the same bytes (a test compares them).
 """
 
 from __future__ import annotations
@@ -12,27 +13,32 @@ import multiprocessing
 import queue
 import traceback
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 
-from adhesion_sensor.bagio import (
+from adhesion_sensor.core.pipeline import BlockOutput, SensorOutput
+from adhesion_sensor.io.bagio import (
     ESTIMATE,
     ESTIMATE_TOPIC,
     BagWriter,
     encode_estimates,
     estimate_message,
 )
-from adhesion_sensor.kernels import (
-    ACCEL,
-    CONVERGED,
-    MU,
-    MU_DOT,
-    OUT_LOAD,
-    OUT_LOAD_DOT,
-    PEAK,
-    SPEED,
-)
-from adhesion_sensor.pipeline import BlockOutput, SensorOutput
+
+
+class EstimateSink(Protocol):
+    """Where the replay loop (``tools.replay_run.replay``) sends its estimates."""
+
+    def __call__(self, out: SensorOutput) -> None:
+        """One message's estimate (the axles that message advanced)."""
+
+    def block(self, block: BlockOutput) -> None:
+        """Estimates of a block of messages that each advanced every axle."""
+
+    def close(self, abort: bool = False) -> None:
+        """Finish the output (``abort``: after a failure, keep nothing half-written)."""
+
 
 CSV_COLUMNS = ("stamp", "joint", "mu", "mu_dot", "load_torque", "load_torque_dot", "peak",
                "valid")
@@ -41,12 +47,12 @@ _CSV_ROW = "%.9f,%s,%r,%r,%r,%r,%d,%d"      # CSV_COLUMNS; floats round-trip exa
 
 def block_values(block: BlockOutput) -> dict[str, np.ndarray]:
     """The AdhesionEstimate fields of a block, plus the motor acceleration [rad/s^2], arrays
-    (m, n)."""
-    rows = block.rows
-    return {"mu": rows[:, MU], "mu_dot": rows[:, MU_DOT], "load_torque": rows[:, OUT_LOAD],
-            "load_torque_dot": rows[:, OUT_LOAD_DOT], "motor_speed": rows[:, SPEED],
-            "motor_accel": rows[:, ACCEL], "peak": rows[:, PEAK] == 1.0,
-            "valid": rows[:, CONVERGED] == 1.0}
+    (m, n); ``valid`` is the kernels' ``converged``."""
+    values = {name: block.column(name) for name in (
+        "mu", "mu_dot", "load_torque", "load_torque_dot", "motor_speed", "motor_accel",
+        "peak")}
+    values["valid"] = block.column("converged")
+    return values
 
 
 class CsvWriter:

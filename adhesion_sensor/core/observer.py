@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from adhesion_sensor import kernels as kn
-from adhesion_sensor.gains import AxleParameters, SmoGains
+from adhesion_sensor.core import kernels as kn
+from adhesion_sensor.core.gains import AxleParameters, SmoGains
 
 
 def python(function):

@@ -2,7 +2,7 @@
 
 ``adhesion-survey INPUT... --params-file P.yaml --out DIR [--scheduler ADDRESS] [--workers N]
 [--topic T] [--position-topic T]``. Every bag runs through the replay's pipeline
-(``replay.replay``: the same numbers as ``adhesion-replay``) as one task of a dask.distributed
+(``replay_run.replay``: the same numbers as ``adhesion-replay``) as one task of a dask.distributed
 cluster: a local one started here, or the one at ``--scheduler``, used unchanged. A worker
 writes its bag's estimates straight into the Parquet dataset and returns the bag's summary,
 events and GNSS track; this process writes the tables, the spots and the map. Outputs
@@ -34,19 +34,19 @@ from pathlib import Path
 
 import numpy as np
 
-from adhesion_sensor.bagio import JOINT_STATES_TOPIC, POSITION_TOPIC, bag_topics, read_topics
-from adhesion_sensor.bagio import stamp_seconds as _stamp
-from adhesion_sensor.parameters import load_params_file, settings_from
-from adhesion_sensor.pipeline import BlockOutput, SensorOutput
-from adhesion_sensor.replay import replay
-from adhesion_sensor.replay_outputs import block_values
-from adhesion_sensor.survey_events import (
+from adhesion_sensor.core.parameters import load_params_file, settings_from
+from adhesion_sensor.core.pipeline import BlockOutput, SensorOutput
+from adhesion_sensor.core.survey_events import (
     EVENT_COLUMNS,
     EventSettings,
     EventTracker,
     cluster_spots,
     positions_at,
 )
+from adhesion_sensor.io.bagio import JOINT_STATES_TOPIC, POSITION_TOPIC, bag_topics, read_topics
+from adhesion_sensor.io.bagio import stamp_seconds as _stamp
+from adhesion_sensor.io.replay_outputs import block_values
+from adhesion_sensor.tools.replay_run import replay
 
 ROWS_PER_GROUP = 262_144      # Parquet row group; also what a worker holds at most
 TRACK_PERIOD = 1.0            # [s] between the GNSS points kept for the map
@@ -68,7 +68,8 @@ class SurveyOptions:
 
 
 class ParquetSink:
-    """Replay sink: estimates to one Parquet file in row groups, events to the tracker."""
+    """An ``EstimateSink``: estimates to one Parquet file in row groups, events to the
+    tracker."""
 
     def __init__(self, path: Path, tracker: EventTracker):
         import pyarrow as pa
@@ -125,8 +126,9 @@ class ParquetSink:
              pa.array(peak), pa.array(valid)], schema=self.schema))
         self.rows += len(stamp)
 
-    def close(self) -> None:
-        self._flush_pending()
+    def close(self, abort: bool = False) -> None:
+        if not abort:
+            self._flush_pending()
         self.writer.close()
 
 
@@ -332,7 +334,7 @@ def plot_map(path: Path, records: list[dict], spots: list) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from adhesion_sensor.geodesy import to_local
+    from adhesion_sensor.core.geodesy import to_local
     tracks = [np.array(r["track"]) for r in records if r["status"] == "ok" and r["track"]]
     origin = tuple(tracks[0][0])
     fig, ax = plt.subplots(figsize=(8, 6))

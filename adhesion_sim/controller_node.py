@@ -3,7 +3,7 @@
 Subscribes ``adhesion/estimate`` and publishes ``plant/torque_command`` (sensor_msgs/JointState,
 effort = motor torque command [N m] per joint) once per estimate. The driver's demand is the
 torque profile of a scenario (parameter ``demand_scenario``) evaluated at the estimate's stamp,
-or the constant ``demand`` [N m]. The law lives in ``adhesion_sensor.traction_control``.
+or the constant ``demand`` [N m]. The law lives in ``adhesion_sensor.core.traction_control``.
 """
 
 from __future__ import annotations
@@ -17,8 +17,8 @@ from rclpy.qos import qos_profile_sensor_data
 from rclpy.qos_overriding_options import QoSOverridingOptions
 from sensor_msgs.msg import JointState
 
-from adhesion_sensor.node_main import NodeParam, declare, run_node, usage
-from adhesion_sensor.traction_control import ControllerConfig, ReadhesionController
+from adhesion_sensor.core.traction_control import ControllerConfig, ReadhesionController
+from adhesion_sensor.nodes.node_main import NodeParam, declare, run_node, usage
 from adhesion_sim.scenario import ScenarioError, load_scenario
 
 _DOCS = {

@@ -3,7 +3,7 @@
 Subscribes ``joint_states`` (sensor-data QoS; position = motor angle [rad], effort = motor
 torque [N m], velocity ignored) and publishes ``adhesion/estimate`` (AdhesionEstimate, stamped
 with the input stamp) for the axles each message advanced. The node only translates messages
-and parameters; all numerics live in ``adhesion_sensor.pipeline``.
+and parameters; all numerics live in ``adhesion_sensor.core.pipeline``.
 """
 
 from __future__ import annotations
@@ -19,11 +19,10 @@ from rclpy.qos import qos_profile_sensor_data
 from rclpy.qos_overriding_options import QoSOverridingOptions
 from sensor_msgs.msg import JointState
 
-from adhesion_sensor.diagnostics import HealthReporter
-from adhesion_sensor.estimator import warm_up
-from adhesion_sensor.interfaces import estimate_fields
-from adhesion_sensor.node_main import run_node, take_queued, usage
-from adhesion_sensor.parameters import (
+from adhesion_sensor.core.diagnostics import HealthReporter
+from adhesion_sensor.core.estimator import warm_up
+from adhesion_sensor.core.interfaces import estimate_fields
+from adhesion_sensor.core.parameters import (
     EFFECTIVE_DOCS,
     NODE_NAME,
     SPECS,
@@ -32,7 +31,8 @@ from adhesion_sensor.parameters import (
     settings_from,
     validate_value,
 )
-from adhesion_sensor.pipeline import AdhesionPipeline
+from adhesion_sensor.core.pipeline import AdhesionPipeline
+from adhesion_sensor.nodes.node_main import run_node, take_queued, usage
 
 DRAIN_LIMIT = 100      # queued joint_states taken per callback beyond the first
 
@@ -61,7 +61,7 @@ HELP = usage(NODE_NAME, "The cascaded sliding-mode adhesion observer (paper eqs.
 class ObserverMixin:
     """The observer's ROS side, shared by the plain node and the managed (lifecycle) node:
     parameters, the effective (in-use) parameters, messages, diagnostics. Numerics live in
-    ``adhesion_sensor.pipeline``."""
+    ``adhesion_sensor.core.pipeline``."""
 
     def _declare_observer_parameters(self) -> None:
         for spec in SPECS:

@@ -8,29 +8,20 @@ from __future__ import annotations
 
 import importlib
 
-from adhesion_sensor import stopping
+from adhesion_sensor.nodes import stopping
 
 
-def _run(module: str, function: str = "main") -> int:
+def run_entry(module: str, function: str = "main") -> int:
+    """Route stop signals to the stop request, then import ``module`` and run ``function``."""
     stopping.install()
     return getattr(importlib.import_module(module), function)()
 
 
 def observer() -> int:
     """``adhesion_observer``: the plain observer node."""
-    return _run("adhesion_sensor.observer_node")
+    return run_entry("adhesion_sensor.nodes.observer_node")
 
 
 def managed_observer() -> int:
     """``adhesion_observer_managed``: the lifecycle (managed) observer node."""
-    return _run("adhesion_sensor.observer_node", "main_managed")
-
-
-def plant() -> int:
-    """``plant_node``: the wheel-rail simulator."""
-    return _run("adhesion_sim.plant_node")
-
-
-def traction_controller() -> int:
-    """``traction_controller``: the example re-adhesion controller."""
-    return _run("adhesion_sensor.controller_node")
+    return run_entry("adhesion_sensor.nodes.observer_node", "main_managed")

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from adhesion_sensor.geodesy import to_geodetic, to_local
+from adhesion_sensor.core.geodesy import to_geodetic, to_local
 
 EVENT_COLUMNS = ("bag", "joint", "kind", "start", "end", "duration", "min_mu", "mean_mu",
                  "latitude", "longitude", "spot")

@@ -3,6 +3,8 @@ mapping that both the nodes (rclpy messages) and the bag tools (rosbags messages
 
 from __future__ import annotations
 
+from typing import Protocol
+
 import numpy as np
 
 #: adhesion_msgs/AdhesionEstimate per-axle float64[] and bool[] fields.
@@ -23,8 +25,17 @@ def estimate_fields(out) -> dict[str, np.ndarray]:
     return fields
 
 
-def plant_state_fields(truth) -> dict:
-    """adhesion_msgs/PlantState fields (but header and joint_names) of a ``PlantTruth``."""
+class TruthLike(Protocol):
+    """What a PlantState is built from: the PLANT_STATE_ARRAYS fields (arrays over axles)
+    plus these (``adhesion_sim.physics.PlantTruth`` is one; the sensor's layers never import
+    the simulator)."""
+
+    rail_condition: list[str]
+    train_speed: float
+
+
+def plant_state_fields(truth: TruthLike) -> dict:
+    """adhesion_msgs/PlantState fields (but header and joint_names) of a ``TruthLike``."""
     fields = {name: np.asarray(getattr(truth, name), float) for name in PLANT_STATE_ARRAYS}
     fields["rail_condition"] = list(truth.rail_condition)
     fields["train_speed"] = float(truth.train_speed)

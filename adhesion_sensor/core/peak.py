@@ -24,9 +24,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from adhesion_sensor import kernels as kn
-from adhesion_sensor.checks import checked_number
-from adhesion_sensor.observer import as_axles
+from adhesion_sensor.core import kernels as kn
+from adhesion_sensor.core.checks import checked_number
+from adhesion_sensor.core.observer import as_axles
 
 
 @dataclass(frozen=True)

@@ -6,7 +6,7 @@ import os
 import sys
 from pathlib import Path
 
-SOURCE_ROOT = Path(__file__).resolve().parent.parent
+SOURCE_ROOT = Path(__file__).resolve().parents[2]
 
 
 def share_candidates(package: str, *parts: str) -> list[Path]:

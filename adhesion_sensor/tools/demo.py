@@ -14,8 +14,8 @@ import sys
 import time
 from pathlib import Path
 
-from adhesion_sensor.processes import executable, ros_env, start, stop
-from adhesion_sensor.replay import build_metrics, plot_report, read_live_bag
+from adhesion_sensor.nodes.processes import executable, ros_env, start, stop
+from adhesion_sensor.tools.replay_report import build_metrics, plot_report, read_live_bag
 
 RELIABLE_JOINTS = ["-p", "qos_overrides./joint_states.publisher.reliability:=reliable",
                    "-p", "qos_overrides./joint_states.publisher.depth:=1000"]
@@ -88,9 +88,9 @@ def closed_loop_report(bag: Path, scenario: str, out: Path) -> dict:
     """Open loop (offline, same scenario) against the live closed loop; table and plot."""
     import numpy as np
 
-    from adhesion_sensor.bagio import TRUTH_TOPIC, read_topics, stamp_seconds
-    from adhesion_sensor.closed_loop import run
-    from adhesion_sensor.traction_control import closed_loop_figures
+    from adhesion_sensor.core.traction_control import closed_loop_figures
+    from adhesion_sensor.io.bagio import TRUTH_TOPIC, read_topics, stamp_seconds
+    from adhesion_sensor.tools.closed_loop import run
     from adhesion_sim.scenario import load_scenario
 
     sc = load_scenario(scenario)
@@ -148,7 +148,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--closed-loop", action="store_true",
                         help="add the traction controller: the plant takes its torque from it")
     args = parser.parse_args(argv)
-    from adhesion_sensor.parameters import config_path
+    from adhesion_sensor.core.parameters import config_path
     params = args.params_file or config_path("observer.yaml")
     env = ros_env()
     print(f"adhesion demo: scenario {args.scenario}, DDS domain {env['ROS_DOMAIN_ID']} "

@@ -36,7 +36,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields
 
-from adhesion_sensor.checks import checked_number
+from adhesion_sensor.core.checks import checked_number
 
 SQRT2 = math.sqrt(2.0)
 DEFAULT_BANDWIDTH = 50.0       # [rad/s] omega_o when the sample rate allows

@@ -24,8 +24,8 @@ from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValu
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 
-from adhesion_sensor import stopping
-from adhesion_sensor.checks import checked_number
+from adhesion_sensor.core.checks import checked_number
+from adhesion_sensor.nodes import stopping
 
 POLL = 0.1            # [s] longest the run loop waits before it looks at a stop request
 

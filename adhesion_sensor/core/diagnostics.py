@@ -11,8 +11,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from adhesion_sensor.metrics import LatencyHistogram
-from adhesion_sensor.pipeline import AdhesionPipeline
+from adhesion_sensor.core.metrics import LatencyHistogram
+from adhesion_sensor.core.pipeline import AdhesionPipeline
 
 OK, WARN, ERROR = 0, 1, 2      # diagnostic_msgs/DiagnosticStatus levels
 DIVERGENCE_HOLD = 5.0          # [s] an axle's status stays ERROR this long after a divergence

@@ -12,12 +12,12 @@ from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
-from adhesion_sensor import kernels as kn
-from adhesion_sensor.checks import checked_number
-from adhesion_sensor.gains import AxleParameters, SmoGains, check_gains, design_gains
-from adhesion_sensor.kernels import CONVERGED, DIVERGED, OUT_ROWS, PEAK, RESIDUAL
-from adhesion_sensor.observer import CascadedSMO, Estimate, as_block
-from adhesion_sensor.peak import PeakFlag, PeakFlagConfig
+from adhesion_sensor.core import kernels as kn
+from adhesion_sensor.core.checks import checked_number
+from adhesion_sensor.core.gains import AxleParameters, SmoGains, check_gains, design_gains
+from adhesion_sensor.core.kernels import CONVERGED, DIVERGED, OUT_ROWS, PEAK, RESIDUAL
+from adhesion_sensor.core.observer import CascadedSMO, Estimate, as_block
+from adhesion_sensor.core.peak import PeakFlag, PeakFlagConfig
 
 GAIN_NAMES = tuple(f.name for f in fields(SmoGains))
 FLAG_NAMES = tuple(f.name for f in fields(PeakFlagConfig))
@@ -98,13 +98,13 @@ class EstimatorEntry:
 #: The one registry of estimators: the ``estimator`` parameter, the replay's ``--estimator``,
 #: the benchmarks and the tests all read it. Every class takes (axle, gains, n_axles).
 ESTIMATORS = (
-    EstimatorEntry("smo", "adhesion_sensor.observer", "CascadedSMO",
+    EstimatorEntry("smo", "adhesion_sensor.core.observer", "CascadedSMO",
                    "the paper's cascaded SMO"),
-    EstimatorEntry("dob", "adhesion_sensor.baselines", "DisturbanceObserver",
+    EstimatorEntry("dob", "adhesion_sensor.core.baselines", "DisturbanceObserver",
                    "baseline: load-torque disturbance observer, eq. (13)"),
-    EstimatorEntry("kalman", "adhesion_sensor.baselines", "KalmanObserver",
+    EstimatorEntry("kalman", "adhesion_sensor.core.baselines", "KalmanObserver",
                    "baseline: Kalman filter of the same bandwidth"),
-    EstimatorEntry("sto", "adhesion_sensor.baselines", "SuperTwistingObserver",
+    EstimatorEntry("sto", "adhesion_sensor.core.baselines", "SuperTwistingObserver",
                    "baseline: super-twisting (Levant) observer"),
 )
 ESTIMATOR_NAMES = tuple(e.name for e in ESTIMATORS)

@@ -7,9 +7,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from adhesion_sensor.parameters import ObserverSettings
-from adhesion_sensor.pipeline import AdhesionPipeline
-from adhesion_sensor.traction_control import (
+from adhesion_sensor.core.parameters import ObserverSettings
+from adhesion_sensor.core.pipeline import AdhesionPipeline
+from adhesion_sensor.core.traction_control import (
     ClosedLoopFigures,
     ControllerConfig,
     ReadhesionController,

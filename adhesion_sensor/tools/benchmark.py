@@ -28,12 +28,13 @@ from pathlib import Path
 
 import numpy as np
 
-from adhesion_sensor import kernels
-from adhesion_sensor.estimator import ESTIMATOR_NAMES, AdhesionEstimator, warm_up
-from adhesion_sensor.metrics import axle_metrics, flag_metrics, score_mask
-from adhesion_sensor.parameters import config_path, load_params_file, settings_from
-from adhesion_sensor.processes import executable, ros_env, start, stop
-from adhesion_sensor.replay import build_metrics, replay
+from adhesion_sensor.core import kernels
+from adhesion_sensor.core.estimator import ESTIMATOR_NAMES, AdhesionEstimator, warm_up
+from adhesion_sensor.core.metrics import axle_metrics, flag_metrics, score_mask
+from adhesion_sensor.core.parameters import config_path, load_params_file, settings_from
+from adhesion_sensor.nodes.processes import executable, ros_env, start, stop
+from adhesion_sensor.tools.replay_report import build_metrics
+from adhesion_sensor.tools.replay_run import replay
 from adhesion_sim.scenario import list_scenarios, parse_scenario
 from adhesion_sim.simulation import Simulation
 
@@ -234,7 +235,7 @@ def run_accuracy(out: Path, bags: Path = DEFAULT_BAGS) -> None:
 
 def run_campaign_command(args) -> None:
     """``adhesion-benchmark campaign``: print progress and the summary, write the report."""
-    from adhesion_sensor import campaign
+    from adhesion_sensor.tools import campaign
     estimators = tuple(args.estimators)
     if args.only is not None and args.write_bags is not None:
         for path in campaign.write_bags(args.seed, args.only, args.write_bags):
@@ -257,7 +258,7 @@ def run_campaign_command(args) -> None:
     header = (f"# Peak-flag and accuracy campaign\n\n`adhesion-benchmark campaign --runs "
               f"{args.runs} --seed {args.seed}` on {machine()}, {time.strftime('%Y-%m-%d')}, "
               f"{seconds:.0f} s with {args.workers} worker(s). Flag metrics: "
-              "`adhesion_sensor/metrics.py` (`flag_metrics`); worst axle per run.")
+              "`adhesion_sensor/core/metrics.py` (`flag_metrics`); worst axle per run.")
     text = campaign.report_markdown(records, estimators, args.seed, header)
     print(text)
     if args.only is None:
@@ -297,7 +298,7 @@ def core_throughput(n_axles: int, rate: float, seconds: float = 1.0) -> tuple[fl
 
 def write_long_bag(path: Path, seconds: float, n_axles: int = 6, rate: float = 1000.0) -> int:
     """A synthetic JointState bag (constant-load axles) of ``seconds`` at ``rate``."""
-    from adhesion_sensor.bagio import (
+    from adhesion_sensor.io.bagio import (
         JOINT_STATE,
         JOINT_STATES_TOPIC,
         BagWriter,
@@ -318,7 +319,7 @@ def write_long_bag(path: Path, seconds: float, n_axles: int = 6, rate: float = 1
 def replay_throughput(bag: Path, reader_only: bool = False):
     """Messages/s of: the rosbags reader alone (raw bytes), decoding with rosbags, decoding with
     the fast decoder, the end-to-end replay (no output files); ``reader_only``: the first."""
-    from adhesion_sensor.bagio import (
+    from adhesion_sensor.io.bagio import (
         JOINT_STATES_TOPIC,
         _messages,
         read_joint_states,
@@ -347,7 +348,7 @@ def replay_command(bag: Path, reference: bool = False) -> tuple[float, float]:
     with tempfile.TemporaryDirectory() as tmp:
         params, out = str(config_path("observer.yaml")), tmp + "/out"
         if reference:
-            code = ("from adhesion_sensor.replay import run_replay; "
+            code = ("from adhesion_sensor.tools.replay import run_replay; "
                     f"run_replay({str(bag)!r}, {params!r}, {out!r}, background=False, "
                     "bulk_outputs=False)")
             args = [sys.executable, "-c", code]
@@ -368,7 +369,7 @@ def replay_command(bag: Path, reference: bool = False) -> tuple[float, float]:
 def replay_memory(bag: Path) -> float:
     """Peak RSS [MB] of a child process running the full replay tool on ``bag``."""
     with tempfile.TemporaryDirectory() as tmp:
-        code = ("import resource, sys; from adhesion_sensor.replay import main; "
+        code = ("import resource, sys; from adhesion_sensor.tools.replay import main; "
                 f"main([{str(bag)!r}, '--params-file', {str(config_path('observer.yaml'))!r}, "
                 f"'--out', {tmp + '/out'!r}, '--no-plot']); "
                 "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)")
@@ -449,7 +450,7 @@ def node_run(rate: float, seconds: float, n_axles: int = 6, reliable: bool = Fal
                  "-p", "qos_overrides./adhesion/estimate.publisher.depth:=1000"]
     proc = start(args, tmp / "observer.log", env)
     sink = subprocess.Popen(
-        [sys.executable, "-c", "import sys; from adhesion_sensor.benchmark import "
+        [sys.executable, "-c", "import sys; from adhesion_sensor.tools.benchmark import "
          f"estimate_sink; estimate_sink({seconds + 1.0}, {reliable})"],
         stdout=subprocess.PIPE, text=True, env=env)
     assert sink.stdout.readline().strip() == "ready"
@@ -693,7 +694,7 @@ def main(argv: list[str] | None = None) -> int:
     elif args.what == "campaign":
         run_campaign_command(args)
     elif args.what == "survey":
-        from adhesion_sensor.survey_benchmark import run_survey_benchmark
+        from adhesion_sensor.tools.survey_benchmark import run_survey_benchmark
         run_survey_benchmark(args.fleet, args.out, args.figures)
     else:
         run_performance(args.out, args.soak_seconds, args.hold_seconds, args.memory_minutes,

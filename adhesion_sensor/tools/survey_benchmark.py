@@ -12,14 +12,14 @@ import tempfile
 import time
 from pathlib import Path
 
-from adhesion_sensor.parameters import config_path
+from adhesion_sensor.core.parameters import config_path
 
 LONG_TRIP = 300.0     # [s] the long bag of the memory check (the fleet's are 60 s)
 
 
 def _survey_command(fleet: Path, out: Path, workers: int) -> tuple[float, dict]:
     """Wall time of the whole ``adhesion-survey`` process and its survey.json."""
-    cmd = [sys.executable, "-m", "adhesion_sensor.survey", str(fleet), "--params-file",
+    cmd = [sys.executable, "-m", "adhesion_sensor.tools.survey", str(fleet), "--params-file",
            str(config_path("observer.yaml")), "--out", str(out), "--workers", str(workers)]
     t0 = time.perf_counter()
     subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -30,8 +30,8 @@ def _worker_peak_rss(bag: Path, out: Path) -> tuple[float, int]:
     """Peak RSS [MB] of a fresh process surveying one bag as a worker does, and its
     messages."""
     code = ("import json, resource, sys\n"
-            "from adhesion_sensor.parameters import load_params_file\n"
-            "from adhesion_sensor.survey import SurveyOptions, event_settings, survey_bag\n"
+            "from adhesion_sensor.core.parameters import load_params_file\n"
+            "from adhesion_sensor.tools.survey import SurveyOptions, event_settings, survey_bag\n"
             "p = load_params_file(sys.argv[3])\n"
             "r = survey_bag(sys.argv[1], 'bag', sys.argv[2], SurveyOptions(p, "
             "events=event_settings(p)))\n"

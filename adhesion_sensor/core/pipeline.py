@@ -8,12 +8,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from adhesion_sensor.estimator import AdhesionEstimator, AxleOutput
-from adhesion_sensor.input_gate import REASONS, InputGate
-from adhesion_sensor.kernels import CONVERGED, DIVERGED, PEAK, RESIDUAL
-from adhesion_sensor.observer import Estimate
-from adhesion_sensor.parameters import ObserverSettings
+from adhesion_sensor.core.estimator import AdhesionEstimator, AxleOutput
+from adhesion_sensor.core.input_gate import REASONS, InputGate
+from adhesion_sensor.core.kernels import CONVERGED, DIVERGED, OUT_ROWS, PEAK, RESIDUAL
+from adhesion_sensor.core.observer import Estimate
+from adhesion_sensor.core.parameters import ObserverSettings
 
+#: Outputs that are 0/1 flags in the kernel rows.
+FLAG_OUTPUTS = ("converged", "peak", "diverged")
 #: Reasons of an observer re-initialisation, beside the gate's ``gap`` and ``time_reset``.
 HEALTH_REASONS = {
     "divergence": "output residual beyond the relay boundary layer for too long: axle reset",
@@ -36,6 +38,12 @@ class BlockOutput:
     stamp: np.ndarray
     joints: list[str]
     rows: np.ndarray
+
+    def column(self, name: str) -> np.ndarray:
+        """One output of every message and axle, (m, n), by its ``kernels.OUT_ROWS`` name;
+        the flags (peak, converged, diverged) as booleans."""
+        values = self.rows[:, OUT_ROWS.index(name)]
+        return values == 1.0 if name in FLAG_OUTPUTS else values
 
     def output(self, k: int) -> SensorOutput:
         """Message k as ``process`` returns it."""

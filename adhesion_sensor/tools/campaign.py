@@ -14,9 +14,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from adhesion_sensor.metrics import flag_metrics
-from adhesion_sensor.parameters import ObserverSettings, settings_from
-from adhesion_sensor.pipeline import AdhesionPipeline
+from adhesion_sensor.core.metrics import flag_metrics
+from adhesion_sensor.core.parameters import ObserverSettings, settings_from
+from adhesion_sensor.core.pipeline import AdhesionPipeline
 from adhesion_sim.scenario import Scenario
 from adhesion_sim.simulation import Simulation
 
@@ -73,7 +73,7 @@ def record(scenario: Scenario) -> Recording:
 def estimate(rec: Recording, settings: ObserverSettings) -> list[AxleRun]:
     """Run the pipeline over a recording (one block, as the replay tool does; message by
     message where the gate refuses the block)."""
-    from adhesion_sensor.kernels import CONVERGED, MU, MU_DOT, PEAK
+    from adhesion_sensor.core.kernels import CONVERGED, MU, MU_DOT, PEAK
     stamp, theta, torque, joints = rec.stamp, rec.theta, rec.torque, rec.joints
     pipeline = AdhesionPipeline(settings)
     m, n = theta.shape
@@ -440,7 +440,7 @@ def report_markdown(records: list[dict], estimators: tuple[str, ...], seed: int,
     named, and the bars of the default estimator."""
     runs = len({r["index"] for r in records})
     lines = [header, "", f"{runs} runs drawn with seed {seed} from these ranges "
-             "(`adhesion_sensor/campaign.py`, `RANGES`, `draw_scenario`): "
+             "(`adhesion_sensor/tools/campaign.py`, `RANGES`, `draw_scenario`): "
              + ", ".join(f"{k} {v}" for k, v in RANGES.items())
              + f"; curves {', '.join(MODELS)}; torque profiles {', '.join(KINDS)}; starts "
              f"{', '.join(STARTS)}; {DURATION:.0f} s published per run; rail changes dry/wet/"

@@ -20,8 +20,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from adhesion_sensor.gains import AxleParameters, SmoGains
-from adhesion_sensor.observer import Estimate, ObserverBase, as_axles
+from adhesion_sensor.core.gains import AxleParameters, SmoGains
+from adhesion_sensor.core.observer import Estimate, ObserverBase, as_axles
 
 ENCODER_BITS = 16            # assumed encoder resolution of the Kalman filter's noise model
 STO_GAINS = (2.0, 2.12, 1.1)  # Levant's non-recursive 2nd-order differentiator gains

@@ -8,12 +8,12 @@ from pathlib import Path
 
 import yaml
 
-from adhesion_sensor.checks import checked_number
-from adhesion_sensor.estimator import ESTIMATORS, EstimatorConfig, estimator_name
-from adhesion_sensor.gains import SmoGains
-from adhesion_sensor.input_gate import GateConfig
-from adhesion_sensor.paths import SOURCE_ROOT, share_candidates
-from adhesion_sensor.peak import PeakFlagConfig
+from adhesion_sensor.core.checks import checked_number
+from adhesion_sensor.core.estimator import ESTIMATORS, EstimatorConfig, estimator_name
+from adhesion_sensor.core.gains import SmoGains
+from adhesion_sensor.core.input_gate import GateConfig
+from adhesion_sensor.core.paths import SOURCE_ROOT, share_candidates
+from adhesion_sensor.core.peak import PeakFlagConfig
 
 NODE_NAME = "adhesion_observer"
 

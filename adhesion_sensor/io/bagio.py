@@ -19,17 +19,17 @@ from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-from adhesion_sensor.interfaces import (
+from adhesion_sensor.core.interfaces import (
     ESTIMATE_BOOLS,
     ESTIMATE_FLOATS,
+    TruthLike,
     estimate_fields,
     plant_state_fields,
 )
-from adhesion_sensor.paths import SOURCE_ROOT, share_candidates
+from adhesion_sensor.core.paths import SOURCE_ROOT, share_candidates
 
 if TYPE_CHECKING:   # annotations only (rosbags messages are typed by the typestore: object)
-    from adhesion_sensor.estimator import AxleOutput
-    from adhesion_sim.physics import PlantTruth
+    from adhesion_sensor.core.estimator import AxleOutput
 
 JOINT_STATE = "sensor_msgs/msg/JointState"
 ESTIMATE = "adhesion_msgs/msg/AdhesionEstimate"
@@ -178,8 +178,8 @@ def joint_state_message(seconds: float, names: Sequence[str], position: ArrayLik
                           velocity=np.zeros(0), effort=np.asarray(effort, float))
 
 
-def plant_state_message(seconds: float, names: Sequence[str], truth: PlantTruth) -> object:
-    """adhesion_msgs/PlantState from a ``PlantTruth``-like object."""
+def plant_state_message(seconds: float, names: Sequence[str], truth: TruthLike) -> object:
+    """adhesion_msgs/PlantState from a ``TruthLike`` (the simulator's ``PlantTruth``)."""
     return typestore().types[PLANT_STATE](header=header(seconds), joint_names=list(names),
                                           **plant_state_fields(truth))
 

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from adhesion_sensor.checks import checked_number
+from adhesion_sensor.core.checks import checked_number
 
 REASONS = {
     "mismatched_arrays": "position/effort length differs from name length: message rejected",

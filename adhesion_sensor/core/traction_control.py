@@ -21,7 +21,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from adhesion_sensor.checks import checked_number
+from adhesion_sensor.core.checks import checked_number
 
 
 @dataclass(frozen=True)

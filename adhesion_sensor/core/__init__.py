@@ -1,0 +1,1 @@
+"""core layer of adhesion_sensor (README "Architecture")."""

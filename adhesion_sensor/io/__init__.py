@@ -1,0 +1,1 @@
+"""io layer of adhesion_sensor (README "Architecture")."""

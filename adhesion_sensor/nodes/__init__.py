@@ -1,0 +1,1 @@
+"""nodes layer of adhesion_sensor (README "Architecture")."""

@@ -1,0 +1,186 @@
+"""The replay's report: error and flag metrics against the simulator's truth, report.json
+content, the paper-style plot, and the series of a live recording."""
+
+from __future__ import annotations
+
+from dataclasses import fields
+from pathlib import Path
+
+import numpy as np
+
+from adhesion_sensor.core.metrics import axle_metrics, flag_metrics, score_mask
+from adhesion_sensor.core.parameters import ObserverSettings
+from adhesion_sensor.core.pipeline import describe
+from adhesion_sensor.io.bagio import (
+    ESTIMATE_TOPIC,
+    JOINT_STATES_TOPIC,
+    TRUTH_TOPIC,
+    read_topics,
+    stamp_seconds,
+)
+from adhesion_sensor.tools.replay_run import ReplayResult, Series, truth_row
+
+SIGNIFICANT_DIGITS = 9   # figures of report.json and the summary (float noise removed)
+
+
+def truth_series(truth: dict, joint: str, stamps: np.ndarray) -> dict | None:
+    """Truth arrays of ``joint`` at those ``stamps`` that have a truth sample (their mask under
+    'matched'); None when none has."""
+    if not truth:
+        return None
+    rows, matched = [], np.zeros(len(stamps), bool)
+    for k, t in enumerate(stamps):
+        row = truth.get(round(t * 1e9))
+        if row is not None and joint in row[0]:
+            rows.append((row, row[0].index(joint)))
+            matched[k] = True
+    if not rows:
+        return None
+    return {
+        "matched": matched,
+        "mu": np.array([r[1][i] for r, i in rows]),
+        "mu_dot": np.array([r[2][i] for r, i in rows]),
+        "slope": np.array([r[3][i] for r, i in rows]),
+        "labels": [[r[4][i]] for r, i in rows],
+        "motor_speed": np.array([r[5][i] for r, i in rows]),
+        "motor_angle": np.array([r[6][i] for r, i in rows]),
+        "creep_speed": np.array([r[7][i] for r, i in rows]),
+        "mu_max": np.array([r[8][i] for r, i in rows]),
+    }
+
+
+def build_metrics(series: dict[str, Series], truth: dict) -> dict:
+    """Per-axle error metrics of ``series`` against the simulator's truth (when present)."""
+    metrics = {}
+    for joint, s in series.items():
+        t = np.array(s.stamp)
+        tr = truth_series(truth, joint, t) if t.size else None
+        if tr is None:
+            continue
+        m, t = tr["matched"], t[tr["matched"]]
+        metrics[joint] = axle_metrics(
+            t, tr["mu"], tr["mu_dot"], tr["slope"], np.array(s.mu)[m], np.array(s.mu_dot)[m],
+            np.array(s.peak)[m], score_mask(t, tr["labels"], 0)).as_dict()
+        metrics[joint]["samples_without_truth"] = int((~m).sum())
+        metrics[joint]["flag"] = flag_metrics(
+            t, tr["slope"], tr["mu"], tr["mu_max"], tr["creep_speed"], np.array(s.peak)[m],
+            np.array(s.valid)[m]).as_dict()
+    return metrics
+
+
+def build_report(result: ReplayResult, bag: str | Path, settings: ObserverSettings) -> dict:
+    """Summary, rejection counts and (with truth) per-axle error metrics."""
+    gate = result.pipeline.gate
+    durations = [s.stamp[-1] - s.stamp[0] for s in result.series.values() if s.stamp]
+    return {
+        "bag": str(bag),
+        "messages": result.messages,
+        "estimates_published": result.pipeline.published,
+        "joints": gate.joints,
+        "duration": max(durations, default=0.0),
+        "rejections": dict(result.pipeline.counts),
+        "rejection_reasons": {k: describe(k) for k in result.pipeline.counts},
+        "resets": {j: {"count": h.resets, "last_stamp": h.last_reset_stamp,
+                       "last_reason": h.last_reset_reason}
+                   for j, h in result.pipeline.health.items() if h.resets},
+        "unknown_joints": sorted(gate.unknown_names),
+        "replay_seconds": round(result.seconds, 3),
+        "messages_per_second": round(result.messages / result.seconds, 1)
+        if result.seconds > 0 else None,
+        "gains": vars(result.pipeline.estimator.observer.gains)
+        if result.pipeline.estimator else None,
+        "gain_warnings": settings.estimator.gain_warnings(settings.nominal_period),
+        "metrics": build_metrics(result.series, result.truth),
+    }
+
+
+def read_live_bag(bag: str | Path, estimate_topic: str = ESTIMATE_TOPIC,
+                  truth_topic: str = TRUTH_TOPIC, joint_topic: str = JOINT_STATES_TOPIC
+                  ) -> tuple[dict[str, Series], dict]:
+    """Series of the AdhesionEstimate messages recorded from a live node, plus the truth."""
+    series: dict[str, Series] = {}
+    truth: dict[int, tuple] = {}
+    angles: dict[int, dict] = {}
+    for item in read_topics(bag, [estimate_topic, truth_topic, joint_topic]):
+        msg = item.message
+        key = round(stamp_seconds(msg.header.stamp) * 1e9)
+        if item.topic == truth_topic:
+            truth[key] = truth_row(msg)
+        elif item.topic == joint_topic:
+            angles[key] = dict(zip(msg.name, msg.position))
+        else:
+            for k, joint in enumerate(msg.joint_names):
+                s = series.setdefault(joint, Series())
+                s.stamp.append(key * 1e-9)
+                s.mu.append(msg.mu[k])
+                s.mu_dot.append(msg.mu_dot[k])
+                s.motor_speed.append(msg.motor_speed[k])
+                s.peak.append(bool(msg.peak[k]))
+                s.valid.append(bool(msg.valid[k]))
+                s.theta.append(angles.get(key, {}).get(joint, np.nan))
+    return series, truth
+
+
+PLOT_POINTS = 20_000
+
+
+def _thinned(s: Series, every: int) -> Series:
+    """Every ``every``-th sample of ``s``, for the plot."""
+    if every == 1:
+        return s
+    return Series(*(getattr(s, f.name)[::every] for f in fields(Series)))
+
+
+def plot_report(path: Path, series: dict[str, Series], truth: dict, title: str,
+                max_axles: int = 6) -> None:
+    """Plots in the style of the paper's Figs. 4-11: mu, d(mu)/dt, theta, omega per axle."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    joints = list(series)[:max_axles]
+    # at most about PLOT_POINTS points per line: a 20 kHz half hour would otherwise draw
+    # tens of millions of points for the same picture
+    every = max(1, max((len(s.stamp) for s in series.values()), default=0) // PLOT_POINTS)
+    fig, axes = plt.subplots(4, len(joints), figsize=(4.2 * len(joints) + 1, 10),
+                             squeeze=False, sharex="col")
+    for col, joint in enumerate(joints):
+        s = _thinned(series[joint], every)
+        t = np.array(s.stamp)
+        tr = truth_series(truth, joint, t)
+        ax = axes[:, col]
+        if tr is not None:
+            tt = t[tr["matched"]]
+            ax[0].plot(tt, tr["mu"], "r-", lw=1.5, label="actual")
+            ax[1].plot(tt, tr["mu_dot"], "r-", lw=1.5, label="actual")
+            ax[2].plot(tt, tr["motor_angle"], "r-", lw=1.5, label="actual")
+            ax[3].plot(tt, tr["motor_speed"], "r-", lw=1.5, label="actual")
+        ax[0].plot(t, s.mu, "k--", lw=1, label="observed")
+        ax[1].plot(t, s.mu_dot, "k--", lw=1, label="observed")
+        ax[2].plot(t, s.theta, "b:", lw=1, label="measured")
+        ax[3].plot(t, s.motor_speed, "k--", lw=1, label="observed")
+        peak = np.array(s.peak)
+        if peak.any():
+            ax[0].fill_between(t, 0, 1, where=peak, transform=ax[0].get_xaxis_transform(),
+                               color="orange", alpha=0.25, label="peak flag")
+        ax[0].set_title(joint, fontsize=9)
+        for a, label in zip(ax, ("mu [-]", "dmu/dt [1/s]", "theta [rad]", "omega [rad/s]")):
+            a.set_ylabel(label)
+            a.grid(alpha=0.3)
+        ax[0].legend(fontsize=7)
+        ax[-1].set_xlabel("stamp [s]")
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def rounded(value):
+    """``value`` (nested dicts/lists) with every float to SIGNIFICANT_DIGITS digits."""
+    if isinstance(value, float):
+        return float(f"{value:.{SIGNIFICANT_DIGITS}g}")
+    if isinstance(value, dict):
+        return {k: rounded(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [rounded(v) for v in value]
+    return value
