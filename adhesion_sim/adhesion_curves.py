@@ -28,6 +28,7 @@ dry and wet sets are those Polach (2005) fitted to locomotive measurements (peak
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -60,23 +61,7 @@ MAGIC_CONDITIONS: dict[str, tuple[float, float, float, float]] = {
     "leaves": (2.5, 1.8, 0.035, 0.0),
 }
 
-MODELS = ("exponential", "polach", "magic")
 _DIFF_STEP = 1e-5  # [m/s] central-difference step for slopes of the blended curve
-
-
-def conditions(model: str) -> tuple[str, ...]:
-    """Names of the rail conditions the model knows."""
-    return tuple(_table(model))
-
-
-def _table(model: str) -> dict:
-    if model == "exponential":
-        return EXPONENTIAL_CONDITIONS
-    if model == "polach":
-        return POLACH_CONDITIONS
-    if model == "magic":
-        return MAGIC_CONDITIONS
-    raise ValueError(f"unknown adhesion model {model!r}; allowed: {', '.join(MODELS)}")
 
 
 def exponential_mu(v_s, c, d, a, b):
@@ -108,6 +93,46 @@ def magic_mu(v_s, big_b, big_c, big_d, big_e):
 
 
 @dataclass(frozen=True)
+class AdhesionModel:
+    """One curve family of the registry: its rail conditions (parameter tuples), its formula
+    mu(v_s, v_t, params), its id in the compiled plant (``plant_kernel.axle_mu``) and whether
+    mu depends on the train speed at fixed creep speed."""
+
+    name: str
+    conditions: dict[str, tuple[float, ...]]
+    formula: Callable[..., np.ndarray]
+    kernel_id: int
+    speed_dependent: bool
+    summary: str
+
+
+#: The adhesion-model registry: scenario validation, the simulator, the campaign and the
+#: README's list all read it.
+ADHESION_MODELS: dict[str, AdhesionModel] = {m.name: m for m in (
+    AdhesionModel("exponential", EXPONENTIAL_CONDITIONS,
+                  lambda v_s, v_t, p: exponential_mu(v_s, *p), 0, False,
+                  "c e^(-a|v_s|) - d e^(-b|v_s|), paper Fig. 2"),
+    AdhesionModel("polach", POLACH_CONDITIONS, lambda v_s, v_t, p: polach_mu(v_s, v_t, *p), 1,
+                  True, "Polach (2005), longitudinal creep"),
+    AdhesionModel("magic", MAGIC_CONDITIONS, lambda v_s, v_t, p: magic_mu(v_s, *p), 2, False,
+                  "Pacejka's Magic Formula over the creep speed"),
+)}
+MODELS = tuple(ADHESION_MODELS)
+
+
+def adhesion_model(name: str) -> AdhesionModel:
+    """The registered model ``name`` (ValueError naming the allowed ones)."""
+    if name not in ADHESION_MODELS:
+        raise ValueError(f"unknown adhesion model {name!r}; allowed: {', '.join(MODELS)}")
+    return ADHESION_MODELS[name]
+
+
+def conditions(model: str) -> tuple[str, ...]:
+    """Names of the rail conditions the model knows."""
+    return tuple(adhesion_model(model).conditions)
+
+
+@dataclass(frozen=True)
 class CurveParams:
     """Parameters of one model for every axle: an (n_params, n_axles) array."""
 
@@ -116,7 +141,7 @@ class CurveParams:
 
     @classmethod
     def for_conditions(cls, model: str, names: list[str]) -> CurveParams:
-        table = _table(model)
+        table = adhesion_model(model).conditions
         unknown = [n for n in names if n not in table]
         if unknown:
             raise ValueError(f"unknown rail condition {unknown[0]!r} for model {model!r}; "
@@ -125,11 +150,7 @@ class CurveParams:
 
     def mu(self, v_s: np.ndarray, v_t: float) -> np.ndarray:
         """Adhesion coefficient of each axle at creep speed v_s and train speed v_t [m/s]."""
-        if self.model == "exponential":
-            return exponential_mu(v_s, *self.values)
-        if self.model == "magic":
-            return magic_mu(v_s, *self.values)
-        return polach_mu(v_s, v_t, *self.values)
+        return ADHESION_MODELS[self.model].formula(v_s, v_t, self.values)
 
 
 class BlendedCurve:
@@ -156,7 +177,7 @@ class BlendedCurve:
 
     def d_mu_d_train_speed(self, v_s: np.ndarray, v_t: float) -> np.ndarray:
         """Partial d(mu)/d(v_t) at fixed v_s [s/m] (zero for the exponential model)."""
-        if self.params_from.model != "polach":
+        if not ADHESION_MODELS[self.params_from.model].speed_dependent:
             return np.zeros_like(v_s)
         h = _DIFF_STEP
         return (self.mu(v_s, v_t + h) - self.mu(v_s, v_t - h)) / (2.0 * h)

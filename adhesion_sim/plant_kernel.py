@@ -10,10 +10,10 @@ from __future__ import annotations
 import math
 
 from adhesion_sensor.core.kernels import jit
-from adhesion_sim.adhesion_curves import exponential_mu, magic_mu, polach_mu
+from adhesion_sim.adhesion_curves import ADHESION_MODELS, exponential_mu, magic_mu, polach_mu
 
-#: Model ids of the kernel, by ``adhesion_curves.MODELS`` name.
-MODEL_IDS = {"exponential": 0, "polach": 1, "magic": 2}
+#: Model ids of the kernel (``axle_mu``), by registry name.
+MODEL_IDS = {name: model.kernel_id for name, model in ADHESION_MODELS.items()}
 
 #: Constant vector of ``derivatives``.
 CONSTANTS = ("k_speed", "k_torque", "motor_inertia", "normal_force", "mass", "davis_a",

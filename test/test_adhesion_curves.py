@@ -70,3 +70,18 @@ def test_blend_is_linear_between_conditions():
 def test_unknown_condition_names_the_allowed_ones():
     with pytest.raises(ValueError, match="allowed: dry, wet, contaminated, leaves"):
         CurveParams.for_conditions("exponential", ["icy"])
+
+
+def test_registry_formulas_are_what_the_compiled_plant_computes():
+    import numpy as np
+
+    from adhesion_sim.adhesion_curves import ADHESION_MODELS
+    from adhesion_sim.plant_kernel import axle_mu
+    v_s = np.array([-3.0, -0.4, 0.0, 0.3, 1.1, 6.0])
+    for name, model in ADHESION_MODELS.items():
+        for condition, values in model.conditions.items():
+            p = np.zeros((6, 1))
+            p[:len(values), 0] = values
+            compiled = [axle_mu(model.kernel_id, p, 0, v, 15.0) for v in v_s]
+            expected = model.formula(v_s, 15.0, np.array(values)[:, None] * np.ones(len(v_s)))
+            assert np.allclose(compiled, expected, rtol=1e-12, atol=1e-15), (name, condition)

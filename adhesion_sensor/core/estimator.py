@@ -12,11 +12,10 @@ from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
-from adhesion_sensor.core import kernels as kn
 from adhesion_sensor.core.checks import checked_number
 from adhesion_sensor.core.gains import AxleParameters, SmoGains, check_gains, design_gains
-from adhesion_sensor.core.kernels import CONVERGED, DIVERGED, OUT_ROWS, PEAK, RESIDUAL
-from adhesion_sensor.core.observer import CascadedSMO, Estimate, as_block
+from adhesion_sensor.core.kernels import CONVERGED, DIVERGED, PEAK
+from adhesion_sensor.core.observer import Estimate, as_block
 from adhesion_sensor.core.peak import PeakFlag, PeakFlagConfig
 
 GAIN_NAMES = tuple(f.name for f in fields(SmoGains))
@@ -186,26 +185,7 @@ class AdhesionEstimator:
         """A block of samples, arrays of shape (m, n_axles) (motor angle [rad], motor torque
         [N m], dt [s], active); returns the outputs, shape (m, len(kernels.OUT_ROWS), n): the
         Estimate fields, the peak flag (only on converged axles), diverged."""
-        if isinstance(self.observer, CascadedSMO):
-            return self.observer.run(theta, torque, dt, active, flag=self.flag, watch=self.watch)
-        m = len(theta)
-        shape = (m, self.n)
-        torque, dt = np.broadcast_to(torque, shape), np.broadcast_to(dt, shape)
-        active = np.ones(shape, bool) if active is None else \
-            np.ascontiguousarray(np.broadcast_to(active, shape), bool)
-        out = np.empty((m, len(OUT_ROWS), self.n))
-        bound = self.observer.gains.delta3
-        for k in range(m):
-            est = self.observer.step(theta[k], torque[k], dt[k], active[k])
-            peak = self.flag.update(est.mu, est.mu_dot, est.motor_accel, est.torque_rate,
-                                    est.torque_surge, torque[k], dt[k],
-                                    active[k] & est.converged)
-            out[k, :CONVERGED] = [getattr(est, name) for name in OUT_ROWS[:CONVERGED]]
-            out[k, CONVERGED] = est.converged
-            out[k, PEAK] = peak & est.converged
-            kn.watch_axles(self.observer.base, self.flag.state, self.watch.over,
-                           out[k, RESIDUAL], active[k], bound, self.watch.samples, out[k])
-        return out
+        return self.observer.run(theta, torque, dt, active, flag=self.flag, watch=self.watch)
 
 
 def warm_up(config: EstimatorConfig) -> None:

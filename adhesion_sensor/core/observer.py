@@ -107,6 +107,38 @@ class ObserverBase:
             self._on_second(second, theta, torque, speed)
         return fresh | second, run, np.where(run, dt, 0.0)
 
+    def step(self, theta: np.ndarray, torque: np.ndarray, dt: np.ndarray,
+             active: np.ndarray | None = None) -> Estimate:
+        """Advance the ``active`` axles by dt [s] with the measured motor angle theta [rad]
+        and motor torque T_m [N m]."""
+        raise NotImplementedError
+
+    def run(self, theta: np.ndarray, torque: np.ndarray, dt: np.ndarray,
+            active: np.ndarray | None = None, flag=None, watch=None) -> np.ndarray:
+        """A block of samples, arrays of shape (m, n_axles), as ``CascadedSMO.run``: this
+        estimator's ``step`` per sample, then the compiled peak flag (``PeakFlag.update``) and
+        divergence watch (``kernels.watch_axles``) that the SMO's compiled loop runs too.
+        Returns the outputs, shape (m, len(kernels.OUT_ROWS), n)."""
+        shape = (len(theta), self.n)
+        theta, torque, dt = (as_block(x, shape) for x in (theta, torque, dt))
+        active = np.ones(shape, bool) if active is None else as_block(active, shape, bool)
+        out = np.empty((shape[0], len(kn.OUT_ROWS), self.n))
+        over, bound, needed = (np.zeros(self.n), 0.0, 0) if watch is None else \
+            (watch.over, self.gains.delta3, watch.samples)
+        flag_state = _NO_FLAG if flag is None else flag.state
+        for k in range(shape[0]):
+            est = self.step(theta[k], torque[k], dt[k], active[k])
+            peak = np.zeros(self.n, bool) if flag is None else flag.update(
+                est.mu, est.mu_dot, est.motor_accel, est.torque_rate, est.torque_surge,
+                torque[k], dt[k], active[k] & est.converged)
+            for r, name in enumerate(kn.OUT_ROWS[:kn.CONVERGED]):
+                out[k, r] = getattr(est, name)
+            out[k, kn.CONVERGED] = est.converged
+            out[k, kn.PEAK] = peak & est.converged
+            kn.watch_axles(self.base, flag_state, over, out[k, kn.RESIDUAL], active[k], bound,
+                           needed, out[k])
+        return out
+
     def _on_first(self, mask, theta, torque) -> None:
         raise NotImplementedError
 

@@ -17,6 +17,7 @@ import numpy as np
 from adhesion_sensor.core.metrics import flag_metrics
 from adhesion_sensor.core.parameters import ObserverSettings, settings_from
 from adhesion_sensor.core.pipeline import AdhesionPipeline
+from adhesion_sim.adhesion_curves import MODELS
 from adhesion_sim.scenario import Scenario
 from adhesion_sim.simulation import Simulation
 
@@ -73,7 +74,6 @@ def record(scenario: Scenario) -> Recording:
 def estimate(rec: Recording, settings: ObserverSettings) -> list[AxleRun]:
     """Run the pipeline over a recording (one block, as the replay tool does; message by
     message where the gate refuses the block)."""
-    from adhesion_sensor.core.kernels import CONVERGED, MU, MU_DOT, PEAK
     stamp, theta, torque, joints = rec.stamp, rec.theta, rec.torque, rec.joints
     pipeline = AdhesionPipeline(settings)
     m, n = theta.shape
@@ -83,8 +83,8 @@ def estimate(rec: Recording, settings: ObserverSettings) -> list[AxleRun]:
         _fill(rows, 0, first.joints, joints, first.output)
     block = pipeline.process_block(stamp[1:], joints, theta[1:], torque[1:]) if m > 1 else None
     if block is not None:
-        for r, row in enumerate((MU, MU_DOT, PEAK, CONVERGED)):
-            rows[1:, r] = block.rows[:, row]
+        for r, name in enumerate(("mu", "mu_dot", "peak", "converged")):
+            rows[1:, r] = block.column(name)
     else:
         for k in range(1, m):
             out = pipeline.process(stamp[k], joints, theta[k], torque[k])
@@ -158,7 +158,6 @@ RANGES = {
     "stamp_jitter": (0.0, 0.1),                 # RMS share of the period
     "initial_speed": (3.0, 30.0),               # [m/s] (standstill starts: 0.5 m/s)
 }
-MODELS = ("exponential", "polach", "magic")
 KINDS = ("constant", "notches", "ramp_past_peak", "braking", "cut", "rail_change")
 STARTS = ("standstill", "pulling", "moving")
 DURATION = 8.0                                  # [s] published time of every run
