@@ -156,10 +156,14 @@ class AdhesionEstimator:
         self.n = n_axles
         self.watch = DivergenceWatch(np.zeros(n_axles), divergence_samples)
 
-    def retune(self, config: EstimatorConfig) -> None:
-        """Apply a new configuration between samples, keeping the state (bumpless)."""
+    def check(self, config: EstimatorConfig) -> None:
+        """ValueError if ``config`` cannot be applied to this running estimator."""
         if config.estimator != self.config.estimator:
             raise ValueError("estimator is read at start-up; restart the node to change it")
+
+    def retune(self, config: EstimatorConfig) -> None:
+        """Apply a new configuration between samples, keeping the state (bumpless)."""
+        self.check(config)
         self.config = config
         self.observer.retune(config.axle, config.gains(self.sample_period))
         self.flag.configure(config.flag, config.axle.wheel_radius / config.axle.gear_ratio,

@@ -88,10 +88,17 @@ class AdhesionPipeline:
             total["divergence"] += h.events["divergence"]
         return +total
 
-    def reconfigure(self, settings: ObserverSettings) -> None:
-        """Apply new settings between samples (bumpless); ValueError if they cannot be."""
+    def check(self, settings: ObserverSettings) -> None:
+        """ValueError if ``settings`` cannot be applied while running (changes nothing)."""
         if self.gate.locked and settings.joints and settings.joints != self.gate.joints:
             raise ValueError("joints is read at start-up; restart the node to change it")
+        if self.estimator is not None:
+            self.estimator.check(settings.estimator)
+
+    def reconfigure(self, settings: ObserverSettings) -> None:
+        """Apply new settings between samples (bumpless); ValueError, before anything is
+        changed, if they cannot be (``check``)."""
+        self.check(settings)
         self.gate.config = settings.gate
         self.gate.nominal_period = settings.nominal_period
         if self.estimator is not None:

@@ -78,6 +78,7 @@ class ObserverMixin:
             self.declare_parameter(EFFECTIVE + name, 0.0, ParameterDescriptor(
                 description=f"(read-only, set by the node) {description}"))
         self._writing_effective = False
+        self._accepted: tuple | None = None     # validated change awaiting the post-set
         self.settings: ObserverSettings | None = None
         self.pipeline: AdhesionPipeline | None = None
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -129,8 +130,9 @@ class ObserverMixin:
             f"bandwidth {bandwidth:.1f} rad/s at {self.settings.expected_rate} Hz")
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
-        """Runtime changes (``ros2 param set``): validated as a whole; an accepted set is
-        applied at once, between two samples, without a bump in the estimates."""
+        """Runtime changes (``ros2 param set``): validated here as a whole, changing nothing;
+        an accepted set is applied by ``_after_set_parameters`` right after, between two
+        samples, without a bump in the estimates."""
         effective = [p.name for p in params if p.name.startswith(EFFECTIVE)]
         if effective:
             if self._writing_effective:
@@ -148,19 +150,22 @@ class ObserverMixin:
                 return SetParametersResult(successful=True)
             candidate = {**self.values, **changes}
             settings = settings_from(candidate)
-            self.pipeline.reconfigure(settings)
+            self.pipeline.check(settings)
         except ValueError as exc:
             self.get_logger().warning(f"parameter change refused: {exc}")
             return SetParametersResult(successful=False, reason=str(exc))
-        self.values, self.settings = candidate, settings
-        self.get_logger().info(f"parameters applied: {changes}")
+        self._accepted = (candidate, settings, changes)
         return SetParametersResult(successful=True)
 
     def _after_set_parameters(self, params: list[Parameter]) -> None:
-        """After an accepted change of a configured node, publish its effective parameters
-        (outside the on-set callback, which must not set parameters itself)."""
-        if self.pipeline is not None and not self._writing_effective:
-            self._applied(self.settings)
+        """Apply the change ``_on_set_parameters`` accepted, then publish the effective
+        parameters (here: the on-set callback must not set parameters itself)."""
+        if self._accepted is None:
+            return
+        (self.values, self.settings, changes), self._accepted = self._accepted, None
+        self.pipeline.reconfigure(self.settings)
+        self.get_logger().info(f"parameters applied: {changes}")
+        self._applied(self.settings)
 
     def _publish_diagnostics(self) -> None:
         """diagnostic_msgs/DiagnosticArray on /diagnostics: the statuses of
