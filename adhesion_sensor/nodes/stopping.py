@@ -5,11 +5,14 @@ middle of importing a C extension would surface as an ImportError traceback.
 A watchdog thread learns of the signal at C level (``signal.set_wakeup_fd``, so even while the
 main thread is blocked in a C call), sets ``STOP`` too, and ends the process with exit 0 if it
 is still alive ``GRACE`` seconds later (a shutdown that hung once in a test run, not
-reproduced since: the promise "a stop signal ends the node with exit 0" holds regardless).
+reproduced since: the promise "a stop signal ends the node with exit 0" holds regardless). If
+even that thread cannot run (a C call that holds the GIL hangs), faulthandler's C thread dumps
+every stack and exits 1, GRACE + 3 s after the signal: a hang becomes a diagnosable failure.
 """
 
 from __future__ import annotations
 
+import faulthandler
 import os
 import signal
 import sys
@@ -39,6 +42,11 @@ def install() -> threading.Event:
 
 
 def _request_stop(signum, frame) -> None:
+    if not STOP.is_set():
+        # the last resort, in C (needs no GIL): if even the watchdog thread cannot run (a C
+        # call holding the GIL hangs), dump every thread's stack to stderr and exit 1 rather
+        # than hang
+        faulthandler.dump_traceback_later(GRACE + 3.0, exit=True)
     STOP.set()
 
 

@@ -1,0 +1,401 @@
+"""``adhesion-benchmark performance``: core throughput, replay throughput and the whole replay
+command, plant speed, node latency and CPU, highest input rate without drops, replay memory,
+soak; writes results/performance.md."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import struct
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from adhesion_sensor.core import kernels
+from adhesion_sensor.core.estimator import AdhesionEstimator, warm_up
+from adhesion_sensor.core.parameters import config_path
+from adhesion_sensor.nodes.processes import executable, ros_env, start, stop
+from adhesion_sensor.tools.bench_common import machine, settings_for
+from adhesion_sensor.tools.replay_run import replay
+
+
+def core_throughput(n_axles: int, rate: float, seconds: float = 1.0) -> tuple[float, float]:
+    """Axle-samples per second of AdhesionEstimator on synthetic data: (``step``, one call per
+    sample as in the node; ``run``, blocks of 4096 samples as in the replay tool)."""
+    n = int(seconds * rate)
+    t = np.arange(n) / rate
+    theta = np.outer(40.0 * t, np.ones(n_axles))
+    torque = np.full((n, n_axles), 2000.0)
+    dt = np.full((n, n_axles), 1.0 / rate)
+    config = settings_for("smo").estimator
+    est = AdhesionEstimator(config, n_axles, 1.0 / rate)
+    est.step(theta[0], torque[0], dt[0])          # compile or load the kernels first
+    t0 = time.perf_counter()
+    for k in range(1, n):
+        est.step(theta[k], torque[k], dt[k])
+    per_sample = (n - 1) * n_axles / (time.perf_counter() - t0)
+    est = AdhesionEstimator(config, n_axles, 1.0 / rate)
+    est.run(theta[:1], torque[:1], dt[:1])
+    t0 = time.perf_counter()
+    for k in range(1, n, 4096):
+        est.run(theta[k:k + 4096], torque[k:k + 4096], dt[k:k + 4096])
+    return per_sample, (n - 1) * n_axles / (time.perf_counter() - t0)
+
+
+def write_long_bag(path: Path, seconds: float, n_axles: int = 6, rate: float = 1000.0) -> int:
+    """A synthetic JointState bag (constant-load axles) of ``seconds`` at ``rate``."""
+    from adhesion_sensor.io.bagio import (
+        JOINT_STATE,
+        JOINT_STATES_TOPIC,
+        BagWriter,
+        joint_state_message,
+    )
+    names = [f"axle_{i + 1}_motor_joint" for i in range(n_axles)]
+    n = int(seconds * rate)
+    with BagWriter(path, "sqlite3") as bag:
+        bag.open(JOINT_STATES_TOPIC, JOINT_STATE)
+        for k in range(1, n + 1):
+            t = k / rate
+            msg = joint_state_message(t, names, 40.0 * t + 0.01 * np.arange(n_axles),
+                                      np.full(n_axles, 2000.0))
+            bag.write(JOINT_STATES_TOPIC, JOINT_STATE, msg, round(t * 1e9))
+    return n
+
+
+def replay_throughput(bag: Path, reader_only: bool = False):
+    """Messages/s of: the rosbags reader alone (raw bytes), decoding with rosbags, decoding with
+    the fast decoder, the end-to-end replay (no output files); ``reader_only``: the first."""
+    from adhesion_sensor.io.bagio import (
+        JOINT_STATES_TOPIC,
+        _messages,
+        read_joint_states,
+        read_topics,
+    )
+    rates = []
+    for reader in (lambda: _messages(bag, [JOINT_STATES_TOPIC], {JOINT_STATES_TOPIC: len}),
+                   lambda: read_topics(bag, [JOINT_STATES_TOPIC]),
+                   lambda: read_joint_states(bag, JOINT_STATES_TOPIC)):
+        t0 = time.perf_counter()
+        n = sum(1 for _ in reader())
+        rates.append(n / (time.perf_counter() - t0))
+        if reader_only:
+            return rates[0]
+    settings = settings_for("smo")
+    warm_up(settings.estimator)           # numba's cache is loaded once per process
+    result = replay(bag, settings, keep_outputs=False)
+    return (*rates, result.messages / result.seconds)
+
+
+def replay_command(bag: Path, reference: bool = False) -> tuple[float, float]:
+    """(wall [s], peak RSS [MB]) of the whole replay command on ``bag`` with its default
+    outputs (CSV, estimate bag, report.json, report.png), as a separate process including its
+    start-up. ``reference``: the same outputs written message by message in one process (the
+    path before the bulk outputs)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        params, out = str(config_path("observer.yaml")), tmp + "/out"
+        if reference:
+            code = ("from adhesion_sensor.tools.replay import run_replay; "
+                    f"run_replay({str(bag)!r}, {params!r}, {out!r}, background=False, "
+                    "bulk_outputs=False)")
+            args = [sys.executable, "-c", code]
+        else:
+            args = [executable("adhesion-replay"), str(bag), "--params-file", params,
+                    "--out", out]
+        # a fresh wrapper whose only child is the command reports the command's peak RSS
+        wrapper = ("import resource, subprocess, sys; subprocess.run(sys.argv[1:], check=True, "
+                   "stdout=subprocess.DEVNULL); "
+                   "print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)")
+        t0 = time.perf_counter()
+        done = subprocess.run([sys.executable, "-c", wrapper, *args], capture_output=True,
+                              text=True, check=True)
+        wall = time.perf_counter() - t0
+        return wall, int(done.stdout.strip().splitlines()[-1]) / 1024.0
+
+
+def replay_memory(bag: Path) -> float:
+    """Peak RSS [MB] of a child process running the full replay tool on ``bag``."""
+    with tempfile.TemporaryDirectory() as tmp:
+        code = ("import resource, sys; from adhesion_sensor.tools.replay import main; "
+                f"main([{str(bag)!r}, '--params-file', {str(config_path('observer.yaml'))!r}, "
+                f"'--out', {tmp + '/out'!r}, '--no-plot']); "
+                "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)")
+        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                             check=True)
+        return int(out.stdout.strip().splitlines()[-1]) / 1024.0
+
+
+def _cpu_seconds(pid: int) -> float:
+    fields_ = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields_[11]) + int(fields_[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _rss_mb(pid: int) -> float:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS"):
+            return int(line.split()[1]) / 1024.0
+    return float("nan")
+
+
+def _qos(reliable: bool):
+    from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+    return QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE) if reliable \
+        else qos_profile_sensor_data
+
+
+def estimate_sink(seconds: float, reliable: bool) -> None:
+    """A separate consumer of the estimates (as a traction controller is): for ``seconds``
+    after its first estimate, counts them and prints JSON {received, p50_ms, p99_ms} of the
+    delay input stamp -> estimate received."""
+    import rclpy
+    from adhesion_msgs.msg import AdhesionEstimate
+    rclpy.init()
+    node = rclpy.create_node("bench_estimate_sink")
+    delays = []
+
+    def on_estimate(raw: bytes) -> None:
+        """Serialised messages (only the CDR header stamp is read), draining the queue."""
+        while raw is not None:
+            sec, nanosec = struct.unpack_from("<iI", raw, 4)
+            delays.append(time.time() - sec - nanosec * 1e-9)
+            with sub.handle:
+                taken = sub.handle.take_message(AdhesionEstimate, True)
+            raw = taken[0] if taken else None
+
+    sub = node.create_subscription(AdhesionEstimate, "adhesion/estimate", on_estimate,
+                                   _qos(reliable), raw=True)
+    print("ready", flush=True)
+    end = None
+    while end is None or time.monotonic() < end:
+        rclpy.spin_once(node, timeout_sec=0.1)
+        if end is None and delays:
+            end = time.monotonic() + seconds
+    lat = np.array(delays[len(delays) // 10:] or [np.nan]) * 1e3
+    print(json.dumps({"received": len(delays), "p50_ms": float(np.percentile(lat, 50)),
+                      "p99_ms": float(np.percentile(lat, 99))}), flush=True)
+
+
+def node_run(rate: float, seconds: float, n_axles: int = 6, reliable: bool = False,
+             sample_rss_every: float = 0.0) -> dict:
+    """Feed the observer node JointState at ``rate`` for ``seconds`` (wall-clock stamps) from
+    this process (publishing only, sleeping between sends), with the estimates taken by a
+    separate sink process; returns the node's own latency percentiles and input counts (from
+    its /diagnostics), the sink's, the node's CPU share and RSS samples."""
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from sensor_msgs.msg import JointState
+
+    env = ros_env()
+    os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
+    tmp = Path(tempfile.mkdtemp())
+    args = [executable("adhesion_observer"), "--ros-args", "--params-file",
+            str(config_path("observer.yaml")), "-p", f"expected_rate:={rate}"]
+    if reliable:
+        args += ["-p", "qos_overrides./joint_states.subscription.reliability:=reliable",
+                 "-p", "qos_overrides./joint_states.subscription.depth:=1000",
+                 "-p", "qos_overrides./adhesion/estimate.publisher.reliability:=reliable",
+                 "-p", "qos_overrides./adhesion/estimate.publisher.depth:=1000"]
+    proc = start(args, tmp / "observer.log", env)
+    sink = subprocess.Popen(
+        [sys.executable, "-c", "import sys; from adhesion_sensor.tools.benchmark import "
+         f"estimate_sink; estimate_sink({seconds + 1.0}, {reliable})"],
+        stdout=subprocess.PIPE, text=True, env=env)
+    assert sink.stdout.readline().strip() == "ready"
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node("bench_feeder", context=context)
+    pub = node.create_publisher(JointState, "joint_states", _qos(reliable))
+    diagnostics = []
+    node.create_subscription(DiagnosticArray, "/diagnostics", diagnostics.append, 10)
+    executor = rclpy.executors.SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    deadline = time.monotonic() + 30
+    while (pub.get_subscription_count() == 0 or node.count_publishers("adhesion/estimate") == 0
+           or node.count_subscribers("adhesion/estimate") == 0) and time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=0.05)
+    time.sleep(1.0)
+    msg = JointState()
+    msg.name = [f"axle_{i + 1}_motor_joint" for i in range(n_axles)]
+    cpu0, wall0 = _cpu_seconds(proc.pid), time.monotonic()
+    rss = [(0.0, _rss_mb(proc.pid))]
+    n = int(rate * seconds)
+    lateness = []
+    start_t = time.monotonic()
+    next_rss = sample_rss_every
+    for k in range(n):
+        target = start_t + k / rate
+        wait = target - time.monotonic()
+        if wait > 0:
+            time.sleep(wait)
+        lateness.append(time.monotonic() - target)
+        ns = time.time_ns()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = ns // 10 ** 9, ns % 10 ** 9
+        t = k / rate
+        msg.position = [40.0 * t + 0.01 * i for i in range(n_axles)]
+        msg.effort = [2000.0] * n_axles
+        pub.publish(msg)
+        if sample_rss_every and t >= next_rss:
+            rss.append((t, _rss_mb(proc.pid)))
+            next_rss += sample_rss_every
+    time.sleep(0.2)
+    cpu = (_cpu_seconds(proc.pid) - cpu0) / (time.monotonic() - wall0)
+    rss.append((seconds, _rss_mb(proc.pid)))
+    own = {}
+    end = time.monotonic() + 5.0
+    while time.monotonic() < end and not own.get("messages_received", 0) >= n:
+        executor.spin_once(timeout_sec=0.05)
+        for status in (diagnostics[-1].status if diagnostics else []):
+            if status.name == "adhesion_observer: input":
+                own = {kv.key: float(kv.value) for kv in status.values
+                       if kv.key.startswith(("latency_", "messages_", "estimates_"))}
+    node.destroy_node()
+    rclpy.try_shutdown(context=context)
+    sink_out = json.loads(sink.communicate(timeout=seconds + 60)[0].strip().splitlines()[-1])
+    stop(proc)
+    shutil.rmtree(tmp, ignore_errors=True)
+    return {"sent": n, "node_received": int(own.get("messages_received", -1)),
+            "received": sink_out["received"], "p50_ms": sink_out["p50_ms"],
+            "p99_ms": sink_out["p99_ms"], "cpu_share": cpu, "rss": rss,
+            "node_p50_ms": own.get("latency_p50_ms", np.nan),
+            "node_p99_ms": own.get("latency_p99_ms", np.nan),
+            "node_max_ms": own.get("latency_max_ms", np.nan),
+            "send_late_p99_ms": float(np.percentile(lateness, 99)) * 1e3}
+
+
+SECTIONS = ("core", "replay", "memory", "plant", "node", "hold", "soak")
+
+
+def plant_speed(scenario: str, truth_subscriber: bool) -> float:
+    """Real-time factor the plant node logs running ``scenario`` as fast as it can
+    (``speed_factor:=0``), with or without a subscriber to plant/truth (its own process)."""
+    import re
+    with tempfile.TemporaryDirectory() as tmp:
+        env = ros_env()
+        sink = None
+        if truth_subscriber:
+            sink = start([executable("adhesion-record"), tmp + "/truth", "--topics",
+                          "/plant/truth", "--reliability", "reliable"], Path(tmp) / "rec.log",
+                         env)
+        log = Path(tmp) / "plant.log"
+        plant = start([executable("plant_node"), "--ros-args", "-p", f"scenario:={scenario}",
+                       "-p", "speed_factor:=0.0", "-p", "start_delay:=0.5", "-p",
+                       f"wait_for_truth_subscribers:={int(truth_subscriber)}"], log, env)
+        plant.wait(timeout=300)
+        if sink is not None:
+            stop(sink)
+        found = re.search(r"\(([0-9.]+)x real time\)", log.read_text())
+        if found is None:
+            raise RuntimeError(f"plant_node gave no real-time factor: {log.read_text()}")
+        return float(found.group(1))
+
+
+def run_performance(out: Path, soak_seconds: float, hold_seconds: float,
+                    memory_minutes: list[float], sections=SECTIONS, reliable: bool = False,
+                    append: bool = False) -> None:
+    lines = [] if append else [
+        f"# Performance benchmark\n\n`adhesion-benchmark performance` on {machine()}, "
+        f"{time.strftime('%Y-%m-%d')}.\n"]
+
+    def say(text=""):
+        print(text, flush=True)
+        lines.append(text)
+
+    if "core" in sections:
+        say(f"## Core (AdhesionEstimator, numba kernels compiled: {kernels.COMPILED})\n")
+        say("`step`: one call per sample (the node); `run`: blocks of 4096 samples (replay, "
+            "sweeps). Target: >= 1,000,000 axle-samples/s for one axle.\n")
+        say("| axles | input rate | step axle-samples/s | x real time | run axle-samples/s | "
+            "x real time |")
+        say("|---|---|---|---|---|---|")
+        for n_axles in (1, 6):
+            for rate in (1000.0, 20000.0):
+                step, block = core_throughput(n_axles, rate, seconds=200000.0 / rate)
+                say(f"| {n_axles} | {rate / 1000:.0f} kHz | {step:,.0f} | "
+                    f"{step / n_axles / rate:.1f} | {block:,.0f} | {block / n_axles / rate:.0f} |")
+    with tempfile.TemporaryDirectory() as tmp:
+        if "replay" in sections:
+            say("\n## Replay throughput (JointState messages/s)\n")
+            bag = Path(tmp) / "bench"
+            n = write_long_bag(bag, 60.0)
+            reader, generic, fast, e2e = replay_throughput(bag)
+            say(f"6 axles, {n} messages: rosbags reader alone (raw bytes, no decoding) "
+                f"{reader:,.0f}/s; decoding one by one: rosbags deserialiser {generic:,.0f}/s, "
+                f"fast CDR decoder {fast:,.0f}/s; end-to-end replay (read, bulk decode, "
+                f"validate, estimate; no output files) {e2e:,.0f}/s. Target 500,000/s: "
+                f"{'met' if e2e >= 5e5 else 'missed'}; reading the bag takes "
+                f"{100 * e2e / reader:.0f} % of the replay's time.")
+            say("\n## Replay command, whole process with its default outputs\n")
+            say("`adhesion-replay BAG --params-file config/observer.yaml --out DIR`: CSV, "
+                "estimate bag (sqlite3), report.json, report.png, timed from process start to "
+                "exit (imports included). *Reference*: the same outputs written message by "
+                "message in one process (the path before the bulk outputs). Target: >= "
+                "500,000 messages/s and >= 0.6x the rosbags reader on the same bag.\n")
+            say("| bag | messages | rosbags reader alone | command: wall, messages/s, x "
+                "reader, peak RSS | reference: wall, messages/s, peak RSS |")
+            say("|---|---|---|---|---|")
+            for label, seconds, axles, rate in (("1 axle, 20 kHz, 30 s", 30.0, 1, 20000.0),
+                                                ("6 axles, 1 kHz, 100 s", 100.0, 6, 1000.0)):
+                cbag = Path(tmp) / f"cmd{axles}"
+                n = write_long_bag(cbag, seconds, axles, rate)
+                reader = replay_throughput(cbag, reader_only=True)
+                wall, rss = replay_command(cbag)
+                ref_wall, ref_rss = replay_command(cbag, reference=True)
+                say(f"| {label} | {n:,} | {reader:,.0f}/s | {wall:.2f} s, {n / wall:,.0f}/s, "
+                    f"{n / wall / reader:.2f}x, {rss:.0f} MB | {ref_wall:.2f} s, "
+                    f"{n / ref_wall:,.0f}/s, {ref_rss:.0f} MB |")
+                shutil.rmtree(cbag)
+        if "memory" in sections:
+            say("\n## Replay memory (streaming, full tool incl. CSV and estimate bag)\n")
+            for minutes in memory_minutes:
+                mbag = Path(tmp) / f"mem{minutes}"
+                write_long_bag(mbag, 60.0 * minutes)
+                say(f"- {minutes:g} min of 1 kHz x 6 axles: peak RSS "
+                    f"{replay_memory(mbag):.0f} MB")
+                shutil.rmtree(mbag)
+    if "plant" in sections:
+        say("\n## Plant node as fast as it can (`speed_factor:=0`, RK4 at 50 us, 1 kHz "
+            "publishing; the node's logged real-time factor)\n")
+        say("Target: >= 20x real time for six axles.\n")
+        say("| scenario | no plant/truth subscriber | a plant/truth subscriber (recorder) |")
+        say("|---|---|---|")
+        for scenario in ("case1_dry_to_wet", "six_axles"):
+            say(f"| {scenario} | {plant_speed(scenario, False):.1f}x | "
+                f"{plant_speed(scenario, True):.1f}x |")
+    qos = "reliable" if reliable else "default sensor-data (best effort)"
+    if "node" in sections:
+        say("\n## Observer node (real DDS, loopback; a feeder process publishes, a separate "
+            "sink process subscribes to the estimates)\n")
+        r = node_run(1000.0, 20.0, reliable=reliable)
+        say(f"1 kHz x 6 axles, 20 s, {qos} QoS. Input stamp to estimate published (the node's "
+            f"own figure on /diagnostics): p50 {r['node_p50_ms']:.2f} ms, p99 "
+            f"{r['node_p99_ms']:.2f} ms, max {r['node_max_ms']:.1f} ms; to estimate received "
+            f"by the sink: p50 {r['p50_ms']:.2f} ms, p99 {r['p99_ms']:.2f} ms. Node CPU "
+            f"{100 * r['cpu_share']:.1f} % of one core. {r['node_received']}/{r['sent']} "
+            f"inputs taken by the node, {r['received']} estimates at the sink. (Targets: p99 "
+            f"<= 2 ms, <= 15 %.) Feeder send lateness p99 {r['send_late_p99_ms']:.2f} ms.")
+    if "hold" in sections:
+        say(f"\n## Highest input rate without a dropped sample ({hold_seconds:g} s each, "
+            f"6 axles, {qos} QoS)\n")
+        for rate in (1000.0, 2000.0, 3000.0, 5000.0):
+            r = node_run(rate, hold_seconds, reliable=reliable)
+            dropped = r["sent"] - r["received"]
+            say(f"- {rate:.0f} Hz: {r['node_received']}/{r['sent']} inputs taken, "
+                f"{r['received']} estimates at the sink ({dropped} dropped); p99 "
+                f"{r['node_p99_ms']:.1f} ms in the node, {r['p99_ms']:.1f} ms at the sink; "
+                f"node CPU {100 * r['cpu_share']:.0f} %")
+            if dropped:
+                break
+    if soak_seconds and "soak" in sections:
+        say(f"\n## Soak: {soak_seconds:g} s at 1 kHz x 6 axles\n")
+        r = node_run(1000.0, soak_seconds, sample_rss_every=soak_seconds / 10)
+        say(f"RSS (t s, MB): {', '.join(f'({t:.0f}, {m:.1f})' for t, m in r['rss'])}; "
+            f"{r['node_received']}/{r['sent']} inputs taken by the node, {r['received']} "
+            f"estimates at the sink; p99 {r['node_p99_ms']:.2f} ms in the node")
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "performance.md"
+    old = path.read_text() if append and path.exists() else ""
+    path.write_text(old + "\n".join(lines) + "\n")
