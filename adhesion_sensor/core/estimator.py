@@ -115,7 +115,7 @@ def estimator_class(name: str) -> type:
     return getattr(importlib.import_module(entry.module), entry.cls)
 
 
-def estimator_name(name) -> str:
+def estimator_name(name: object) -> str:
     """A validated estimator key."""
     if name not in ESTIMATOR_NAMES:
         raise ValueError(f"estimator must be one of {', '.join(ESTIMATOR_NAMES)}, got {name!r}")
@@ -130,6 +130,12 @@ class AxleOutput:
     peak: np.ndarray
     valid: np.ndarray
     diverged: np.ndarray       # the axle's residual diverged: it was reset on this sample
+
+    @classmethod
+    def from_rows(cls, rows: np.ndarray) -> AxleOutput:
+        """From one sample of kernel output, shape (len(kernels.OUT_ROWS), n)."""
+        return cls(Estimate.from_rows(rows), rows[PEAK] == 1.0, rows[CONVERGED] == 1.0,
+                   rows[DIVERGED] == 1.0)
 
 
 @dataclass
@@ -181,8 +187,7 @@ class AdhesionEstimator:
         shape = (1, self.n)
         rows = self.run(as_block(theta, shape), as_block(torque, shape), as_block(dt, shape),
                         None if active is None else as_block(active, shape, bool))[0]
-        return AxleOutput(Estimate.from_rows(rows), rows[PEAK] == 1.0, rows[CONVERGED] == 1.0,
-                          rows[DIVERGED] == 1.0)
+        return AxleOutput.from_rows(rows)
 
     def run(self, theta: np.ndarray, torque: np.ndarray, dt: np.ndarray,
             active: np.ndarray | None = None) -> np.ndarray:

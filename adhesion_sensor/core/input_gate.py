@@ -8,9 +8,11 @@ from __future__ import annotations
 
 import math
 from collections import Counter
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from adhesion_sensor.core.checks import checked_number
 
@@ -103,7 +105,8 @@ class InputGate:
         if result is not None:
             result.events.append(reason)
 
-    def process(self, stamp: float, names, position, effort) -> GateResult | None:
+    def process(self, stamp: float, names: Sequence[str], position: ArrayLike,
+                effort: ArrayLike) -> GateResult | None:
         """Validate one message (stamp [s], joint names, positions [rad], efforts [N m]).
         Returns None when the whole message is rejected (counted)."""
         self.received += 1

@@ -3,9 +3,12 @@ mapping that both the nodes (rclpy messages) and the bag tools (rosbags messages
 
 from __future__ import annotations
 
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
+
+if TYPE_CHECKING:   # annotations only
+    from adhesion_sensor.core.estimator import AxleOutput
 
 #: adhesion_msgs/AdhesionEstimate per-axle float64[] and bool[] fields.
 ESTIMATE_FLOATS = ("mu", "mu_dot", "load_torque", "load_torque_dot", "motor_speed")
@@ -16,7 +19,7 @@ PLANT_STATE_ARRAYS = ("mu", "mu_dot", "load_torque", "load_torque_dot", "motor_t
                       "mu_max")
 
 
-def estimate_fields(out) -> dict[str, np.ndarray]:
+def estimate_fields(out: AxleOutput) -> dict[str, np.ndarray]:
     """adhesion_msgs/AdhesionEstimate fields (but header and joint_names) of an
     ``AxleOutput``: float64 arrays mu, mu_dot, load_torque, load_torque_dot, motor_speed and
     bool arrays peak, valid."""

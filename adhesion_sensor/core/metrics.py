@@ -51,8 +51,9 @@ def _first(t: np.ndarray, cond: np.ndarray) -> float:
     return float(t[idx[0]]) if idx.size else float("nan")
 
 
-def axle_metrics(time, mu_true, mu_dot_true, slope_true, mu_est, mu_dot_est, flag,
-                 mask: np.ndarray) -> AxleMetrics:
+def axle_metrics(time: np.ndarray, mu_true: np.ndarray, mu_dot_true: np.ndarray,
+                 slope_true: np.ndarray, mu_est: np.ndarray, mu_dot_est: np.ndarray,
+                 flag: np.ndarray, mask: np.ndarray) -> AxleMetrics:
     """Metrics of one axle from 1-D arrays over samples."""
     t = np.asarray(time, float)
     err_mu = (np.asarray(mu_est) - mu_true)[mask]
@@ -153,7 +154,8 @@ def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
     return list(zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1))
 
 
-def flag_metrics(time, slope, mu, mu_max, creep_speed, flag, valid) -> FlagMetrics:
+def flag_metrics(time: np.ndarray, slope: np.ndarray, mu: np.ndarray, mu_max: np.ndarray,
+                 creep_speed: np.ndarray, flag: np.ndarray, valid: np.ndarray) -> FlagMetrics:
     """Flag quality of one axle from 1-D arrays over samples: truth slope [s/m], mu, mu_max,
     creep speed [m/s]; the estimate's flag and valid. Sample weights are the stamp intervals,
     so irregular rates score by time."""
@@ -219,7 +221,7 @@ class LatencyHistogram:
         self.counts = np.zeros(round(limit / resolution) + 1, np.int64)
         self.maximum = -np.inf
 
-    def add(self, values) -> None:
+    def add(self, values: np.ndarray) -> None:
         """Count delays [s]; negative ones (clock skew) count as 0."""
         values = np.asarray(values, float)
         if values.size:

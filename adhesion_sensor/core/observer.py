@@ -9,14 +9,23 @@ replay tool and offline sweeps share one implementation.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from adhesion_sensor.core import kernels as kn
 from adhesion_sensor.core.gains import AxleParameters, SmoGains
 
+if TYPE_CHECKING:   # annotations only (peak and estimator import this module)
+    from collections.abc import Callable
 
-def python(function):
+    from numpy.typing import ArrayLike
+
+    from adhesion_sensor.core.estimator import DivergenceWatch
+    from adhesion_sensor.core.peak import PeakFlag
+
+
+def python(function: Callable) -> Callable:
     """The plain-Python form of a kernel (for numpy arrays), compiled or not."""
     return getattr(function, "py_func", function)
 
@@ -31,7 +40,7 @@ def relay_inverse(value: np.ndarray, height: float, layer: float) -> np.ndarray:
     return layer * v / (height - np.abs(v))
 
 
-def as_block(value, shape: tuple, dtype=float) -> np.ndarray:
+def as_block(value: ArrayLike, shape: tuple, dtype: type = float) -> np.ndarray:
     """A C-contiguous array of ``shape`` holding ``value`` (broadcast when it is smaller)."""
     array = np.asarray(value, dtype)
     if array.shape == shape:
@@ -41,7 +50,7 @@ def as_block(value, shape: tuple, dtype=float) -> np.ndarray:
     return np.ascontiguousarray(np.broadcast_to(array, shape))
 
 
-def as_axles(value, n: int, dtype=float) -> np.ndarray:
+def as_axles(value: ArrayLike, n: int, dtype: type = float) -> np.ndarray:
     """A contiguous length-n array of ``value`` (a scalar or per-axle values)."""
     return as_block(value, (n,), dtype)
 
@@ -114,7 +123,8 @@ class ObserverBase:
         raise NotImplementedError
 
     def run(self, theta: np.ndarray, torque: np.ndarray, dt: np.ndarray,
-            active: np.ndarray | None = None, flag=None, watch=None) -> np.ndarray:
+            active: np.ndarray | None = None, flag: PeakFlag | None = None,
+            watch: DivergenceWatch | None = None) -> np.ndarray:
         """A block of samples, arrays of shape (m, n_axles), as ``CascadedSMO.run``: this
         estimator's ``step`` per sample, then the compiled peak flag (``PeakFlag.update``) and
         divergence watch (``kernels.watch_axles``) that the SMO's compiled loop runs too.
@@ -216,7 +226,8 @@ class CascadedSMO(ObserverBase):
             s[row] = np.where(live, value, s[row])
 
     def run(self, theta: np.ndarray, torque: np.ndarray, dt: np.ndarray,
-            active: np.ndarray | None = None, flag=None, watch=None) -> np.ndarray:
+            active: np.ndarray | None = None, flag: PeakFlag | None = None,
+            watch: DivergenceWatch | None = None) -> np.ndarray:
         """Advance the axles over a block of samples, arrays of shape (m, n_axles): measured
         motor angle theta [rad], motor torque T_m [N m], interval from the previous sample
         dt [s], active (inactive axles keep their state). With a ``PeakFlag``, it is advanced on

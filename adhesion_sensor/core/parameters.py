@@ -126,7 +126,7 @@ def effective_values(settings: ObserverSettings) -> dict[str, float]:
             **{f"gains.{f.name}": getattr(gains, f.name) for f in fields(SmoGains)}}
 
 
-def validate_value(name: str, value) -> object:
+def validate_value(name: str, value: object) -> object:
     """The value, type-checked and range-checked; ValueError says why not."""
     spec = SPEC_BY_NAME.get(name)
     if spec is None:

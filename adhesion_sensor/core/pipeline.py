@@ -4,14 +4,15 @@ and the replay tool (pure numpy, no ROS)."""
 from __future__ import annotations
 
 from collections import Counter
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from adhesion_sensor.core.estimator import AdhesionEstimator, AxleOutput
 from adhesion_sensor.core.input_gate import REASONS, InputGate
-from adhesion_sensor.core.kernels import CONVERGED, DIVERGED, OUT_ROWS, PEAK, RESIDUAL
-from adhesion_sensor.core.observer import Estimate
+from adhesion_sensor.core.kernels import OUT_ROWS
 from adhesion_sensor.core.parameters import ObserverSettings
 
 #: Outputs that are 0/1 flags in the kernel rows.
@@ -47,9 +48,7 @@ class BlockOutput:
 
     def output(self, k: int) -> SensorOutput:
         """Message k as ``process`` returns it."""
-        r = self.rows[k]
-        return SensorOutput(float(self.stamp[k]), self.joints, AxleOutput(
-            Estimate.from_rows(r), r[PEAK] == 1.0, r[CONVERGED] == 1.0, r[DIVERGED] == 1.0))
+        return SensorOutput(float(self.stamp[k]), self.joints, AxleOutput.from_rows(self.rows[k]))
 
 
 @dataclass
@@ -107,7 +106,8 @@ class AdhesionPipeline:
             self.estimator.retune(settings.estimator)
         self.settings = settings
 
-    def process(self, stamp: float, names, position, effort) -> SensorOutput | None:
+    def process(self, stamp: float, names: Sequence[str], position: ArrayLike,
+                effort: ArrayLike) -> SensorOutput | None:
         """One message; None when nothing was estimated (the gate counted why)."""
         result = self.gate.process(stamp, names, position, effort)
         if result is None:
@@ -145,13 +145,15 @@ class AdhesionPipeline:
         result = self.gate.process_block(stamp, names, position, effort)
         if result is None:
             return None
-        rows = self.estimator.run(result.theta, result.torque, result.dt)
-        last = rows[-1]
+        block = BlockOutput(stamp, list(self.gate.joints),
+                            self.estimator.run(result.theta, result.torque, result.dt))
+        residual, converged = block.column("residual")[-1], block.column("converged")[-1]
+        peak, diverged = block.column("peak")[-1], block.column("diverged")
         for i in range(len(self.gate.joints)):
-            self._update_health(i, len(stamp), last[RESIDUAL, i], last[CONVERGED, i],
-                                last[PEAK, i], stamp[rows[:, DIVERGED, i] == 1.0])
+            self._update_health(i, len(stamp), residual[i], converged[i], peak[i],
+                                stamp[diverged[:, i]])
         self.published += len(stamp)
-        return BlockOutput(stamp, list(self.gate.joints), rows)
+        return block
 
     def _note_reset(self, joint: str, stamp: float, reason: str) -> None:
         h = self.health[joint]

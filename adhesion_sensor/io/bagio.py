@@ -18,6 +18,7 @@ from numpy.typing import ArrayLike
 from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+from rosbags.typesys.store import Typestore
 
 from adhesion_sensor.core.interfaces import (
     ESTIMATE_BOOLS,
@@ -54,7 +55,7 @@ def _msg_dirs() -> list[Path]:
 
 
 @lru_cache(maxsize=1)
-def typestore():
+def typestore() -> Typestore:
     """The ROS 2 Jazzy typestore plus AdhesionEstimate and PlantState."""
     store = get_typestore(Stores.ROS2_JAZZY)
     for directory in _msg_dirs():
@@ -82,7 +83,7 @@ def header(seconds: float, frame_id: str = "") -> object:
                                                    frame_id=frame_id)
 
 
-def stamp_seconds(stamp) -> float:
+def stamp_seconds(stamp: object) -> float:
     """Seconds of a builtin_interfaces/Time-like object."""
     return stamp.sec + stamp.nanosec * 1e-9
 
@@ -105,7 +106,7 @@ class BagWriter:
     def __exit__(self, *exc) -> None:
         self._writer.close()
 
-    def write(self, topic: str, msgtype: str, message, log_time_ns: int) -> None:
+    def write(self, topic: str, msgtype: str, message: object, log_time_ns: int) -> None:
         """Serialise and write one message at log time ``log_time_ns``."""
         if topic not in self._connections:
             self._connections[topic] = self._writer.add_connection(topic, msgtype,
