@@ -130,3 +130,26 @@ def test_defaults_generalise_to_another_vehicle_and_curve():
     m = axle_metrics(t, mu, md, sl, emu, emd, flag.astype(bool), score_mask(t, None, 0))
     assert m.mu_rmse <= 0.003
     assert m.slope_negative_at is not None and 0.0 <= m.flag_rise_delay <= 0.1
+
+
+def test_axle_load_error_scales_mu_and_inertia_error_matters_only_in_acceleration(bags,
+                                                                                  params_file):
+    """What the parameter-error benchmark rests on: the observer's W enters mu = R_g T_L /
+    (W g r) (eq. 9) as a scale, so W 10 % high reads mu 1/1.1 low; its J_m enters only through
+    J_m d(omega)/dt (eq. 3), so 20 % off barely moves mu on a slow torque ramp."""
+    from adhesion_sensor.core.parameters import load_params_file, settings_from
+
+    def ratio(**scale) -> float:
+        params = load_params_file(params_file)
+        for name, factor in scale.items():
+            params[name] *= factor
+        result = replay(bags / "case2_torque_ramp", settings_from(params))
+        s = next(iter(result.series.values()))
+        t, mu = np.array(s.stamp), np.array(s.mu)
+        truth = np.array([result.truth[round(x * 1e9)][1][0] for x in t])
+        late = t > 1.0
+        return float(np.median(mu[late] / truth[late]))
+
+    assert ratio(axle_load=1.1) == pytest.approx(1 / 1.1, rel=2e-3)
+    assert ratio(axle_load=0.9) == pytest.approx(1 / 0.9, rel=2e-3)
+    assert ratio(motor_inertia=1.2) == pytest.approx(1.0, abs=5e-3)

@@ -34,6 +34,14 @@ SWEEP = [
 ]
 
 
+#: (label, factor on the observer's J_m, factor on its W): parameter errors of a user
+PARAMETER_ERRORS = [("J_m -20 %", 0.8, 1.0), ("J_m +20 %", 1.2, 1.0), ("W -10 %", 1.0, 0.9),
+                    ("W +10 %", 1.0, 1.1)]
+#: shipped scenarios the parameter errors are run on (steady pull, ramps, slips, braking)
+PARAMETER_ERROR_CASES = ("case1_dry_to_wet", "case2_torque_ramp", "ramp_past_peak",
+                         "wet_recovery", "braking_onto_wet", "light_engine_pull")
+
+
 def convergence_time(t, err, tol=0.005, hold=0.5) -> float:
     """First time after which |mu error| stays below ``tol`` for ``hold`` seconds [s]."""
     ok = np.abs(err) < tol
@@ -47,7 +55,9 @@ def convergence_time(t, err, tol=0.005, hold=0.5) -> float:
     return float("nan")
 
 
-def sweep_case(label, rate, counts, noise):
+def sweep_case(label: str, rate: float, counts: int, noise: float) -> list[dict]:
+    """Metrics of every estimator on a simulated torque ramp through the peak with these
+    sensors (encoder counts per revolution, relative torque noise) at ``rate`` [Hz]."""
     data = dict(SWEEP_BASE, publish_rate=rate,
                 sensors={"encoder_counts": counts, "torque_noise_relative": noise, "seed": 11})
     sc = parse_scenario(data, f"<sweep {label}>")
@@ -69,7 +79,7 @@ def sweep_case(label, rate, counts, noise):
                          flag.astype(bool), score_mask(t, None, 0))
         f = flag_metrics(t, truth["slope"], truth["mu"], truth["mu_max"], truth["creep_speed"],
                          flag.astype(bool), valid.astype(bool))
-        rows.append(dict(case=label, estimator=name, mu_rmse=m.mu_rmse,
+        rows.append(dict(case=label, parameter_error="", estimator=name, mu_rmse=m.mu_rmse,
                          mu_dot_rmse=m.mu_dot_rmse, mu_dot_rel=m.mu_dot_relative_error,
                          flag_delay=f.detection_delay_max, false_rises=f.false_rises,
                          stable_flagged=f.stable_flagged_share, missed=f.missed,
@@ -77,10 +87,14 @@ def sweep_case(label, rate, counts, noise):
     return rows
 
 
-def scenario_rows(name, bags: Path):
+def scenario_rows(name: str, bags: Path, error: tuple[str, float, float] = ("", 1.0, 1.0)
+                  ) -> list[dict]:
+    """Metrics of every estimator on the bag ``name`` (worst axle), with the observer's J_m
+    and W scaled by ``error`` (label, J_m factor, W factor)."""
     rows = []
+    label, inertia, load = error
     for est in ESTIMATOR_NAMES:
-        result = replay(bags / name, settings_for(est), keep_outputs=False)
+        result = replay(bags / name, settings_for(est, inertia, load), keep_outputs=False)
         metrics = build_metrics(result.series, result.truth)
         worst = max(metrics.values(), key=lambda m: m["mu_rmse"])
         delays = [d for m in metrics.values() for d in m["flag"]["detection_delays"]]
@@ -88,7 +102,8 @@ def scenario_rows(name, bags: Path):
         tr = np.array(first.mu)
         t = np.array(first.stamp)
         truth_mu = np.array([result.truth[round(x * 1e9)][1][0] for x in t])
-        rows.append(dict(case=name, estimator=est, mu_rmse=worst["mu_rmse"],
+        rows.append(dict(case=name, parameter_error=label, estimator=est,
+                         mu_rmse=worst["mu_rmse"],
                          mu_dot_rmse=worst["mu_dot_rmse"],
                          mu_dot_rel=worst["mu_dot_relative_error"],
                          flag_delay=max(delays) if delays else None,
@@ -100,7 +115,8 @@ def scenario_rows(name, bags: Path):
     return rows
 
 
-def fmt(value, spec):
+def fmt(value: object, spec: str) -> str:
+    """``value`` formatted, '-' when absent or not finite."""
     if value is None or (isinstance(value, float) and not np.isfinite(value)):
         return "-"
     return format(value, spec)
@@ -113,22 +129,23 @@ def write_accuracy(rows, out: Path, header: str) -> None:
         w = csv.DictWriter(fh, keys)
         w.writeheader()
         w.writerows(rows)
-    lines = [header, "", "| case | estimator | μ RMSE | dμ/dt RMSE [1/s] | dμ/dt error | "
-             "flag delay (worst) | missed | flagged stable time | false rises | convergence |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
-    for r in rows:
-        delay = r["flag_delay"]
-        lines.append(
-            f"| {r['case']} | {r['estimator']} | {fmt(r['mu_rmse'], '.5f')} | "
-            f"{fmt(r['mu_dot_rmse'], '.4f')} | "
-            f"{fmt(r['mu_dot_rel'] and 100 * r['mu_dot_rel'], '.1f')} % | "
-            f"{fmt(None if delay is None else 1000 * delay, '.0f')} ms | {r['missed']} | "
-            f"{fmt(100 * r['stable_flagged'], '.2f')} % | {r['false_rises']} | "
-            f"{fmt(r['convergence'], '.2f')} s |")
+    columns = ("| case | estimator | μ RMSE | dμ/dt RMSE [1/s] | dμ/dt error | flag delay "
+               "(worst) | missed | flagged stable time | false rises | convergence |")
+    lines = [header, "", columns, "|---|---|---|---|---|---|---|---|---|---|"]
+    nominal = [r for r in rows if not r["parameter_error"]]
+    erred = [r for r in rows if r["parameter_error"]]
+    lines += [_row(r, r["case"]) for r in nominal]
+    if erred:
+        lines += ["", "## Parameter error", "",
+                  "The observer's J_m or W off from the simulated vehicle's (the plant keeps "
+                  "the true values), same bags; compare each with its nominal row above.", "",
+                  columns, "|---|---|---|---|---|---|---|---|---|---|"]
+        lines += [_row(r, f"{r['case']} [{r['parameter_error']}]") for r in erred]
     (out / "accuracy.md").write_text("\n".join(lines) + "\n")
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    rows = nominal
     cases = list(dict.fromkeys(r["case"] for r in rows))
     fig, ax = plt.subplots(2, 1, figsize=(11, 7), sharex=True)
     width = 0.8 / len(ESTIMATOR_NAMES)
@@ -149,6 +166,16 @@ def write_accuracy(rows, out: Path, header: str) -> None:
     plt.close(fig)
 
 
+def _row(r: dict, case: str) -> str:
+    delay = r["flag_delay"]
+    return (f"| {case} | {r['estimator']} | {fmt(r['mu_rmse'], '.5f')} | "
+            f"{fmt(r['mu_dot_rmse'], '.4f')} | "
+            f"{fmt(r['mu_dot_rel'] and 100 * r['mu_dot_rel'], '.1f')} % | "
+            f"{fmt(None if delay is None else 1000 * delay, '.0f')} ms | {r['missed']} | "
+            f"{fmt(100 * r['stable_flagged'], '.2f')} % | {r['false_rises']} | "
+            f"{fmt(r['convergence'], '.2f')} s |")
+
+
 def run_accuracy(out: Path, bags: Path = DEFAULT_BAGS) -> None:
     """The accuracy table over the scenario bags in ``bags`` (one folder per shipped scenario)
     and the sensor sweep; ValueError naming the folder if a bag is missing."""
@@ -165,6 +192,11 @@ def run_accuracy(out: Path, bags: Path = DEFAULT_BAGS) -> None:
     for case in SWEEP:
         rows += sweep_case(*case)
         print(f"  sweep {case[0]} done ({time.perf_counter() - t0:.0f} s)", flush=True)
+    for error in PARAMETER_ERRORS:
+        for name in PARAMETER_ERROR_CASES:
+            rows += scenario_rows(name, bags, error)
+        print(f"  parameter error {error[0]} done ({time.perf_counter() - t0:.0f} s)",
+              flush=True)
     header = (f"# Accuracy benchmark\n\n`adhesion-benchmark accuracy` on {machine()}, "
               f"{time.strftime('%Y-%m-%d')}, {time.perf_counter() - t0:.0f} s.\n\n"
               "Shipped scenarios: 1 kHz bags, worst axle, scored after 0.5 s without the 0.2 s "

@@ -8,7 +8,12 @@ from pathlib import Path
 
 import numpy as np
 
-from adhesion_sensor.core.parameters import config_path, load_params_file, settings_from
+from adhesion_sensor.core.parameters import (
+    ObserverSettings,
+    config_path,
+    load_params_file,
+    settings_from,
+)
 
 
 def machine() -> str:
@@ -34,7 +39,13 @@ def _version(package: str) -> str:
         return "absent"
 
 
-def settings_for(estimator: str):
+def settings_for(estimator: str, inertia_factor: float = 1.0, load_factor: float = 1.0
+                 ) -> ObserverSettings:
+    """The shipped observer parameters (config/observer.yaml) with ``estimator``; the factors
+    scale the observer's J_m and W away from the simulated vehicle's (a user who does not know
+    them exactly)."""
     params = load_params_file(config_path("observer.yaml"))
     params["estimator"] = estimator
+    params["motor_inertia"] *= inertia_factor
+    params["axle_load"] *= load_factor
     return settings_from(params)
