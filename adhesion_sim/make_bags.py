@@ -15,7 +15,7 @@ DEFAULT_OUT = Path("test/data/bags")   # relative to the current folder (a sourc
 STORAGE = {"case1_dry_to_wet": "sqlite3", "case2_torque_ramp": "mcap",
            "ramp_past_peak": "sqlite3", "wet_recovery": "mcap", "noisy_sensors": "sqlite3",
            "six_axles": "mcap", "light_engine_pull": "mcap", "braking_onto_wet": "sqlite3",
-           "wet_to_dry": "mcap"}
+           "wet_to_dry": "mcap", "notch_reversal": "sqlite3"}
 
 
 def main(argv: list[str] | None = None) -> int:

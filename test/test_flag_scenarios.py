@@ -55,3 +55,12 @@ def test_abrupt_rail_change_into_a_slip(bags, settings, name):
         assert f["missed"] == 0 and f["rises"] == 1, (joint, f)
         assert f["detection_delay_max"] <= 0.1
         assert f["stable_flagged_share"] <= 0.01, (joint, f["stable_flagged_share"])
+
+
+def test_notch_wound_down_and_back_up_never_flags(bags, settings):
+    """A torque ramp reversed (found by the fleet survey): the lagging load-torque estimate
+    fakes a wheel acceleration at the reversal; it used to raise the flag on every axle for
+    50 ms. No evidence counts while a torque surge could fake a creep acceleration."""
+    result = replay(bags / "notch_reversal", settings)
+    for joint, m in build_metrics(result.series, result.truth).items():
+        assert m["flag"]["rises"] == 0 and m["flag"]["stable_flagged_share"] == 0.0, joint

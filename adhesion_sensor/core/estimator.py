@@ -156,9 +156,7 @@ class AdhesionEstimator:
         self.sample_period = sample_period
         self.observer = estimator_class(config.estimator)(config.axle,
                                                           config.gains(sample_period), n_axles)
-        self.flag = PeakFlag(config.flag, n_axles,
-                             config.axle.wheel_radius / config.axle.gear_ratio,
-                             config.axle.gravity)
+        self.flag = PeakFlag(config.flag, n_axles, *_flag_physics(config, sample_period))
         self.n = n_axles
         self.watch = DivergenceWatch(np.zeros(n_axles), divergence_samples)
 
@@ -172,8 +170,7 @@ class AdhesionEstimator:
         self.check(config)
         self.config = config
         self.observer.retune(config.axle, config.gains(self.sample_period))
-        self.flag.configure(config.flag, config.axle.wheel_radius / config.axle.gear_ratio,
-                            config.axle.gravity)
+        self.flag.configure(config.flag, *_flag_physics(config, self.sample_period))
 
     def reset(self, mask: np.ndarray | None = None) -> None:
         """Restart the masked axles (all by default) from their next sample."""
@@ -195,6 +192,18 @@ class AdhesionEstimator:
         [N m], dt [s], active); returns the outputs, shape (m, len(kernels.OUT_ROWS), n): the
         Estimate fields, the peak flag (only on converged axles), diverged."""
         return self.observer.run(theta, torque, dt, active, flag=self.flag, watch=self.watch)
+
+
+def _flag_physics(config: EstimatorConfig, sample_period: float) -> tuple[float, float, float]:
+    """(r / R_g [m/rad], g [m/s^2], surge acceleration gain [m/s^2 per 1/s]) of the flag. A
+    change of torque ramp leaves the estimated T_L behind by about the derivative observer's
+    lag 3/w_o times the change, which (T_m - T_L)/J_m reads as a wheel acceleration: a torque
+    surge s (in mu units, ``kernels.flag_signals``) fakes about (r/R_g) (3/w_o) s / (mu per
+    N m x J_m) of creep acceleration."""
+    axle = config.axle
+    speed = axle.wheel_radius / axle.gear_ratio
+    lag = 3.0 / config.gains(sample_period).filter_bandwidth
+    return speed, axle.gravity, speed * lag / (axle.mu_per_load_torque * axle.motor_inertia)
 
 
 def warm_up(config: EstimatorConfig) -> None:

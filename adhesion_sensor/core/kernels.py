@@ -79,10 +79,11 @@ TRAIN_JERK_DRIFT = 0.05
 FLAG_CONFIG = ("mu_rate_threshold", "creep_accel_threshold", "dwell", "steady_clear_time",
                "reference_time_constant", "torque_rate_blanking", "relative_threshold",
                "envelope_time_constant", "train_accel_margin", "direction_threshold",
-               "settle_time", "noise_factor", "stall_time", "speed_per_motor_speed", "gravity")
+               "settle_time", "noise_factor", "stall_time", "speed_per_motor_speed", "gravity",
+               "surge_accel_gain")
 C_MU_RATE, C_ACCEL, C_DWELL, C_STEADY_CLEAR, C_REFERENCE_TC, C_BLANKING, C_RELATIVE, \
     C_ENVELOPE_TC, C_MARGIN, C_DIRECTION, C_SETTLE, C_NOISE_FACTOR, C_STALL_TIME, \
-    C_SPEED_PER_MOTOR_SPEED, C_GRAVITY = range(len(FLAG_CONFIG))
+    C_SPEED_PER_MOTOR_SPEED, C_GRAVITY, C_SURGE_ACCEL = range(len(FLAG_CONFIG))
 
 #: Output rows of one sample (``Estimate`` fields, then the flag).
 OUT_ROWS = ("mu", "mu_dot", "load_torque", "load_torque_dot", "motor_speed", "motor_accel",
@@ -386,11 +387,16 @@ def peak_axle(f, c, i, mu, mu_dot, motor_accel, torque_rate, torque_surge, torqu
     # after a torque step up the estimate overshoots and returns (d|mu|/dt < 0) while the
     # acceleration it implies is still high: no slip evidence while that transient lasts
     settled = abs(torque_surge) < blanking
+    # after a change of torque ramp (a notch reversed) the lagging T_L fakes a creep
+    # acceleration of about surge_accel_gain x surge: no slip evidence while that could pass
+    # for one (the reference still tracks: this transient is slow, not a step)
+    ramp_settled = c[C_SURGE_ACCEL] * abs(torque_surge) < acc_thr
     plausible = low <= sigma * accel <= high    # the wheel moves as a train can
     # The slope d|mu|/d|v_s| = (d|mu|/dt) / (d|v_s|/dt), eq. (7), read with the noise margins:
     # while the creep grows (rising), the evidence bounds it between
     # (d|mu|/dt -+ rate_thr) / (d|v_s|/dt -+ acc_thr).
-    onset = shrinks and rising and settled and not rebounding   # |mu| falls, the creep grows
+    # |mu| falls, the creep grows
+    onset = shrinks and rising and settled and ramp_settled and not rebounding
     negative = onset or (grows and falling)     # ... or |mu| recovers as the creep falls
     # |mu| and the creep move together along a clearly positive slope, or |mu| moves while
     # the wheel keeps pace with the train (a steep, i.e. stable, part of the curve)
@@ -401,7 +407,8 @@ def peak_axle(f, c, i, mu, mu_dot, motor_accel, torque_rate, torque_surge, torqu
     # growth, by (7) integrated, the slope is D|mu| / D|v_s|; it stalls when even its upper
     # bound with the noise margins, (D|mu| + rate_thr T) / (D|v_s| - acc_thr T), is below
     # STALL_SLOPE
-    growing = rising and calm and settled and not rebounding and not onset and not positive
+    growing = rising and calm and settled and ramp_settled and not rebounding and not onset \
+        and not positive
     window = f[STALL_T, i] + h if growing and counting else 0.0
     f[STALL_DV, i] = f[STALL_DV, i] + creep_accel * h if window > 0.0 else 0.0
     f[STALL_DMU, i] = f[STALL_DMU, i] + magnitude_rate * h if window > 0.0 else 0.0

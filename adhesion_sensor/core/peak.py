@@ -62,16 +62,17 @@ class PeakFlag:
     (``kernels.peak_axle``); ``state`` rows are ``kernels.FLAG_ROWS``."""
 
     def __init__(self, config: PeakFlagConfig, n_axles: int, speed_per_motor_speed: float,
-                 gravity: float = 9.81):
+                 gravity: float = 9.81, surge_accel_gain: float = 0.0):
         self.state = np.zeros((len(kn.FLAG_ROWS), n_axles))
-        self.configure(config, speed_per_motor_speed, gravity)
+        self.configure(config, speed_per_motor_speed, gravity, surge_accel_gain)
 
     def configure(self, config: PeakFlagConfig, speed_per_motor_speed: float,
-                  gravity: float = 9.81) -> None:
-        """New thresholds, r / R_g [m/rad] and g [m/s^2], keeping the state."""
+                  gravity: float = 9.81, surge_accel_gain: float = 0.0) -> None:
+        """New thresholds, r / R_g [m/rad], g [m/s^2] and the creep acceleration a torque
+        surge of 1 /s can fake [m/s^2 per 1/s] (``surge_accel_gain``), keeping the state."""
         self.config = config
         values = {**vars(config), "speed_per_motor_speed": speed_per_motor_speed,
-                  "gravity": gravity}
+                  "gravity": gravity, "surge_accel_gain": surge_accel_gain}
         self.config_vector = np.array([float(values[name]) for name in kn.FLAG_CONFIG])
 
     @property
