@@ -387,10 +387,11 @@ def peak_axle(f, c, i, mu, mu_dot, motor_accel, torque_rate, torque_surge, torqu
     # after a torque step up the estimate overshoots and returns (d|mu|/dt < 0) while the
     # acceleration it implies is still high: no slip evidence while that transient lasts
     settled = abs(torque_surge) < blanking
-    # after a change of torque ramp (a notch reversed) the lagging T_L fakes a creep
-    # acceleration of about surge_accel_gain x surge: no slip evidence while that could pass
-    # for one (the reference still tracks: this transient is slow, not a step)
-    ramp_settled = c[C_SURGE_ACCEL] * abs(torque_surge) < acc_thr
+    # after a change of torque ramp (a notch wound back up) the lagging T_L fakes a creep
+    # acceleration of about surge_accel_gain x surge, in the direction of the surge: no slip
+    # evidence while that could pass for a growing creep (a surge against the adhesion, the
+    # torque eased, fakes none; the reference still tracks: the transient is slow)
+    ramp_settled = c[C_SURGE_ACCEL] * sigma * torque_surge < acc_thr
     plausible = low <= sigma * accel <= high    # the wheel moves as a train can
     # The slope d|mu|/d|v_s| = (d|mu|/dt) / (d|v_s|/dt), eq. (7), read with the noise margins:
     # while the creep grows (rising), the evidence bounds it between
