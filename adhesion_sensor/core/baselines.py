@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 from adhesion_sensor.core.gains import AxleParameters, SmoGains
-from adhesion_sensor.core.observer import Estimate, ObserverBase, as_axles
+from adhesion_sensor.core.observer import Estimate, ObserverBase
 
 ENCODER_BITS = 16            # assumed encoder resolution of the Kalman filter's noise model
 STO_GAINS = (2.0, 2.12, 1.1)  # Levant's non-recursive 2nd-order differentiator gains
@@ -54,11 +54,9 @@ class DisturbanceObserver(ObserverBase):
 
     def step(self, theta: np.ndarray, torque: np.ndarray, dt: np.ndarray,
              active: np.ndarray | None = None) -> Estimate:
-        act = np.ones(self.n, bool) if active is None else np.asarray(active, bool)
-        dt = as_axles(dt, self.n)
-        theta = np.where(act, theta, self.last_theta)
-        torque = np.where(act, torque, self.load)
-        _, run, h = self._start(theta, torque, dt, act)
+        act, theta, torque, dt = self._inputs(theta, torque, dt, active, self.last_theta,
+                                              self.load)
+        run, h = self._start(theta, torque, dt, act)
         j, w = self.params.motor_inertia, self.gains.load_filter_bandwidth
         speed = np.where(run, (theta - self.last_theta) / np.where(run, dt, 1.0), self.speed)
         self.last_theta = np.where(act, theta, self.last_theta)
@@ -128,11 +126,9 @@ class KalmanObserver(ObserverBase):
 
     def step(self, theta: np.ndarray, torque: np.ndarray, dt: np.ndarray,
              active: np.ndarray | None = None) -> Estimate:
-        act = np.ones(self.n, bool) if active is None else np.asarray(active, bool)
-        dt = as_axles(dt, self.n)
-        theta = np.where(act, theta, self.x[:, 0])
-        torque = np.where(act, torque, self.x[:, 2])
-        _, run, h = self._start(theta, torque, dt, act)
+        act, theta, torque, dt = self._inputs(theta, torque, dt, active, self.x[:, 0],
+                                              self.x[:, 2])
+        run, h = self._start(theta, torque, dt, act)
         for i in np.flatnonzero(run):
             f, b, q = self._model(float(dt[i]))
             x = f @ self.x[i] + b * self.torque_prev[i]
@@ -174,11 +170,8 @@ class SuperTwistingObserver(ObserverBase):
 
     def step(self, theta: np.ndarray, torque: np.ndarray, dt: np.ndarray,
              active: np.ndarray | None = None) -> Estimate:
-        act = np.ones(self.n, bool) if active is None else np.asarray(active, bool)
-        dt = as_axles(dt, self.n)
-        theta = np.where(act, theta, self.z0)
-        torque = np.where(act, torque, self.load)
-        h = self._start(theta, torque, dt, act)[2]
+        act, theta, torque, dt = self._inputs(theta, torque, dt, active, self.z0, self.load)
+        h = self._start(theta, torque, dt, act)[1]
         j, big_l = self.params.motor_inertia, self.lipschitz
         l0, l1, l2 = STO_GAINS
         e = theta - self.z0

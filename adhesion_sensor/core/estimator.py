@@ -154,9 +154,9 @@ class AdhesionEstimator:
                  divergence_samples: int = 0):
         self.config = config
         self.sample_period = sample_period
-        self.observer = estimator_class(config.estimator)(config.axle,
-                                                          config.gains(sample_period), n_axles)
-        self.flag = PeakFlag(config.flag, n_axles, *_flag_physics(config, sample_period))
+        gains = config.gains(sample_period)
+        self.observer = estimator_class(config.estimator)(config.axle, gains, n_axles)
+        self.flag = PeakFlag(config.flag, n_axles, *_flag_physics(config.axle, gains))
         self.n = n_axles
         self.watch = DivergenceWatch(np.zeros(n_axles), divergence_samples)
 
@@ -169,8 +169,9 @@ class AdhesionEstimator:
         """Apply a new configuration between samples, keeping the state (bumpless)."""
         self.check(config)
         self.config = config
-        self.observer.retune(config.axle, config.gains(self.sample_period))
-        self.flag.configure(config.flag, *_flag_physics(config, self.sample_period))
+        gains = config.gains(self.sample_period)
+        self.observer.retune(config.axle, gains)
+        self.flag.configure(config.flag, *_flag_physics(config.axle, gains))
 
     def reset(self, mask: np.ndarray | None = None) -> None:
         """Restart the masked axles (all by default) from their next sample."""
@@ -194,15 +195,14 @@ class AdhesionEstimator:
         return self.observer.run(theta, torque, dt, active, flag=self.flag, watch=self.watch)
 
 
-def _flag_physics(config: EstimatorConfig, sample_period: float) -> tuple[float, float, float]:
+def _flag_physics(axle: AxleParameters, gains: SmoGains) -> tuple[float, float, float]:
     """(r / R_g [m/rad], g [m/s^2], surge acceleration gain [m/s^2 per 1/s]) of the flag. A
     change of torque ramp leaves the estimated T_L behind by about the derivative observer's
     lag 3/w_o times the change, which (T_m - T_L)/J_m reads as a wheel acceleration: a torque
     surge s (in mu units, ``kernels.flag_signals``) fakes about (r/R_g) (3/w_o) s / (mu per
     N m x J_m) of creep acceleration."""
-    axle = config.axle
     speed = axle.wheel_radius / axle.gear_ratio
-    lag = 3.0 / config.gains(sample_period).filter_bandwidth
+    lag = 3.0 / gains.filter_bandwidth
     return speed, axle.gravity, speed * lag / (axle.mu_per_load_torque * axle.motor_inertia)
 
 

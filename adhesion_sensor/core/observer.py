@@ -104,9 +104,16 @@ class ObserverBase:
         for i in np.flatnonzero(mask):
             kn.reset_start(self.base, i)
 
+    def _inputs(self, theta, torque, dt, active, held_theta, held_torque):
+        """(active mask, theta, torque, dt) of one sample over the axles: an inactive axle's
+        angle and torque are held at ``held_theta``, ``held_torque`` (its state stays)."""
+        act = np.ones(self.n, bool) if active is None else np.asarray(active, bool)
+        return (act, np.where(act, theta, held_theta), np.where(act, torque, held_torque),
+                as_axles(dt, self.n))
+
     def _start(self, theta, torque, dt, act):
-        """Start-up bookkeeping; returns (new, run, h): axles (re)initialised by this sample,
-        axles to advance, and their step (0 elsewhere)."""
+        """Start-up bookkeeping; returns (run, h): the axles to advance and their step (0
+        elsewhere)."""
         phase, speed = np.zeros(self.n, np.int64), np.zeros(self.n)
         kn.start_axles(self.base, theta, torque, dt, act, phase, speed)
         fresh, second, run = phase == kn.FRESH, phase == kn.SECOND, phase == kn.RUN
@@ -114,7 +121,7 @@ class ObserverBase:
             self._on_first(fresh, theta, torque)
         if second.any():
             self._on_second(second, theta, torque, speed)
-        return fresh | second, run, np.where(run, dt, 0.0)
+        return run, np.where(run, dt, 0.0)
 
     def step(self, theta: np.ndarray, torque: np.ndarray, dt: np.ndarray,
              active: np.ndarray | None = None) -> Estimate:

@@ -173,9 +173,10 @@ def positions_at(stamps: np.ndarray, fix_stamps: np.ndarray, latitude: np.ndarra
         return nan, nan.copy()
     lat = np.interp(stamps, fix_stamps, latitude)
     lon = np.interp(stamps, fix_stamps, longitude)
-    k = np.clip(np.searchsorted(fix_stamps, stamps), 1, max(len(fix_stamps) - 1, 1))
-    nearest = np.minimum(np.abs(stamps - fix_stamps[k - 1]), np.abs(fix_stamps[np.minimum(
-        k, len(fix_stamps) - 1)] - stamps))
+    after = np.searchsorted(fix_stamps, stamps)
+    last = len(fix_stamps) - 1
+    nearest = np.minimum(np.abs(stamps - fix_stamps[np.clip(after - 1, 0, last)]),
+                         np.abs(fix_stamps[np.clip(after, 0, last)] - stamps))
     far = nearest > max_gap
     lat[far], lon[far] = np.nan, np.nan
     return lat, lon
