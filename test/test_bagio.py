@@ -71,11 +71,13 @@ def test_block_decoder_matches_one_by_one(rows, vary_names):
 @given(st.lists(st.text(max_size=12), min_size=0, max_size=7), st.text(max_size=9),
        st.integers(1, 5), st.integers(0, (2 ** 31 - 10) * 10 ** 9), st.data())
 def test_bulk_estimate_encoder_matches_rosbags(joints, frame, m, first_ns, data):
-    """``encode_estimates`` gives, row by row, the bytes of rosbags' serialiser."""
+    """``encode_estimates`` gives, row by row, the bytes of rosbags' serialiser, and so does
+    the node's one-message ``encode_estimate``."""
     from adhesion_sensor.io.bagio import (
         ESTIMATE,
         ESTIMATE_BOOLS,
         ESTIMATE_FLOATS,
+        encode_estimate,
         encode_estimates,
     )
     n = len(joints)
@@ -97,3 +99,6 @@ def test_bulk_estimate_encoder_matches_rosbags(joints, frame, m, first_ns, data)
             **{f: values[f][k] for f in ESTIMATE_BOOLS})
         assert table[k].tobytes() == bytes(typestore().serialize_cdr(msg, ESTIMATE))
         assert size == table.shape[1]
+        one = encode_estimate(int(stamps[k] // 10 ** 9), int(stamps[k] % 10 ** 9), joints,
+                              {f: values[f][k] for f in values}, frame)
+        assert one == table[k].tobytes()

@@ -96,3 +96,39 @@ def test_every_reason_is_documented():
     assert set(REASONS) >= {"mismatched_arrays", "non_finite", "gap", "time_reset",
                             "out_of_order", "duplicate_stamp", "unknown_joint",
                             "missing_joint", "implausible_torque"}
+
+
+def test_array_checked_fast_path_gives_what_the_joint_by_joint_checks_give():
+    """A random stream mixing clean messages with every fault: the gate's few-array check of
+    the usual message (``_clean``) returns and counts exactly what the checks one joint at a
+    time return for the same stream (the reference gate has the fast path switched off)."""
+    rng = np.random.default_rng(7)
+    names = ["a", "b", "c"]
+    fast = InputGate([], GateConfig(), 1e-3)
+    slow = InputGate([], GateConfig(), 1e-3)
+    slow._clean = lambda *args: None
+    taken = []
+    clean = fast._clean
+    fast._clean = lambda *args: taken.append(clean(*args)) or taken[-1]
+    stamp = 10.0
+    for k in range(3000):
+        stamp += float(rng.choice([1e-3, 1e-3, 1e-3, 0.2, -1e-3, 0.0, -2.0]))
+        order = list(rng.permutation(names)) if rng.random() < 0.05 else names
+        order = order[:2] if rng.random() < 0.03 else order + (["x"] if rng.random() < 0.02
+                                                                  else [])
+        position = 0.04 * k + rng.normal(size=len(order))
+        effort = rng.normal(2000.0, 100.0, len(order))
+        if rng.random() < 0.03:
+            position[rng.integers(len(order))] = np.nan
+        if rng.random() < 0.03:
+            effort[rng.integers(len(order))] = np.inf if rng.random() < 0.5 else 2e6
+        a = fast.process(stamp, order, position, effort)
+        b = slow.process(stamp, order, position, effort)
+        assert (a is None) == (b is None)
+        if a is not None:
+            for field in ("stamp", "theta", "torque", "dt", "active", "reset"):
+                np.testing.assert_array_equal(getattr(a, field), getattr(b, field))
+            assert a.events == b.events
+    assert fast.counts == slow.counts and fast.axle_counts == slow.axle_counts
+    assert fast.counts["gap"] and fast.counts["non_finite"] and fast.counts["unknown_joint"]
+    assert sum(r is not None for r in taken) > 500       # the fast path carried a good share

@@ -301,3 +301,56 @@ def test_a_hung_shutdown_still_ends_with_exit_0():
     _, err = proc.communicate(timeout=GRACE + 10)
     assert proc.returncode == 0 and "exiting" in err
     assert GRACE - 0.5 < time.monotonic() - started < GRACE + 5
+
+
+@pytest.mark.parametrize("direct", [True, False])
+def test_stream_serving_delivers_every_message_with_or_without_rclpy_internals(
+        rclpy_context, monkeypatch, direct):
+    """``node_main.serve_stream`` (the observer's loop) hands every message of a reliable
+    stream to the handler in order, waiting on the subscription alone when this rclpy has
+    the internals it uses, and through the executor (the subscription's callback) when it does
+    not (the fallback); a timer of the node keeps running in both."""
+    import threading
+
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from rclpy.serialization import deserialize_message
+    from std_msgs.msg import UInt32
+
+    from adhesion_sensor.nodes import node_main
+    node_main._rclpy_internals.cache_clear()
+    if not direct:
+        monkeypatch.setattr(node_main, "_rclpy_internals", lambda: None)
+    assert node_main.SubscriptionWaiter.available() == direct
+    qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+    node = rclpy.create_node("stream_test", context=rclpy_context)
+    got, ticks, stop = [], [], threading.Event()
+
+    def handle(raw: bytes) -> None:
+        got.append(deserialize_message(raw, UInt32).data)
+        if len(got) == 500:
+            stop.set()
+
+    by_executor = []
+    sub = node.create_subscription(UInt32, "stream",
+                                   lambda raw: by_executor.append(1) or handle(raw), qos,
+                                   raw=True)
+    node.create_timer(0.05, lambda: ticks.append(1))
+    pub = node.create_publisher(UInt32, "stream", qos)
+    executor = SingleThreadedExecutor(context=rclpy_context)
+    executor.add_node(node)
+    feeder = threading.Thread(target=lambda: [pub.publish(UInt32(data=k)) or time.sleep(0.002)
+                                              for k in range(500)])
+    deadline = threading.Timer(30.0, stop.set)
+    deadline.start()
+    feeder.start()
+    node_main.serve_stream(executor, stop, rclpy_context, lambda: sub, handle)
+    deadline.cancel()
+    feeder.join()
+    executor.shutdown(timeout_sec=0)
+    node.destroy_node()
+    assert got == list(range(500))
+    assert len(ticks) >= 5
+    # direct: the executor only takes what happens to be queued when it serves the timer
+    assert len(by_executor) < 100 if direct else len(by_executor) == 500

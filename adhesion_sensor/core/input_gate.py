@@ -126,6 +126,9 @@ class InputGate:
             self.joints = names
             self._init_axles()
         n = len(self.joints)
+        clean = self._clean(stamp, names, position, effort)
+        if clean is not None:
+            return clean
         result = GateResult(stamp, np.zeros(n), np.zeros(n), np.full(n, self.nominal_period),
                             np.zeros(n, bool), np.zeros(n, bool))
         if stamp == self.last_stamp:
@@ -169,6 +172,25 @@ class InputGate:
             self._count("no_valid_joint", result)
             return None
         return result
+
+    def _clean(self, stamp: float, names: list[str], position: np.ndarray,
+               effort: np.ndarray) -> GateResult | None:
+        """The usual message, checked with a few array operations: the observed joints in
+        order, each already started and heard from within the gap threshold, a later stamp,
+        finite and plausible values, no unwrapping. Then exactly what the checks one joint at a
+        time below give; None for anything else (they decide and count)."""
+        c = self.config
+        if not (stamp > self.last_stamp and names == self.joints and c.unwrap_period == 0.0):
+            return None
+        since = stamp - self.last_joint_stamp
+        if not ((since <= c.gap_threshold).all() and np.isfinite(position).all()
+                and (np.abs(effort) <= c.max_abs_torque).all()):
+            return None         # (since <= threshold also rules out a joint not yet started)
+        self.last_stamp = stamp
+        self.last_joint_stamp[:] = stamp
+        n = len(names)
+        return GateResult(stamp, position.copy(), effort.copy(), since, np.ones(n, bool),
+                          np.zeros(n, bool))
 
     def process_block(self, stamp: np.ndarray, names: list[str], position: np.ndarray,
                       effort: np.ndarray) -> GateResult | None:

@@ -55,8 +55,10 @@ def _msg_dirs() -> list[Path]:
 
 
 @lru_cache(maxsize=1)
+@lru_cache(maxsize=1)
 def typestore() -> Typestore:
-    """The ROS 2 Jazzy typestore plus AdhesionEstimate and PlantState."""
+    """The ROS 2 Jazzy typestore plus AdhesionEstimate and PlantState (built once: about
+    0.1 s)."""
     store = get_typestore(Stores.ROS2_JAZZY)
     for directory in _msg_dirs():
         files = [directory / "AdhesionEstimate.msg", directory / "PlantState.msg"]
@@ -273,6 +275,24 @@ def encode_estimates(stamp_ns: np.ndarray, joints: list[str], values: dict[str, 
     return table, size
 
 
+def encode_estimate(sec: int, nanosec: int, joints: list[str], values: dict[str, np.ndarray],
+                    frame_id: str = "") -> bytes:
+    """One AdhesionEstimate as CDR bytes (``values``: every field of ESTIMATE_FLOATS and
+    ESTIMATE_BOOLS, arrays (n,)): the bytes of ``encode_estimates`` for one message, written
+    into the layout's template without numpy's per-block work (the node's path)."""
+    template, offsets = estimate_layout(tuple(joints), frame_id)
+    n = len(joints)
+    buffer = bytearray(template)
+    struct.pack_into("<iI", buffer, 4, sec, nanosec)
+    for name in ESTIMATE_FLOATS:
+        o = offsets[name]
+        buffer[o:o + 8 * n] = np.asarray(values[name], "<f8").tobytes()
+    for name in ESTIMATE_BOOLS:
+        o = offsets[name]
+        buffer[o:o + n] = np.asarray(values[name], bool).tobytes()
+    return bytes(buffer)
+
+
 @dataclass
 class BagMessage:
     """One decoded message with its topic and log time."""
@@ -359,10 +379,14 @@ class JointSample:
     position: np.ndarray
     velocity: np.ndarray
     effort: np.ndarray
+    sec: int = 0              # header.stamp exactly
+    nanosec: int = 0
+    frame_id: str = ""
 
 
-def _joint_state_layout(raw: bytes | memoryview) -> tuple[int, int, list[str], list[tuple]]:
-    """(sec, nanosec, names, [(offset, count)] of position, velocity, effort) of a
+def _joint_state_layout(raw: bytes | memoryview
+                        ) -> tuple[int, int, str, list[str], list[tuple]]:
+    """(sec, nanosec, frame_id, names, [(offset, count)] of position, velocity, effort) of a
     little-endian CDR sensor_msgs/JointState (fixed layout: header, name sequence, three float64
     sequences); offsets in bytes from the start of ``raw``. ValueError if truncated/malformed."""
     buf = memoryview(raw)
@@ -372,6 +396,7 @@ def _joint_state_layout(raw: bytes | memoryview) -> tuple[int, int, list[str], l
     unpack = struct.unpack_from
     try:
         sec, nanosec, size = unpack("<iII", data, 0)
+        frame_id = bytes(data[12:11 + size]).decode()
         pos = 12 + size
         pos += -pos % 4
         (count,) = unpack("<I", data, pos)
@@ -396,15 +421,16 @@ def _joint_state_layout(raw: bytes | memoryview) -> tuple[int, int, list[str], l
             pos = end
     except struct.error as exc:
         raise ValueError(f"truncated JointState: {exc}") from exc
-    return sec, nanosec, names, arrays
+    return sec, nanosec, frame_id, names, arrays
 
 
 def decode_joint_state(raw: bytes | memoryview) -> JointSample:
     """Decode a CDR sensor_msgs/JointState directly, several times faster than the generic
     deserialiser. Raises ValueError on a truncated or malformed buffer."""
-    sec, nanosec, names, arrays = _joint_state_layout(raw)
+    sec, nanosec, frame_id, names, arrays = _joint_state_layout(raw)
     return JointSample(sec + nanosec * 1e-9, names,
-                       *(np.frombuffer(raw, "<f8", count, offset) for offset, count in arrays))
+                       *(np.frombuffer(raw, "<f8", count, offset) for offset, count in arrays),
+                       sec, nanosec, frame_id)
 
 
 @dataclass
@@ -431,7 +457,7 @@ def decode_joint_state_block(raws: list) -> JointBlock | None:
     size = len(raws[0])
     if any(len(r) != size for r in raws):
         return None
-    _, _, names, arrays = _joint_state_layout(raws[0])
+    _, _, _, names, arrays = _joint_state_layout(raws[0])
     table = np.frombuffer(b"".join(raws), np.uint8).reshape(len(raws), size)
     fixed = np.ones(size, bool)
     fixed[4:12] = False                                  # header.stamp

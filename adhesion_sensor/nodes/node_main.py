@@ -10,7 +10,9 @@ as well.
 
 from __future__ import annotations
 
+import functools
 import gc
+import importlib.metadata
 import math
 import sys
 import threading
@@ -142,17 +144,100 @@ def run_node(name: str, make: Callable, argv: list[str] | None,
     return 0
 
 
-def take_queued(subscription, msg_type):
-    """The next message already queued on ``subscription``, taken without a round through
-    the executor, or None when none is queued or this rclpy lacks the call (then the executor
-    delivers every message as usual). The one place that uses rclpy's internal
-    ``Subscription.handle.take_message`` (rclpy 7, Jazzy)."""
-    handle = getattr(subscription, "handle", None)
-    if handle is None or not hasattr(handle, "take_message"):
+#: rclpy major versions whose internals ``SubscriptionWaiter`` was written against (Jazzy).
+RCLPY_MAJORS = ("7",)
+SERVE_INTERVAL = 0.05  # [s] longest a node's other callbacks wait while data streams
+
+
+@functools.cache
+def _rclpy_internals():
+    """rclpy's C extension when it has what ``SubscriptionWaiter`` uses and rclpy is a known
+    major version; None otherwise (callers then let the executor deliver every message)."""
+    try:
+        version = importlib.metadata.version("rclpy")
+    except importlib.metadata.PackageNotFoundError:
+        version = ""          # a source install without metadata: judge by the calls alone
+    if version and version.split(".")[0] not in RCLPY_MAJORS:
         return None
-    with handle:
-        taken = handle.take_message(msg_type, subscription.raw)
+    from rclpy.impl.implementation_singleton import rclpy_implementation
+    wait_set = getattr(rclpy_implementation, "WaitSet", None)
+    needed = ("clear_entities", "add_subscription", "wait", "get_ready_entities")
+    if wait_set is None or not all(hasattr(wait_set, name) for name in needed):
+        return None
+    return rclpy_implementation
+
+
+class SubscriptionWaiter:
+    """Waits on one subscription alone and takes what queued on it, without a round through
+    the executor (which rebuilds a wait set over every entity of the node, about 0.25 ms of
+    Python per message). The one place that uses rclpy internals: ``_rclpy.WaitSet`` and
+    ``Subscription.handle.take_message`` (rclpy 7, Jazzy); ``SubscriptionWaiter.available()``
+    is False on any other rclpy, and callers then rely on normal delivery."""
+
+    def __init__(self, subscription, context):
+        self.subscription = subscription
+        self.context = context
+        with context.handle:
+            self._wait_set = _rclpy_internals().WaitSet(1, 0, 0, 0, 0, 0, context.handle)
+
+    @staticmethod
+    def available() -> bool:
+        return _rclpy_internals() is not None
+
+    def wait(self, timeout: float) -> bool:
+        """True once a message is queued; waits at most ``timeout`` [s] (without the GIL)."""
+        handle = self.subscription.handle
+        with handle, self.context.handle:
+            wait_set = self._wait_set
+            wait_set.clear_entities()
+            wait_set.add_subscription(handle)
+            wait_set.wait(int(timeout * 1e9))
+            return bool(wait_set.get_ready_entities("subscription"))
+
+    def take(self):
+        """The next queued message (bytes for a raw subscription), or None."""
+        return take_queued(self.subscription)
+
+
+def take_queued(subscription):
+    """The next message already queued on ``subscription`` (bytes if it is raw), taken
+    without the executor; None when none is queued or this rclpy lacks the call (then the
+    executor delivers every message as usual)."""
+    if not SubscriptionWaiter.available():
+        return None
+    with subscription.handle:
+        taken = subscription.handle.take_message(subscription.msg_type, subscription.raw)
     return None if taken is None else taken[0]
+
+
+def serve_stream(executor: SingleThreadedExecutor, stop: threading.Event, context,
+                 subscription: Callable, handle: Callable, burst: int = 200) -> None:
+    """Until ``stop``: hand every message of the subscription ``subscription()`` returns
+    (None while there is none, e.g. an inactive lifecycle node) to ``handle``, waiting on that
+    subscription alone; the node's other callbacks (parameters, timers, lifecycle) are served
+    every SERVE_INTERVAL, and after each burst of messages. Without ``SubscriptionWaiter``
+    the executor serves everything."""
+    waiter = None
+    served = time.monotonic()
+    direct = SubscriptionWaiter.available()
+    while not stop.is_set():
+        sub = subscription() if direct else None
+        if sub is None:
+            waiter = None
+            executor.spin_once(timeout_sec=POLL)
+            continue
+        if waiter is None or waiter.subscription is not sub:
+            waiter = SubscriptionWaiter(sub, context)
+        if waiter.wait(SERVE_INTERVAL):
+            for _ in range(burst):
+                message = waiter.take()
+                if message is None:
+                    break
+                handle(message)
+        now = time.monotonic()
+        if now - served >= SERVE_INTERVAL:
+            executor.spin_once(timeout_sec=0.0)
+            served = now
 
 
 def serve_until(executor: SingleThreadedExecutor, stop: threading.Event,

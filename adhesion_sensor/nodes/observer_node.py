@@ -8,15 +8,19 @@ and parameters; all numerics live in ``adhesion_sensor.core.pipeline``.
 
 from __future__ import annotations
 
+import time
+
 from adhesion_msgs.msg import AdhesionEstimate
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+from rclpy.clock import ClockType
 from rclpy.exceptions import ParameterUninitializedException
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import qos_profile_sensor_data
 from rclpy.qos_overriding_options import QoSOverridingOptions
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 
 from adhesion_sensor.core.diagnostics import HealthReporter
@@ -32,9 +36,13 @@ from adhesion_sensor.core.parameters import (
     validate_value,
 )
 from adhesion_sensor.core.pipeline import AdhesionPipeline
-from adhesion_sensor.nodes.node_main import run_node, take_queued, usage
-
-DRAIN_LIMIT = 100      # queued joint_states taken per callback beyond the first
+from adhesion_sensor.io.bagio import (
+    JointSample,
+    decode_joint_state,
+    encode_estimate,
+    typestore,
+)
+from adhesion_sensor.nodes.node_main import run_node, serve_stream, usage
 
 
 def _descriptor(spec, dynamic: bool = False) -> ParameterDescriptor:
@@ -78,6 +86,7 @@ class ObserverMixin:
             self.declare_parameter(EFFECTIVE + name, 0.0, ParameterDescriptor(
                 description=f"(read-only, set by the node) {description}"))
         self._writing_effective = False
+        self._io = False                        # subscribed and publishing
         self._accepted: tuple | None = None     # validated change awaiting the post-set
         self.settings: ObserverSettings | None = None
         self.pipeline: AdhesionPipeline | None = None
@@ -117,8 +126,10 @@ class ObserverMixin:
                                           qos_profile_sensor_data, qos_overriding_options=qos)
         self.subscription = self.create_subscription(
             JointState, "joint_states", self._on_joint_states, qos_profile_sensor_data,
-            qos_overriding_options=qos)
+            qos_overriding_options=qos, raw=True)
         self.diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        typestore()            # the estimate encoder's message definitions (0.1 s): not on
+        #                        the first sample
         self.reporter = HealthReporter(self.pipeline, NODE_NAME,
                                      self.get_clock().now().nanoseconds * 1e-9)
         # input stamp to estimate published, on this node's clock (wall or /clock)
@@ -182,31 +193,36 @@ class ObserverMixin:
                 values=[KeyValue(key=k, value=v) for k, v in status.values]))
         self.diagnostics.publish(array)
 
-    def _on_joint_states(self, msg: JointState) -> None:
-        """Estimate ``msg``, then the messages that queued meanwhile (at most DRAIN_LIMIT): they
-        are taken here rather than through the executor, whose round per message (wait-set
-        rebuild, task) costs more than the estimate, so a loaded node catches up instead of
-        falling behind; timers and parameter services still run between bursts."""
-        self._estimate(msg)
-        for _ in range(DRAIN_LIMIT):
-            msg = take_queued(self.subscription, JointState)
-            if msg is None:
-                return
-            self._estimate(msg)
+    def data_subscription(self):
+        """The joint_states subscription while the node observes, else None."""
+        return self.subscription if self._io else None
 
-    def _estimate(self, msg: JointState) -> None:
-        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-        out = self.pipeline.process(stamp, msg.name, msg.position, msg.effort)
+    def _on_joint_states(self, raw: bytes) -> None:
+        """One serialised JointState (the subscription is raw: the project's CDR decoder is
+        several times faster than rclpy's conversion to a message object, and the estimate
+        goes out as bytes from ``bagio.encode_estimates``)."""
+        try:
+            msg = decode_joint_state(raw)
+        except ValueError:        # a layout the fast decoder does not know (e.g. big-endian)
+            typed = deserialize_message(raw, JointState)
+            stamp = typed.header.stamp
+            msg = JointSample(stamp.sec + stamp.nanosec * 1e-9, list(typed.name),
+                              typed.position, typed.velocity, typed.effort, stamp.sec,
+                              stamp.nanosec, typed.header.frame_id)
+        out = self.pipeline.process(msg.stamp, msg.name, msg.position, msg.effort)
         if out is None:
             return
-        est = AdhesionEstimate()
-        est.header.stamp = msg.header.stamp
-        est.header.frame_id = msg.header.frame_id
-        est.joint_names = out.joints
-        for name, value in estimate_fields(out.output).items():
-            setattr(est, name, value.tolist())
-        self.publisher.publish(est)
-        self._ages.append(self.get_clock().now().nanoseconds * 1e-9 - stamp)
+        self.publisher.publish(encode_estimate(msg.sec, msg.nanosec, out.joints,
+                                               estimate_fields(out.output), msg.frame_id))
+        self._ages.append(self._now() - msg.stamp)
+
+    def _now(self) -> float:
+        """This node's time [s] (ROS time: /clock under use_sim_time), cheaply: the system
+        clock while simulated time is not active (then they are the same)."""
+        clock = self.get_clock()
+        if clock.clock_type == ClockType.ROS_TIME and not clock.ros_time_is_active:
+            return time.time()
+        return clock.now().nanoseconds * 1e-9
 
 
 class ObserverNode(ObserverMixin, Node):
@@ -217,6 +233,7 @@ class ObserverNode(ObserverMixin, Node):
         self._declare_observer_parameters()
         self._configure()      # ValueError says which parameter and why
         self._open(self.create_publisher)
+        self._io = True
 
 
 class ManagedObserverNode(ObserverMixin, LifecycleNode):
@@ -229,7 +246,6 @@ class ManagedObserverNode(ObserverMixin, LifecycleNode):
     def __init__(self, **kwargs):
         super().__init__(NODE_NAME, **kwargs)
         self._declare_observer_parameters()
-        self._io = False
 
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         try:
@@ -272,8 +288,14 @@ class ManagedObserverNode(ObserverMixin, LifecycleNode):
         self.destroy_publisher(self.diagnostics)
 
 
+def _observe(node: ObserverMixin, executor, stop) -> None:
+    """Estimate every joint_states message as it arrives, waiting on that subscription alone;
+    parameters, diagnostics and lifecycle transitions in between (``serve_stream``)."""
+    serve_stream(executor, stop, node.context, node.data_subscription, node._on_joint_states)
+
+
 def main(argv: list[str] | None = None) -> int:
-    return run_node(NODE_NAME, ObserverNode, argv, help_text=HELP)
+    return run_node(NODE_NAME, ObserverNode, argv, run=_observe, help_text=HELP)
 
 
 MANAGED_HELP = HELP.replace(f"usage: {NODE_NAME}", "usage: adhesion_observer_managed", 1) \
@@ -285,7 +307,7 @@ MANAGED_HELP = HELP.replace(f"usage: {NODE_NAME}", "usage: adhesion_observer_man
 
 def main_managed(argv: list[str] | None = None) -> int:
     """The managed node: starts unconfigured; ``ros2 lifecycle set`` drives it."""
-    return run_node(NODE_NAME, ManagedObserverNode, argv, help_text=MANAGED_HELP)
+    return run_node(NODE_NAME, ManagedObserverNode, argv, run=_observe, help_text=MANAGED_HELP)
 
 
 if __name__ == "__main__":

@@ -153,6 +153,8 @@ def estimate_sink(seconds: float, reliable: bool) -> None:
     delay input stamp -> estimate received."""
     import rclpy
     from adhesion_msgs.msg import AdhesionEstimate
+
+    from adhesion_sensor.nodes.node_main import take_queued
     rclpy.init()
     node = rclpy.create_node("bench_estimate_sink")
     delays = []
@@ -162,9 +164,7 @@ def estimate_sink(seconds: float, reliable: bool) -> None:
         while raw is not None:
             sec, nanosec = struct.unpack_from("<iI", raw, 4)
             delays.append(time.time() - sec - nanosec * 1e-9)
-            with sub.handle:
-                taken = sub.handle.take_message(AdhesionEstimate, True)
-            raw = taken[0] if taken else None
+            raw = take_queued(sub)
 
     sub = node.create_subscription(AdhesionEstimate, "adhesion/estimate", on_estimate,
                                    _qos(reliable), raw=True)
@@ -200,62 +200,69 @@ def node_run(rate: float, seconds: float, n_axles: int = 6, reliable: bool = Fal
                  "-p", "qos_overrides./adhesion/estimate.publisher.reliability:=reliable",
                  "-p", "qos_overrides./adhesion/estimate.publisher.depth:=1000"]
     proc = start(args, tmp / "observer.log", env)
-    sink = subprocess.Popen(
-        [sys.executable, "-c", "import sys; from adhesion_sensor.tools.benchmark import "
-         f"estimate_sink; estimate_sink({seconds + 1.0}, {reliable})"],
-        stdout=subprocess.PIPE, text=True, env=env)
-    assert sink.stdout.readline().strip() == "ready"
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    node = rclpy.create_node("bench_feeder", context=context)
-    pub = node.create_publisher(JointState, "joint_states", _qos(reliable))
-    diagnostics = []
-    node.create_subscription(DiagnosticArray, "/diagnostics", diagnostics.append, 10)
-    executor = rclpy.executors.SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    deadline = time.monotonic() + 30
-    while (pub.get_subscription_count() == 0 or node.count_publishers("adhesion/estimate") == 0
-           or node.count_subscribers("adhesion/estimate") == 0) and time.monotonic() < deadline:
-        executor.spin_once(timeout_sec=0.05)
-    time.sleep(1.0)
-    msg = JointState()
-    msg.name = [f"axle_{i + 1}_motor_joint" for i in range(n_axles)]
-    cpu0, wall0 = _cpu_seconds(proc.pid), time.monotonic()
-    rss = [(0.0, _rss_mb(proc.pid))]
-    n = int(rate * seconds)
-    lateness = []
-    start_t = time.monotonic()
-    next_rss = sample_rss_every
-    for k in range(n):
-        target = start_t + k / rate
-        wait = target - time.monotonic()
-        if wait > 0:
-            time.sleep(wait)
-        lateness.append(time.monotonic() - target)
-        ns = time.time_ns()
-        msg.header.stamp.sec, msg.header.stamp.nanosec = ns // 10 ** 9, ns % 10 ** 9
-        t = k / rate
-        msg.position = [40.0 * t + 0.01 * i for i in range(n_axles)]
-        msg.effort = [2000.0] * n_axles
-        pub.publish(msg)
-        if sample_rss_every and t >= next_rss:
-            rss.append((t, _rss_mb(proc.pid)))
-            next_rss += sample_rss_every
-    time.sleep(0.2)
-    cpu = (_cpu_seconds(proc.pid) - cpu0) / (time.monotonic() - wall0)
-    rss.append((seconds, _rss_mb(proc.pid)))
-    own = {}
-    end = time.monotonic() + 5.0
-    while time.monotonic() < end and not own.get("messages_received", 0) >= n:
-        executor.spin_once(timeout_sec=0.05)
-        for status in (diagnostics[-1].status if diagnostics else []):
-            if status.name == "adhesion_observer: input":
-                own = {kv.key: float(kv.value) for kv in status.values
-                       if kv.key.startswith(("latency_", "messages_", "estimates_"))}
-    node.destroy_node()
-    rclpy.try_shutdown(context=context)
-    sink_out = json.loads(sink.communicate(timeout=seconds + 60)[0].strip().splitlines()[-1])
-    stop(proc)
+    sink = None
+    try:
+        sink = subprocess.Popen(
+            [sys.executable, "-c", "from adhesion_sensor.tools.bench_performance import "
+             f"estimate_sink; estimate_sink({seconds + 1.0}, {reliable})"],
+            stdout=subprocess.PIPE, text=True, env=env)
+        assert sink.stdout.readline().strip() == "ready"
+        context = rclpy.Context()
+        rclpy.init(context=context)
+        node = rclpy.create_node("bench_feeder", context=context)
+        pub = node.create_publisher(JointState, "joint_states", _qos(reliable))
+        diagnostics = []
+        node.create_subscription(DiagnosticArray, "/diagnostics", diagnostics.append, 10)
+        executor = rclpy.executors.SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        deadline = time.monotonic() + 30
+        while (pub.get_subscription_count() == 0
+               or node.count_publishers("adhesion/estimate") == 0
+               or node.count_subscribers("adhesion/estimate") == 0) \
+                and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        time.sleep(1.0)
+        msg = JointState()
+        msg.name = [f"axle_{i + 1}_motor_joint" for i in range(n_axles)]
+        cpu0, wall0 = _cpu_seconds(proc.pid), time.monotonic()
+        rss = [(0.0, _rss_mb(proc.pid))]
+        n = int(rate * seconds)
+        lateness = []
+        start_t = time.monotonic()
+        next_rss = sample_rss_every
+        for k in range(n):
+            target = start_t + k / rate
+            wait = target - time.monotonic()
+            if wait > 0:
+                time.sleep(wait)
+            lateness.append(time.monotonic() - target)
+            ns = time.time_ns()
+            msg.header.stamp.sec, msg.header.stamp.nanosec = ns // 10 ** 9, ns % 10 ** 9
+            t = k / rate
+            msg.position = [40.0 * t + 0.01 * i for i in range(n_axles)]
+            msg.effort = [2000.0] * n_axles
+            pub.publish(msg)
+            if sample_rss_every and t >= next_rss:
+                rss.append((t, _rss_mb(proc.pid)))
+                next_rss += sample_rss_every
+        time.sleep(0.2)
+        cpu = (_cpu_seconds(proc.pid) - cpu0) / (time.monotonic() - wall0)
+        rss.append((seconds, _rss_mb(proc.pid)))
+        own = {}
+        end = time.monotonic() + 5.0
+        while time.monotonic() < end and not own.get("messages_received", 0) >= n:
+            executor.spin_once(timeout_sec=0.05)
+            for status in (diagnostics[-1].status if diagnostics else []):
+                if status.name == "adhesion_observer: input":
+                    own = {kv.key: float(kv.value) for kv in status.values
+                           if kv.key.startswith(("latency_", "messages_", "estimates_"))}
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+        sink_out = json.loads(sink.communicate(timeout=seconds + 60)[0].strip().splitlines()[-1])
+    finally:
+        stop(proc)
+        if sink is not None and sink.poll() is None:
+            sink.kill()
     shutil.rmtree(tmp, ignore_errors=True)
     return {"sent": n, "node_received": int(own.get("messages_received", -1)),
             "received": sink_out["received"], "p50_ms": sink_out["p50_ms"],
