@@ -212,6 +212,12 @@ class Plant:
             return
         torque_start = np.asarray(torque_start, float)
         torque_rate = (np.asarray(torque_end, float) - torque_start) / span
+        self._integrate(t_end, t_start, torque_start, torque_rate)
+
+    def _integrate(self, t_end: float, t_start: float, torque_start: np.ndarray,
+                   torque_rate: np.ndarray) -> None:
+        """The rest of one ``advance`` from the current state: T_m = torque_start +
+        torque_rate (t - t_start), one kernel call per rail segment crossed."""
         state = np.array([self.time, self.position, self.train_speed])
         while state[0] < t_end - 1e-12:
             params_from, params_to, starts = self.track.segment(self.axle_positions())
@@ -223,6 +229,41 @@ class Plant:
                 self.constants, free)
             self.time, self.position, self.train_speed = (float(x) for x in state)
         self._curve = self.track.curve(self.axle_positions())
+
+    def advance_periods(self, t_ends: np.ndarray, torque_ends: np.ndarray,
+                        torque_start: np.ndarray) -> tuple[int, bool, dict[str, np.ndarray]]:
+        """Consecutive ``advance`` calls in one compiled call (``plant_kernel.advance_samples``),
+        with the same numbers: period k ends at t_ends[k] [s], the torque ramping from the
+        previous end (torque_start [N m] for the first) to torque_ends[k]; it stops at a
+        rail-patch boundary. Returns (m, finished, records): the first m periods were recorded
+        (records: 'state' (m, 3) time, position, train speed; 'theta', 'omega', 'torque',
+        'weight' (blend weights) (m, n); 'truth' (m, 4, n) rows of ``plant_kernel.truth``);
+        ``finished``: period m reached a patch and was finished with ``advance``'s own loop
+        (``truth()`` gives its ground truth)."""
+        k_max, n = len(t_ends), self.n
+        params_from, params_to, starts = self.track.segment(self.axle_positions())
+        upper = self.track._lookup(self.axle_positions()).next_start
+        records = {"state": np.empty((k_max, 3)), "theta": np.empty((k_max, n)),
+                   "omega": np.empty((k_max, n)), "torque": np.empty((k_max, n)),
+                   "weight": np.empty((k_max, n)), "truth": np.empty((k_max, 4, n))}
+        state = np.array([self.time, self.position, self.train_speed])
+        torque_start = np.asarray(torque_start, float)
+        m, started = plant_kernel.advance_samples(
+            state, self.theta, self.omega, self.last_torque, np.asarray(t_ends, float),
+            np.ascontiguousarray(torque_ends, float), torque_start, self.h, self.model,
+            self._padded(params_from), self._padded(params_to), self.offsets, starts, upper,
+            self.track.blend_length, self.constants, records["state"], records["theta"],
+            records["omega"], records["torque"], records["weight"], records["truth"])
+        t_begin = self.time
+        self.time, self.position, self.train_speed = (float(x) for x in state)
+        if started:          # period m reached a patch: finish it with advance's own loop
+            t_start = float(records["state"][m - 1, 0]) if m else t_begin
+            from_torque = torque_ends[m - 1] if m else torque_start
+            rate = (np.asarray(torque_ends[m], float) - from_torque) / (t_ends[m] - t_start)
+            self._integrate(float(t_ends[m]), t_start, from_torque, rate)
+        else:
+            self._curve = self.track.curve(self.axle_positions())
+        return m, started, {key: value[:m] for key, value in records.items()}
 
     def lay_patch(self, patch: RailPatch) -> None:
         """Add a rail patch ahead of (or under) the train during the run."""
@@ -248,8 +289,11 @@ class Plant:
     def _mu_max(self, curve: BlendedCurve, v_t: float) -> np.ndarray:
         """Peak of each axle's curve, at blend weights rounded to 0.01 and the train speed to
         0.5 m/s (cached: the grid search is the costly part of the truth)."""
+        return self.peak_at(curve, round(v_t * 2.0) / 2.0)
+
+    def peak_at(self, curve: BlendedCurve, speed: float) -> np.ndarray:
+        """``_mu_max`` at a train speed already rounded to 0.5 m/s."""
         weight = np.round(np.asarray(curve.weight, float), 2)
-        speed = round(v_t * 2.0) / 2.0
         key = (id(curve.params_from), id(curve.params_to), weight.tobytes(), speed)
         if self._peak_cache is None or self._peak_cache[0] != key:
             rounded = BlendedCurve(curve.params_from, curve.params_to, weight)

@@ -153,3 +153,46 @@ def truth(omega, v_t, torque, model, p_from, p_to, weight, c, blend_length, out)
                 * v_t / blend_length
         out[0, i], out[1, i], out[2, i], out[3, i] = mu, rate, slope, v_s
     return d_v
+
+
+@jit
+def advance_samples(state, theta, omega, last_torque, t_ends, torque_ends, torque_start, h,
+                    model, p_from, p_to, offsets, starts, upper, blend_length, c, out_state,
+                    out_theta, out_omega, out_torque, out_weight, out_truth):
+    """Consecutive publish periods in one call, each exactly as ``physics.Plant.advance``
+    integrates it: period k ends at t_ends[k] [s] with the motor torque moving linearly from
+    the previous period's end (torque_start for the first) to torque_ends[k] [N m]. After each
+    period its state goes to out_state[k] (time, position, train speed), out_theta/omega/
+    torque[k], the blend weight of each axle (as ``RailTrack.curve`` computes it) to
+    out_weight[k] and its ground truth rows (``truth``) to out_truth[k]. Stops where Python
+    must decide: before a period that starts off the rail segment (starts, upper [m] per
+    axle), or inside/at the end of one whose integration reached the next patch. Returns
+    (periods recorded, True if the next one was started)."""
+    n = theta.size
+    start = torque_start.copy()
+    rate = torque_start.copy()
+    for k in range(t_ends.size):
+        position = state[1]
+        free = math.inf
+        for i in range(n):
+            x = position + offsets[i]
+            if not (x >= starts[i] and x < upper[i]):
+                return k, False
+            free = min(free, upper[i] - x)
+        t_start = state[0]
+        span = t_ends[k] - t_start
+        for i in range(n):
+            rate[i] = (torque_ends[k, i] - start[i]) / span
+        if advance(state, theta, omega, last_torque, t_ends[k], h, t_start, start, rate, model,
+                   p_from, p_to, offsets, starts, blend_length, c, free):
+            return k, True
+        out_state[k, 0], out_state[k, 1], out_state[k, 2] = state[0], state[1], state[2]
+        for i in range(n):
+            out_theta[k, i] = theta[i]
+            out_omega[k, i] = omega[i]
+            out_torque[k, i] = last_torque[i]
+            start[i] = torque_ends[k, i]
+            out_weight[k, i] = min(1.0, (state[1] + offsets[i] - starts[i]) / blend_length)
+        truth(omega, state[2], last_torque, model, p_from, p_to, out_weight[k], c,
+              blend_length, out_truth[k])
+    return t_ends.size, False

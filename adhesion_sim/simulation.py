@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from adhesion_sim.adhesion_curves import BlendedCurve
 from adhesion_sim.physics import Plant, PlantTruth, RailPatch, RailTrack
 from adhesion_sim.route import Gnss
 from adhesion_sim.scenario import Scenario, SensorModel
@@ -28,6 +29,62 @@ class Sample:
     truth: PlantTruth
     fix: tuple[float, float, float] | None = None   # GNSS (latitude, longitude, altitude)
     #                                                 when one is due (scenarios with a route)
+
+
+@dataclass
+class SampleBlock:
+    """Consecutive published samples as arrays (m samples, n axles): what ``Sample`` holds,
+    the ground truth as ``PlantTruth``'s fields (arrays (m, n); 'time', 'train_speed' (m,))."""
+
+    index: np.ndarray           # (m,) sample numbers
+    time: np.ndarray            # (m,) [s]
+    motor_angle: np.ndarray     # measured theta [rad]
+    motor_torque: np.ndarray    # measured T_m [N m]
+    truth: dict[str, np.ndarray]
+    rail_condition: list[list[str]]
+    fixes: list[tuple[float, float, float] | None]
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    def samples(self) -> Iterator[Sample]:
+        """The samples one by one, as ``Simulation.step`` returns them."""
+        arrays = [name for name in self.truth if name not in ("time", "train_speed")]
+        for k in range(len(self)):
+            truth = PlantTruth(time=float(self.truth["time"][k]),
+                               train_speed=float(self.truth["train_speed"][k]),
+                               rail_condition=self.rail_condition[k],
+                               **{name: self.truth[name][k] for name in arrays})
+            yield Sample(int(self.index[k]), float(self.time[k]), self.motor_angle[k],
+                         self.motor_torque[k], truth, self.fixes[k])
+
+    @classmethod
+    def of(cls, samples: list[Sample]) -> SampleBlock:
+        """A block of samples from ``step``."""
+        truths = [s.truth for s in samples]
+        arrays = {name: np.array([getattr(t, name) for t in truths]) for name in TRUTH_ARRAYS}
+        arrays["time"] = np.array([t.time for t in truths])
+        arrays["train_speed"] = np.array([t.train_speed for t in truths])
+        return cls(np.array([s.index for s in samples]), np.array([s.time for s in samples]),
+                   np.array([s.motor_angle for s in samples]),
+                   np.array([s.motor_torque for s in samples]), arrays,
+                   [t.rail_condition for t in truths], [s.fix for s in samples])
+
+    @classmethod
+    def join(cls, blocks: list[SampleBlock]) -> SampleBlock:
+        """Consecutive blocks as one."""
+        if len(blocks) == 1:
+            return blocks[0]
+        return cls(*(np.concatenate([getattr(b, f) for b in blocks])
+                     for f in ("index", "time", "motor_angle", "motor_torque")),
+                   {k: np.concatenate([b.truth[k] for b in blocks]) for k in blocks[0].truth},
+                   [c for b in blocks for c in b.rail_condition],
+                   [f for b in blocks for f in b.fixes])
+
+
+#: PlantTruth's per-axle array fields.
+TRUTH_ARRAYS = ("mu", "mu_dot", "load_torque", "load_torque_dot", "motor_torque",
+                "motor_angle", "motor_speed", "wheel_speed", "creep_speed", "slope", "mu_max")
 
 
 class Sensors:
@@ -50,6 +107,33 @@ class Sensors:
             return 0.0
         error = self.model.stamp_jitter * self.rng.standard_normal()
         return min(max(error, -self.jitter_limit), self.jitter_limit)
+
+    def jitters(self, draws: np.ndarray) -> np.ndarray:
+        """``jitter`` for standard normal ``draws`` (drawn by the caller in stream order)."""
+        return np.minimum(np.maximum(self.model.stamp_jitter * draws, -self.jitter_limit),
+                          self.jitter_limit)
+
+    def measure_block(self, angle: np.ndarray, torque: np.ndarray,
+                      noise: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """``measure`` for m consecutive samples (arrays (m, n)) with the same numbers; the
+        torque noise's standard normal draws (one row per sample that gets noise) are taken from
+        the generator unless given in ``noise``."""
+        past = list(self.history)
+        first = len(past)
+        past.extend(zip(angle, torque))
+        delayed = [past[max(0, first + j - self.lag)] for j in range(len(angle))]
+        self.history.extend(past[first:])
+        angle = np.array([a for a, _ in delayed])
+        torque = np.array([t for _, t in delayed])
+        if self.quantum:
+            angle = np.floor(angle / self.quantum) * self.quantum
+        sigma = self.model.torque_noise_rms + self.model.torque_noise_relative * np.abs(torque)
+        noisy = np.any(sigma > 0.0, axis=1)
+        if noisy.any():
+            if noise is None:
+                noise = self.rng.standard_normal((int(noisy.sum()), self.n))
+            torque[noisy] = torque[noisy] + sigma[noisy] * noise
+        return angle, torque
 
     def measure(self, angle: np.ndarray, torque: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Measured (theta [rad], T_m [N m]) for the true values at this sample."""
@@ -124,6 +208,91 @@ class Simulation:
         angle, torque = self.sensors.measure(truth.motor_angle, truth.motor_torque)
         fix = self.gnss.fix(t1, self.plant.position) if self.gnss else None
         return Sample(self.index, t1, angle, torque, truth, fix)
+
+    def step_block(self, max_samples: int = 256) -> SampleBlock:
+        """Up to ``max_samples`` open-loop ``step`` calls at once, with the same numbers: the
+        periods go through one compiled call (``Plant.advance_periods``) and the sensors as
+        arrays. The block ends where the per-sample path decides (a timed rail change due, a
+        rail patch reached); single steps with stamp jitter and torque noise relative to |T_m|
+        only (whether a sample draws noise then depends on the integrated torque)."""
+        k = min(max_samples, self.n_samples - self.index)
+        sensors, model, n = self.sensors, self.sensors.model, self.scenario.n_axles
+        jitter = bool(model.stamp_jitter)
+        noise_always = model.torque_noise_rms > 0.0
+        noise_never = not noise_always and not model.torque_noise_relative
+        if k < 2 or (jitter and not (noise_always or noise_never)):
+            return SampleBlock.of([self.step()])
+        per_sample = (1 + n * noise_always) if jitter else 0     # draws per sample, in order
+        saved = sensors.rng.bit_generator.state
+        t1 = np.arange(self.index + 1, self.index + k + 1) * self.period
+        if jitter:
+            t1 = t1 + sensors.jitters(sensors.rng.standard_normal((k, per_sample))[:, 0])
+        if self._timed:
+            t1 = t1[:int(np.count_nonzero(t1 < self._timed[0][0]))]
+        if len(t1) == 0:
+            sensors.rng.bit_generator.state = saved
+            return SampleBlock.of([self.step()])
+        ends = np.column_stack([np.interp(t1, p.times, p.values) for p in self.scenario.torque])
+        segment = self.plant.track._lookup(self.plant.axle_positions())   # the block's rail
+        m, finished, rec = self.plant.advance_periods(t1, ends, self._torque)
+        noise = None
+        if jitter:         # take from the generator exactly what the single steps would have
+            sensors.rng.bit_generator.state = saved
+            used = sensors.rng.standard_normal(m * per_sample + finished)
+            noise = used[:m * per_sample].reshape(m, per_sample)[:, 1:] if noise_always \
+                else None
+        blocks = []
+        if m:
+            blocks.append(self._recorded(m, t1[:m], rec, noise, segment))
+            self._torque = ends[m - 1]
+        if finished:       # the period that reached a patch: the rest of ``step``
+            self._torque = ends[m]
+            self.index += 1
+            truth = self.plant.truth()
+            angle, torque = sensors.measure(truth.motor_angle, truth.motor_torque)
+            fix = self.gnss.fix(float(t1[m]), self.plant.position) if self.gnss else None
+            blocks.append(SampleBlock.of([Sample(self.index, float(t1[m]), angle, torque,
+                                                 truth, fix)]))
+        if not blocks:
+            return SampleBlock.of([self.step()])
+        return SampleBlock.join(blocks)
+
+    def _recorded(self, m: int, t1: np.ndarray, rec: dict, noise, segment) -> SampleBlock:
+        """The block of the m periods ``advance_periods`` recorded on the rail ``segment``
+        (``RailTrack``'s lookup at the block's start): ``Plant.truth`` as arrays, with the
+        blended curve, its peak and the rail labels as ``RailTrack.curve`` gives them."""
+        plant, track = self.plant, self.plant.track
+        mu, mu_dot, slope, v_s = (rec["truth"][:, row] for row in range(4))
+        speed = rec["state"][:, 2]
+        rounded_speed = np.round(speed * 2.0) / 2.0
+        weights = rec["weight"]
+        names = segment.after
+        mu_max = np.empty_like(mu)
+        if (weights >= 1.0).all():
+            settled = BlendedCurve(track._params(names), track._params(names), weights[0])
+            for value in np.unique(rounded_speed):
+                mu_max[rounded_speed == value] = plant.peak_at(settled, float(value))
+            labels = [list(names) for _ in range(m)]
+        else:
+            labels = []
+            for k, (w, label_w) in enumerate(zip(weights, np.round(weights, 12).tolist())):
+                before = tuple(p if b else a for p, a, b in zip(segment.before, names, w < 1.0))
+                curve = BlendedCurve(track._params(before), track._params(names), w)
+                mu_max[k] = plant.peak_at(curve, float(rounded_speed[k]))
+                labels.append([a if b == a or x >= 1.0 else f"{b}->{a}"
+                               for b, a, x in zip(before, names, label_w)])
+        truth = {"mu": mu, "mu_dot": mu_dot, "load_torque": mu * plant.k_torque,
+                 "load_torque_dot": mu_dot * plant.k_torque, "motor_torque": rec["torque"],
+                 "motor_angle": rec["theta"], "motor_speed": rec["omega"],
+                 "wheel_speed": rec["omega"] * plant.k_speed, "creep_speed": v_s,
+                 "slope": slope, "mu_max": mu_max, "time": rec["state"][:, 0],
+                 "train_speed": speed}
+        angle, torque = self.sensors.measure_block(rec["theta"], rec["torque"], noise)
+        fixes = [self.gnss.fix(float(t), float(x)) for t, x in zip(t1, rec["state"][:, 1])] \
+            if self.gnss else [None] * m
+        index = np.arange(self.index + 1, self.index + m + 1)
+        self.index += m
+        return SampleBlock(index, t1, angle, torque, truth, labels, fixes)
 
     def skip_unpublished(self) -> None:
         """Simulate, open loop, the samples before the scenario's ``publish_from`` (the sensor

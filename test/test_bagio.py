@@ -102,3 +102,48 @@ def test_bulk_estimate_encoder_matches_rosbags(joints, frame, m, first_ns, data)
         one = encode_estimate(int(stamps[k] // 10 ** 9), int(stamps[k] % 10 ** 9), joints,
                               {f: values[f][k] for f in values}, frame)
         assert one == table[k].tobytes()
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.text(max_size=10), min_size=0, max_size=6), st.text(max_size=8),
+       st.lists(st.text(max_size=9), min_size=0, max_size=6), st.integers(1, 4),
+       st.integers(0, (2 ** 31 - 10) * 10 ** 9), st.data())
+def test_bulk_joint_state_plant_state_and_clock_encoders_match_rosbags(joints, frame, rail, m,
+                                                                       first_ns, data):
+    """The plant's serialised messages (JointState with empty velocity, PlantState, Clock)
+    are, row by row, the bytes of rosbags' serialiser."""
+    from adhesion_sensor.io.bagio import (
+        JOINT_STATE,
+        PLANT_STATE,
+        PLANT_STATE_ARRAYS,
+        encode_clock,
+        encode_joint_states,
+        encode_plant_states,
+    )
+    n = len(joints)
+    floats = st.floats(allow_nan=True, allow_infinity=True)
+    draw = lambda: np.array(data.draw(st.lists(floats, min_size=m * n, max_size=m * n)),  # noqa: E731
+                            float).reshape(m, n)
+    stamps = np.array([first_ns + k * 999_999 for k in range(m)], np.int64)
+    position, effort = draw(), draw()
+    arrays = {f: draw() for f in PLANT_STATE_ARRAYS}
+    speed = np.array(data.draw(st.lists(floats, min_size=m, max_size=m)), float)
+    joint_table = encode_joint_states(stamps, joints, position, effort, frame)
+    plant_table = encode_plant_states(stamps, joints, arrays, tuple(rail), speed)
+    store = typestore()
+    t = store.types
+    for k in range(m):
+        stamp = t["builtin_interfaces/msg/Time"](sec=int(stamps[k] // 10 ** 9),
+                                                 nanosec=int(stamps[k] % 10 ** 9))
+        joint_state = t[JOINT_STATE](header=t["std_msgs/msg/Header"](stamp=stamp, frame_id=frame),
+                                     name=joints, position=position[k], velocity=np.zeros(0),
+                                     effort=effort[k])
+        assert joint_table[k].tobytes() == bytes(store.serialize_cdr(joint_state, JOINT_STATE))
+        plant = t[PLANT_STATE](header=t["std_msgs/msg/Header"](stamp=stamp, frame_id=""),
+                               joint_names=joints, rail_condition=rail,
+                               train_speed=float(speed[k]),
+                               **{f: arrays[f][k] for f in PLANT_STATE_ARRAYS})
+        assert plant_table[k].tobytes() == bytes(store.serialize_cdr(plant, PLANT_STATE))
+        clock = t["rosgraph_msgs/msg/Clock"](clock=stamp)
+        assert encode_clock(int(stamps[k])) == bytes(
+            store.serialize_cdr(clock, "rosgraph_msgs/msg/Clock"))

@@ -23,6 +23,7 @@ from rosbags.typesys.store import Typestore
 from adhesion_sensor.core.interfaces import (
     ESTIMATE_BOOLS,
     ESTIMATE_FLOATS,
+    PLANT_STATE_ARRAYS,
     TruthLike,
     estimate_fields,
     plant_state_fields,
@@ -215,6 +216,46 @@ def _cdr_string_end(pos: int, text: str) -> int:
     return pos + 4 + len(text.encode()) + 1
 
 
+def _cdr_offsets(frame_id: str, fields: list[tuple[str, str, object]]) -> tuple[dict, int]:
+    """Byte offsets (from the buffer start, after the 4-byte encapsulation header) of a
+    little-endian CDR message made of a std_msgs/Header and then ``fields`` in order, each
+    (name, kind, value): kind 'strings' (a string sequence: value the strings), 'float64s' or
+    'bools' (a sequence: value its length), 'float64' (a scalar). 'stamp' is the header's
+    (sec, nanosec); each sequence's offset is that of its data. Returns (offsets, size)."""
+    offsets = {"stamp": 4}
+    data = _cdr_string_end(8, frame_id)
+    for name, kind, value in fields:
+        if kind == "float64":
+            data += -data % 8
+            offsets[name] = 4 + data
+            data += 8
+            continue
+        data += -data % 4
+        data += 4                                       # sequence length
+        if kind == "strings":
+            for text in value:
+                data = _cdr_string_end(data, text)
+        elif kind == "float64s":
+            if value:
+                data += -data % 8
+            offsets[name] = 4 + data
+            data += 8 * value
+        else:                                           # bools
+            offsets[name] = 4 + data
+            data += value
+    return offsets, 4 + data
+
+
+def _template(msgtype: str, message: object, offsets_size: tuple[dict, int]
+              ) -> tuple[bytes, dict]:
+    """rosbags' CDR bytes of ``message`` with the layout ``_cdr_offsets`` computed for it."""
+    template = bytes(typestore().serialize_cdr(message, msgtype))
+    offsets, size = offsets_size
+    if size != len(template):
+        raise AssertionError(f"{msgtype} layout {size} != {len(template)} bytes")
+    return template, offsets
+
+
 @lru_cache(maxsize=64)
 def estimate_layout(joints: tuple[str, ...], frame_id: str = "") -> tuple[bytes, dict]:
     """A little-endian CDR AdhesionEstimate of ``joints`` with zero values (serialised by
@@ -226,28 +267,58 @@ def estimate_layout(joints: tuple[str, ...], frame_id: str = "") -> tuple[bytes,
     empty = t[ESTIMATE](header=header(0.0, frame_id), joint_names=list(joints),
                         **{f: zeros for f in ESTIMATE_FLOATS},
                         **{f: np.zeros(n, bool) for f in ESTIMATE_BOOLS})
-    template = bytes(typestore().serialize_cdr(empty, ESTIMATE))
-    offsets = {"stamp": 4}
-    data = _cdr_string_end(8, frame_id)                 # data offsets: after the stamp
-    data += -data % 4
-    data += 4                                           # joint_names count
-    for name in joints:
-        data = _cdr_string_end(data, name)
-    for name in ESTIMATE_FLOATS:
-        data += -data % 4
-        data += 4
-        if n:
-            data += -data % 8
-        offsets[name] = 4 + data
-        data += 8 * n
-    for name in ESTIMATE_BOOLS:
-        data += -data % 4
-        data += 4
-        offsets[name] = 4 + data
-        data += n
-    if 4 + data != len(template):
-        raise AssertionError(f"AdhesionEstimate layout {4 + data} != {len(template)} bytes")
-    return template, offsets
+    fields = [("joint_names", "strings", joints)]
+    fields += [(f, "float64s", n) for f in ESTIMATE_FLOATS]
+    fields += [(f, "bools", n) for f in ESTIMATE_BOOLS]
+    return _template(ESTIMATE, empty, _cdr_offsets(frame_id, fields))
+
+
+@lru_cache(maxsize=16)
+def joint_state_layout(joints: tuple[str, ...], frame_id: str = "") -> tuple[bytes, dict]:
+    """``estimate_layout`` for a sensor_msgs/JointState with position and effort of
+    ``joints`` and an empty velocity."""
+    n = len(joints)
+    empty = typestore().types[JOINT_STATE](header=header(0.0, frame_id), name=list(joints),
+                                           position=np.zeros(n), velocity=np.zeros(0),
+                                           effort=np.zeros(n))
+    return _template(JOINT_STATE, empty, _cdr_offsets(frame_id, [
+        ("name", "strings", joints), ("position", "float64s", n), ("velocity", "float64s", 0),
+        ("effort", "float64s", n)]))
+
+
+@lru_cache(maxsize=64)
+def plant_state_layout(joints: tuple[str, ...], rail: tuple[str, ...]) -> tuple[bytes, dict]:
+    """``estimate_layout`` for an adhesion_msgs/PlantState of ``joints`` whose
+    rail_condition is ``rail`` (its strings fix the layout)."""
+    n = len(joints)
+    fields = {f: np.zeros(n) for f in PLANT_STATE_ARRAYS}
+    empty = typestore().types[PLANT_STATE](header=header(0.0), joint_names=list(joints),
+                                           rail_condition=list(rail), train_speed=0.0,
+                                           **fields)
+    return _template(PLANT_STATE, empty, _cdr_offsets("", [
+        ("joint_names", "strings", joints), *((f, "float64s", n) for f in PLANT_STATE_ARRAYS),
+        ("rail_condition", "strings", rail), ("train_speed", "float64", None)]))
+
+
+def _fill(template: bytes, offsets: dict, stamp_ns: np.ndarray,
+          values: dict[str, np.ndarray]) -> np.ndarray:
+    """m copies of ``template`` (uint8 table (m, size)) with the stamps and ``values``
+    (arrays (m, count) or (m,), float64 or bool) written at their offsets."""
+    m = len(stamp_ns)
+    table = np.empty((m, len(template)), np.uint8)
+    table[:] = np.frombuffer(template, np.uint8)
+    stamp_ns = np.asarray(stamp_ns, np.int64)
+    stamps = np.empty((m, 2), "<u4")
+    stamps[:, 0] = (stamp_ns // 1_000_000_000).astype("<i4").view("<u4")
+    stamps[:, 1] = stamp_ns % 1_000_000_000
+    table[:, 4:12] = stamps.view(np.uint8).reshape(m, 8)
+    for name, value in values.items():
+        o = offsets[name]
+        value = np.asarray(value)
+        raw = np.ascontiguousarray(value, bool if value.dtype == bool else "<f8") \
+            .reshape(m, -1).view(np.uint8)
+        table[:, o:o + raw.shape[1]] = raw
+    return table
 
 
 def encode_estimates(stamp_ns: np.ndarray, joints: list[str], values: dict[str, np.ndarray],
@@ -257,22 +328,34 @@ def encode_estimates(stamp_ns: np.ndarray, joints: list[str], values: dict[str, 
     Returns a (m, size) uint8 table, row k the CDR bytes of message k (the same bytes as
     rosbags' serialiser gives), and size."""
     template, offsets = estimate_layout(tuple(joints), frame_id)
-    m, size, n = len(stamp_ns), len(template), len(joints)
-    table = np.empty((m, size), np.uint8)
-    table[:] = np.frombuffer(template, np.uint8)
-    stamp_ns = np.asarray(stamp_ns, np.int64)
-    stamps = np.empty((m, 2), "<u4")
-    stamps[:, 0] = (stamp_ns // 1_000_000_000).astype("<i4").view("<u4")
-    stamps[:, 1] = stamp_ns % 1_000_000_000
-    table[:, 4:12] = stamps.view(np.uint8).reshape(m, 8)
-    for name in ESTIMATE_FLOATS:
-        o = offsets[name]
-        table[:, o:o + 8 * n] = np.ascontiguousarray(values[name], "<f8").view(
-            np.uint8).reshape(m, 8 * n)
-    for name in ESTIMATE_BOOLS:
-        o = offsets[name]
-        table[:, o:o + n] = np.asarray(values[name], bool)
-    return table, size
+    table = _fill(template, offsets, stamp_ns,
+                  {name: values[name] for name in ESTIMATE_FLOATS + ESTIMATE_BOOLS})
+    return table, len(template)
+
+
+def encode_joint_states(stamp_ns: np.ndarray, joints: list[str], position: np.ndarray,
+                        effort: np.ndarray, frame_id: str = "") -> np.ndarray:
+    """m sensor_msgs/JointState (position, effort (m, n); velocity empty) as a (m, size)
+    uint8 table of CDR bytes, those of rosbags' serialiser."""
+    template, offsets = joint_state_layout(tuple(joints), frame_id)
+    return _fill(template, offsets, stamp_ns, {"position": position, "effort": effort})
+
+
+def encode_plant_states(stamp_ns: np.ndarray, joints: list[str], arrays: dict[str, np.ndarray],
+                        rail: tuple[str, ...], train_speed: np.ndarray) -> np.ndarray:
+    """m adhesion_msgs/PlantState with the same rail conditions ``rail``: ``arrays`` holds
+    every PLANT_STATE_ARRAYS field (m, n), train_speed (m,); a (m, size) uint8 table of CDR
+    bytes, those of rosbags' serialiser."""
+    template, offsets = plant_state_layout(tuple(joints), tuple(rail))
+    values = {name: arrays[name] for name in PLANT_STATE_ARRAYS}
+    values["train_speed"] = train_speed
+    return _fill(template, offsets, stamp_ns, values)
+
+
+def encode_clock(stamp_ns: int) -> bytes:
+    """A rosgraph_msgs/Clock as CDR bytes."""
+    return struct.pack("<4siI", b"\x00\x01\x00\x00", stamp_ns // 1_000_000_000,
+                       stamp_ns % 1_000_000_000)
 
 
 def encode_estimate(sec: int, nanosec: int, joints: list[str], values: dict[str, np.ndarray],
