@@ -21,11 +21,17 @@ from rclpy.qos_overriding_options import QoSOverridingOptions
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState, NavSatFix, NavSatStatus
 
-from adhesion_sensor.core.interfaces import plant_state_fields
-from adhesion_sensor.io.bagio import GNSS_FRAME
+from adhesion_sensor.core.interfaces import PLANT_STATE_ARRAYS, plant_state_fields
+from adhesion_sensor.io.bagio import (
+    GNSS_FRAME,
+    encode_clock,
+    encode_joint_states,
+    encode_plant_states,
+    typestore,
+)
 from adhesion_sensor.nodes.node_main import NodeParam, declare, run_node, serve_until, usage
 from adhesion_sim.scenario import ScenarioError, load_scenario
-from adhesion_sim.simulation import Sample, Simulation
+from adhesion_sim.simulation import Sample, SampleBlock, Simulation
 
 
 def _time_msg(seconds: float):
@@ -35,6 +41,7 @@ def _time_msg(seconds: float):
 
 
 SERVE_INTERVAL = 0.01   # [s] wall time between two services of callbacks when not pacing
+BLOCK = 64              # samples simulated per call when not pacing (``Simulation.step_block``)
 
 PARAMS = (
     NodeParam("scenario", "case1_dry_to_wet",
@@ -92,6 +99,9 @@ class PlantNode(Node):
             self.command = np.zeros(self.scenario.n_axles)
             self.create_subscription(JointState, "plant/torque_command", self._on_command,
                                      10)
+        # load the compiled kernels and the message encoders now, not inside the timed run
+        Simulation(self.scenario).step_block(2)
+        typestore()
         self.wall_offset = time.time()
         self.get_logger().info(
             f"scenario {self.scenario.name}: {self.scenario.n_axles} axle(s), "
@@ -129,6 +139,38 @@ class PlantNode(Node):
             setattr(truth, name, value.tolist() if isinstance(value, np.ndarray) else value)
         self.pub_truth.publish(truth)
 
+    def publish_block(self, block: SampleBlock) -> None:
+        """Publish consecutive samples as serialised messages encoded in bulk (``bagio``'s
+        encoders: the bytes rclpy would send), the clock before each sample."""
+        joints = list(self.scenario.joints)
+        offset = 0.0 if self.pub_clock else self.wall_offset
+        stamps = np.round((block.time + offset) * 1e9).astype(np.int64)
+        joint_states = encode_joint_states(stamps, joints, block.motor_angle,
+                                           block.motor_torque)
+        truth = self._truth_table(block, stamps, joints) \
+            if self.pub_truth.get_subscription_count() else None
+        for k, stamp_ns in enumerate(stamps.tolist()):
+            if self.pub_clock:
+                self.pub_clock.publish(encode_clock(stamp_ns))
+            self.pub_joints.publish(joint_states[k].tobytes())
+            if block.fixes[k] is not None:
+                self._publish_fix(_time_msg(stamp_ns * 1e-9), block.fixes[k])
+            if truth is not None:
+                self.pub_truth.publish(truth[k].tobytes())
+
+    def _truth_table(self, block: SampleBlock, stamps: np.ndarray, joints: list[str]):
+        """The block's PlantState messages, CDR rows (one layout per run of rail labels)."""
+        rows, k = [], 0
+        while k < len(block):
+            end = k + 1
+            while end < len(block) and block.rail_condition[end] == block.rail_condition[k]:
+                end += 1
+            rows.extend(encode_plant_states(
+                stamps[k:end], joints, {f: block.truth[f][k:end] for f in PLANT_STATE_ARRAYS},
+                tuple(block.rail_condition[k]), block.truth["train_speed"][k:end]))
+            k = end
+        return rows
+
     def _publish_fix(self, stamp, fix: tuple[float, float, float]) -> None:
         msg = NavSatFix()
         msg.header.stamp = stamp
@@ -161,7 +203,8 @@ class PlantNode(Node):
         """Run the scenario to its end, or until ``stop`` is set (then None); returns the
         achieved real-time factor. Callbacks (parameter services, torque commands) are served
         while it waits for the next sample's time, and every SERVE_INTERVAL of wall time when
-        running as fast as possible (``speed_factor`` 0)."""
+        running as fast as possible (``speed_factor`` 0; then, open loop, the samples are
+        simulated and published in blocks: ``Simulation.step_block``, ``publish_block``)."""
         self.sim.skip_unpublished()
         self._wait_for_peers(executor, stop)
         serve_until(executor, stop, time.monotonic() + self.params["start_delay"])
@@ -172,7 +215,15 @@ class PlantNode(Node):
         speed = self.params["speed_factor"]
         start = time.perf_counter()
         served = start
+        blocks = speed == 0 and self.command is None     # as fast as it can: in blocks
         while not self.sim.done and not stop.is_set():
+            if blocks:
+                self.publish_block(self.sim.step_block(BLOCK))
+                now = time.perf_counter()
+                if now - served > SERVE_INTERVAL:
+                    executor.spin_once(timeout_sec=0.0)
+                    served = now
+                continue
             sample = self.sim.step(self.command)
             self.publish(sample)
             now = time.perf_counter()

@@ -302,10 +302,15 @@ class Simulation:
             self.step()
 
     def run(self, command=None) -> Iterator[Sample]:
-        """Every published sample of the scenario: open loop, or with ``command(simulation,
-        previous sample or None)`` giving the torque [N m] to hold over each next period."""
+        """Every published sample of the scenario: open loop (in blocks, ``step_block``), or
+        with ``command(simulation, previous sample or None)`` giving the torque [N m] to hold
+        over each next period."""
         self.skip_unpublished()
+        if command is None:
+            while not self.done:
+                yield from self.step_block().samples()
+            return
         previous = None
         while not self.done:
-            previous = self.step(None if command is None else command(self, previous))
+            previous = self.step(command(self, previous))
             yield previous

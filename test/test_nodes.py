@@ -129,7 +129,10 @@ def test_plant_node_rate_and_monotonic_stamps(rclpy_context, tmp_path):
     assert len(m.position) == len(m.effort) == 2 and len(m.velocity) == 0
 
 
-def test_live_recording_matches_offline_bag(tmp_path):
+@pytest.mark.parametrize("speed", ["1.0", "0.0"])
+def test_live_recording_matches_offline_bag(tmp_path, speed):
+    """What the plant node publishes, paced (one sample at a time) or as fast as it can (in
+    blocks, serialised in bulk), is what the offline bag writer writes."""
     scenario = tmp_path / "rec.yaml"
     scenario.write_text("duration: 1.0\nn_axles: 2\ntorque: {type: ramp, rate: 4000}\n"
                         "rail: {initial: dry, changes: [{condition: wet, at_time: 0.5}]}\n"
@@ -144,10 +147,12 @@ def test_live_recording_matches_offline_bag(tmp_path):
         wait_for_text(rec_log, "recording", recorder)
         plant = start([executable("plant_node"), "--ros-args", "-p", f"scenario:={scenario}",
                        "-p", "start_delay:=1.5", "-p", "wait_for_subscribers:=1",
+                       "-p", f"speed_factor:={speed}",
                        "-p", "wait_for_truth_subscribers:=1",
                        "-p", "qos_overrides./joint_states.publisher.reliability:=reliable",
                        "-p", "qos_overrides./joint_states.publisher.depth:=1000",
-                       "-p", "qos_overrides./gnss/fix.publisher.reliability:=reliable"],
+                       "-p", "qos_overrides./gnss/fix.publisher.reliability:=reliable",
+                       "-p", "qos_overrides./gnss/fix.publisher.depth:=100"],
                       tmp_path / "plant.log", ros_env())
         assert plant.wait(timeout=60) == 0
         time.sleep(1.0)

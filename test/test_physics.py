@@ -96,3 +96,49 @@ def test_braking_gives_negative_adhesion():
     sc = parse_scenario({"duration": 1.0, "torque": {"type": "constant", "value": -4000.0}})
     s = run(sc)[-1]
     assert s.truth.creep_speed[0] < 0 and s.truth.mu[0] < 0 and s.truth.load_torque[0] < 0
+
+
+def _variant(name: str, **changes):
+    import yaml
+
+    from adhesion_sim.scenario import SCENARIO_DIR
+    data = yaml.safe_load((SCENARIO_DIR / f"{name}.yaml").read_text())
+    for key, value in changes.items():
+        data[key] = {**data.get(key, {}), **value} if isinstance(value, dict) else value
+    return parse_scenario(data, default_name=name)
+
+
+@pytest.mark.parametrize("scenario", [
+    pytest.param(lambda: load_scenario("six_axles"), id="six_axles: patches, timed change"),
+    pytest.param(lambda: load_scenario("case1_dry_to_wet"), id="case1: blend"),
+    pytest.param(lambda: load_scenario("noisy_sensors"), id="relative noise, encoder"),
+    pytest.param(lambda: _variant("wet_recovery", duration=2.0, sensors={
+        "stamp_jitter": 1e-4, "torque_noise_rms": 5.0, "delay": 0.002, "seed": 3}),
+        id="jitter, rms noise, delay"),
+    pytest.param(lambda: _variant("case2_torque_ramp", duration=1.5, sensors={
+        "stamp_jitter": 1e-4, "torque_noise_relative": 0.01, "seed": 4}),
+        id="jitter, relative noise: single steps"),
+])
+def test_block_stepping_gives_the_numbers_of_single_steps(scenario):
+    """``Simulation.run`` (open loop: ``step_block``, the offline bags' and the plant node's
+    path) yields bit for bit the samples of ``step`` one period at a time: stamps, measured
+    values, every ground-truth field, rail labels."""
+    from adhesion_sim.simulation import TRUTH_ARRAYS
+    sc = scenario()
+    single = Simulation(sc)
+    single.skip_unpublished()
+    count = 0
+    for block_sample in Simulation(sc).run():
+        one = single.step()
+        count += 1
+        assert (one.index, one.time, one.fix) == (block_sample.index, block_sample.time,
+                                                  block_sample.fix)
+        for name in ("motor_angle", "motor_torque"):
+            np.testing.assert_array_equal(getattr(one, name), getattr(block_sample, name))
+        for name in TRUTH_ARRAYS:
+            np.testing.assert_array_equal(getattr(one.truth, name),
+                                          getattr(block_sample.truth, name), err_msg=name)
+        assert (one.truth.time, one.truth.train_speed, one.truth.rail_condition) == (
+            block_sample.truth.time, block_sample.truth.train_speed,
+            block_sample.truth.rail_condition)
+    assert single.done and count == single.index - round(sc.publish_from * sc.publish_rate)
