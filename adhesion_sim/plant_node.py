@@ -41,7 +41,6 @@ def _time_msg(seconds: float):
 
 
 SERVE_INTERVAL = 0.01   # [s] wall time between two services of callbacks when not pacing
-BLOCK = 64              # samples simulated per call when not pacing (``Simulation.step_block``)
 
 PARAMS = (
     NodeParam("scenario", "case1_dry_to_wet",
@@ -53,6 +52,8 @@ PARAMS = (
               "publish /clock (scenario time) and stamp with it; false: wall-clock stamps"),
     NodeParam("torque_source", "scenario",
               "'scenario' (the scenario's torque profile) or 'command' (plant/torque_command)"),
+    NodeParam("block_size", 64, "samples simulated and published per call when running as "
+              "fast as possible, open loop (1: one at a time, as when paced)", 1, 100_000),
     NodeParam("start_delay", 0.5, "[s] wall time to wait before the first sample", 0.0, 60.0),
     NodeParam("wait_for_subscribers", 0,
               "wait (up to 30 s) until joint_states has this many subscribers", 0, 1000),
@@ -215,10 +216,11 @@ class PlantNode(Node):
         speed = self.params["speed_factor"]
         start = time.perf_counter()
         served = start
-        blocks = speed == 0 and self.command is None     # as fast as it can: in blocks
+        block = self.params["block_size"]
+        blocks = speed == 0 and self.command is None and block > 1   # as fast as it can
         while not self.sim.done and not stop.is_set():
             if blocks:
-                self.publish_block(self.sim.step_block(BLOCK))
+                self.publish_block(self.sim.step_block(block))
                 now = time.perf_counter()
                 if now - served > SERVE_INTERVAL:
                     executor.spin_once(timeout_sec=0.0)

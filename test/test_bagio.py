@@ -147,3 +147,37 @@ def test_bulk_joint_state_plant_state_and_clock_encoders_match_rosbags(joints, f
         clock = t["rosgraph_msgs/msg/Clock"](clock=stamp)
         assert encode_clock(int(stamps[k])) == bytes(
             store.serialize_cdr(clock, "rosgraph_msgs/msg/Clock"))
+
+
+def test_plain_sqlite3_bags_are_read_straight_from_the_file_as_rosbags_reads_them(
+        tmp_path, monkeypatch):
+    """A plain sqlite3 bag (one uncompressed file) is read with sqlite3 directly: the same
+    topics, counts, messages, log times and decoded truth as through rosbags' reader; a
+    truncated file is a BagError naming the bag."""
+    import adhesion_sensor.io.bagio as bagio
+    from adhesion_sim.offline import write_scenario_bag
+    from adhesion_sim.scenario import load_scenario
+
+    bag = tmp_path / "bag"
+    write_scenario_bag(load_scenario("six_axles", duration=0.5), bag, "sqlite3")
+    topics = [bagio.JOINT_STATES_TOPIC, bagio.TRUTH_TOPIC]
+
+    def everything():
+        out = []
+        for item in bagio.read_joint_state_blocks(bag, topics[0], topics[1:], block=64):
+            m = item.message
+            out.append((item.topic, item.log_time_ns, type(m).__name__,
+                        m.stamp.tobytes() + m.position.tobytes() + m.effort.tobytes()
+                        if hasattr(m, "position") else (list(m.mu), list(m.rail_condition))))
+        return bagio.bag_topics(bag), out
+
+    assert bagio._plain_sqlite(bag) is not None
+    direct = everything()
+    monkeypatch.setattr(bagio, "_plain_sqlite", lambda path: None)
+    assert everything() == direct
+    assert direct[0] == {topics[0]: 500, topics[1]: 500}
+    monkeypatch.undo()
+    db = next(bag.glob("*.db3"))
+    db.write_bytes(db.read_bytes()[:len(db.read_bytes()) // 2])
+    with pytest.raises(bagio.BagError, match="bag"):
+        list(bagio.read_joint_state_blocks(bag, topics[0]))

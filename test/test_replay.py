@@ -214,15 +214,15 @@ def test_block_outputs_equal_message_outputs(tmp_path, bags, params_file, monkey
         assert len(a) == 5000 and a == b
 
 
-def test_a_failing_csv_process_is_an_error(tmp_path, bags, params_file):
-    """The CSV is written by a second process; when it cannot write, the replay reports it
-    (OSError naming the file) instead of leaving a short CSV behind."""
+def test_a_failing_bag_process_is_an_error(tmp_path, bags, params_file):
+    """The estimate bag is written by a second process; when it cannot write, the replay
+    reports it (OSError with that process's reason) instead of leaving a short bag behind."""
     from adhesion_sensor.io.replay_outputs import BackgroundWriter
     from adhesion_sensor.tools.replay_run import replay
 
-    (tmp_path / "estimates.csv").mkdir()       # the CSV cannot be opened
+    (tmp_path / "estimates").write_text("in the way")    # the bag directory cannot be made
     writer = BackgroundWriter(tmp_path, "sqlite3")
-    with pytest.raises(OSError, match=r"estimates\.csv"):
+    with pytest.raises(OSError, match=r"(?s)estimates bag failed: .*exists already"):
         try:
             replay(bags / "case1_dry_to_wet", settings_from(load_params_file(params_file)),
                    keep_outputs=False, sink=writer)

@@ -354,3 +354,18 @@ def test_stream_serving_delivers_every_message_with_or_without_rclpy_internals(
     assert len(ticks) >= 5
     # direct: the executor only takes what happens to be queued when it serves the timer
     assert len(by_executor) < 100 if direct else len(by_executor) == 500
+
+
+def test_the_benchmark_switches_the_node_path_the_node_reads(monkeypatch):
+    """The benchmark's name for the normal-delivery switch is the nodes' own, and setting it
+    to 0 turns the direct subscription wait off."""
+    from adhesion_sensor.nodes import node_main
+    from adhesion_sensor.tools import bench_performance
+    assert bench_performance.INTERNALS == node_main.INTERNALS_SWITCH
+    node_main._rclpy_internals.cache_clear()
+    monkeypatch.setenv(node_main.INTERNALS_SWITCH, "0")
+    assert not node_main.SubscriptionWaiter.available()
+    node_main._rclpy_internals.cache_clear()
+    monkeypatch.delenv(node_main.INTERNALS_SWITCH)
+    assert node_main.SubscriptionWaiter.available()
+    node_main._rclpy_internals.cache_clear()

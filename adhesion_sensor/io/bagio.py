@@ -408,25 +408,93 @@ def _raw_messages(path: str | Path, topics: list[str]) -> Iterator[tuple]:
     """(topic, log time [ns], raw CDR bytes, deserialise) of ``topics`` in log-time order,
     ``deserialise(raw)`` being rosbags' for that topic; BagError if a topic is absent or the
     bag is corrupt (naming the file and listing the topics that exist)."""
+    for rows, decoders in _raw_chunks(path, topics):
+        for topic, timestamp, raw in rows:
+            yield topic, timestamp, raw, decoders[topic]
+
+
+def _raw_chunks(path: str | Path, topics: list[str]) -> Iterator[tuple[list, dict]]:
+    """``_raw_messages`` in chunks: (rows of (topic, log time [ns], raw CDR), deserialisers by
+    topic); straight from the sqlite3 file of a plain sqlite3 bag (``_plain_sqlite``), else
+    from rosbags' reader one message per chunk."""
+    plain = _plain_sqlite(path)
+    if plain is not None:
+        db, available = plain
+        _check_topics(path, topics, available)
+        store = typestore()
+        decoders = {t: _decoding(path, lambda raw, m=available[t][0]:
+                                 store.deserialize_cdr(raw, m)) for t in topics}
+        try:
+            yield from ((rows, decoders) for rows in _sqlite_chunks(db, topics))
+        except BagError:
+            raise
+        except Exception as exc:
+            raise _corrupt(path, exc) from exc
+        return
     reader = open_reader(path)
     try:
-        available = {c.topic for c in reader.connections}
-        missing = [t for t in topics if t not in available]
-        if missing:
-            raise BagError(f"{path}: topic {missing[0]} not in bag; topics: "
-                           f"{', '.join(sorted(available)) or '(none)'}")
+        _check_topics(path, topics, {c.topic for c in reader.connections})
         connections = [c for c in reader.connections if c.topic in topics]
-        decoders = {c.id: _decoding(path, lambda raw, t=c.msgtype: reader.deserialize(raw, t))
+        decoders = {c.topic: _decoding(path, lambda raw, t=c.msgtype: reader.deserialize(raw, t))
                     for c in connections}
         try:
             for connection, timestamp, raw in reader.messages(connections=connections):
-                yield connection.topic, timestamp, raw, decoders[connection.id]
+                yield [(connection.topic, timestamp, raw)], decoders
         except BagError:
             raise
         except Exception as exc:
             raise _corrupt(path, exc) from exc
     finally:
         reader.close()
+
+
+def _plain_sqlite(path: str | Path) -> tuple[Path, dict[str, tuple[str, int]]] | None:
+    """(its sqlite3 file, {topic: (type, message count)}) of a bag that is one uncompressed
+    sqlite3 file of a metadata version rosbags reads, from metadata.yaml alone; None for any
+    other bag (read through rosbags, which also names what is wrong with a damaged one)."""
+    import yaml
+    try:
+        info = yaml.safe_load((Path(path) / "metadata.yaml").read_text())
+        info = info["rosbag2_bagfile_information"]
+        files = info["relative_file_paths"]
+        if not (_rosbags_version().startswith(BULK_SQLITE_VERSIONS)
+                and info["storage_identifier"] == "sqlite3" and len(files) == 1
+                and not info.get("compression_mode") and 4 <= int(info["version"]) <= 9):
+            return None
+        topics = {t["topic_metadata"]["name"]: (t["topic_metadata"]["type"],
+                                                int(t["message_count"]))
+                  for t in info["topics_with_message_count"]}
+    except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError):
+        return None
+    db = Path(path) / files[0]
+    return (db, topics) if db.is_file() else None
+
+
+def _sqlite_chunks(db: Path, topics: list[str], chunk: int = 8192
+                   ) -> Iterator[list[tuple[str, int, bytes]]]:
+    """(topic, log time [ns], raw CDR) rows of ``topics`` in log-time order, fetched from the
+    bag's sqlite3 file ``chunk`` rows at a time (the query rosbags' reader runs, without its
+    per-message generator layers: about 4x faster)."""
+    import sqlite3
+    connection = sqlite3.connect(f"file:{db}?immutable=1", uri=True)
+    try:
+        names = dict(connection.execute("SELECT id, name FROM topics"))
+        ids = [i for i, name in names.items() if name in topics]
+        cursor = connection.execute(
+            "SELECT topic_id, timestamp, data FROM messages WHERE topic_id IN "
+            f"({','.join('?' * len(ids))}) ORDER BY timestamp, id", ids)
+        while rows := cursor.fetchmany(chunk):
+            yield [(names[i], t, data) for i, t, data in rows]
+    finally:
+        connection.close()
+
+
+def _check_topics(path: str | Path, topics: list[str], available) -> None:
+    """BagError naming the first of ``topics`` not in ``available`` and listing those."""
+    missing = [t for t in topics if t not in available]
+    if missing:
+        raise BagError(f"{path}: topic {missing[0]} not in bag; topics: "
+                       f"{', '.join(sorted(available)) or '(none)'}")
 
 
 def _corrupt(path: str | Path, exc: Exception) -> BagError:
@@ -570,31 +638,42 @@ def read_joint_state_blocks(path: str | Path, topic: str, extra_topics: list[str
     times: list[int] = []
     raws: list = []
 
-    def flush():
+    def flush(count: int):
+        """The first ``count`` pending JointState messages, decoded."""
+        head_times, head_raws = times[:count], raws[:count]
+        del times[:count], raws[:count]
         try:
-            decoded = decode_joint_state_block(raws)
-            items = [BagMessage(topic, times[0], decoded)] if decoded is not None else \
-                [BagMessage(topic, t, decode_joint_state(raw)) for t, raw in zip(times, raws)]
+            decoded = decode_joint_state_block(head_raws)
+            return [BagMessage(topic, head_times[0], decoded)] if decoded is not None else \
+                [BagMessage(topic, t, decode_joint_state(raw))
+                 for t, raw in zip(head_times, head_raws)]
         except ValueError as exc:
             raise _corrupt(path, exc) from exc
-        times.clear()
-        raws.clear()
-        return items
 
-    for name, timestamp, raw, deserialise in _raw_messages(path, [topic, *extra_topics]):
-        if name != topic:
-            yield BagMessage(name, timestamp, deserialise(raw))
-            continue
-        times.append(timestamp)
-        raws.append(raw)
-        if len(raws) >= block:
-            yield from flush()
+    for rows, decoders in _raw_chunks(path, [topic, *extra_topics]):
+        if all(row[0] == topic for row in rows):         # the usual chunk: joint states only
+            times.extend(row[1] for row in rows)
+            raws.extend(row[2] for row in rows)
+        else:
+            for name, timestamp, raw in rows:
+                if name != topic:
+                    yield BagMessage(name, timestamp, decoders[name](raw))
+                    continue
+                times.append(timestamp)
+                raws.append(raw)
+                if len(raws) >= block:
+                    yield from flush(block)
+        while len(raws) >= block:
+            yield from flush(block)
     if raws:
-        yield from flush()
+        yield from flush(len(raws))
 
 
 def bag_topics(path: str | Path) -> dict[str, int]:
-    """Topic name -> message count."""
+    """Topic name -> message count (of a plain sqlite3 bag from its metadata.yaml)."""
+    plain = _plain_sqlite(path)
+    if plain is not None:
+        return {topic: count for topic, (_, count) in plain[1].items()}
     reader = open_reader(path)
     try:
         return {c.topic: c.msgcount for c in reader.connections}

@@ -2,9 +2,10 @@
 
 Every writer is an ``EstimateSink`` (the replay loop's output interface; the survey's Parquet
 sink is another). ``OutputWriter`` writes both in this process. ``BackgroundWriter`` (the
-replay tool's default) writes the bag here and the CSV in a second process fed through a
-bounded queue, so formatting the CSV (the costliest output) overlaps with reading, estimating
-and the bag (two cores); both write the same bytes (a test compares them).
+replay tool's default) writes the CSV here and the bag in a second process fed through a
+bounded queue, so the bag's sqlite inserts (the costliest output) overlap with reading,
+estimating, the CSV and the plot (two cores); both write the same bytes (a test compares
+them).
 """
 
 from __future__ import annotations
@@ -42,7 +43,9 @@ class EstimateSink(Protocol):
 
 CSV_COLUMNS = ("stamp", "joint", "mu", "mu_dot", "load_torque", "load_torque_dot", "peak",
                "valid")
-_CSV_ROW = "%.9f,%s,%r,%r,%r,%r,%d,%d"      # CSV_COLUMNS; floats round-trip exactly (repr)
+_CSV_FLOATS = ("mu", "mu_dot", "load_torque", "load_torque_dot")
+_QUOTED = (",", '"', "\n", "\r")
+ROWS_PER_WRITE = 4096       # message-path rows gathered before they are written
 
 
 def block_values(block: BlockOutput) -> dict[str, np.ndarray]:
@@ -56,31 +59,54 @@ def block_values(block: BlockOutput) -> dict[str, np.ndarray]:
 
 
 class CsvWriter:
-    """DIR/estimates.csv: one row per estimated joint sample (CSV_COLUMNS); a block's rows
-    are formatted in one pass."""
+    """DIR/estimates.csv: one row per estimated joint sample (CSV_COLUMNS), written by
+    pyarrow's CSV writer (compiled; floats in the shortest text that reads back to the same
+    float64, as Python's repr; stamp [s] likewise; peak and valid 0/1; a joint name is quoted
+    only if it holds a comma, quote or line break). Rows of single messages are gathered and
+    written in order before the next block."""
 
     def __init__(self, directory: Path):
-        self._file = (directory / "estimates.csv").open("w", newline="")
-        self._file.write(",".join(CSV_COLUMNS) + "\n")
+        self._file = (directory / "estimates.csv").open("wb")
+        self._file.write((",".join(CSV_COLUMNS) + "\n").encode())
+        self._rows: dict[str, list] = {name: [] for name in CSV_COLUMNS}
 
     def __call__(self, out: SensorOutput) -> None:
-        e = out.output.estimate
-        rows = [_CSV_ROW % (out.stamp, joint, float(e.mu[k]), float(e.mu_dot[k]),
-                            float(e.load_torque[k]), float(e.load_torque_dot[k]),
-                            out.output.peak[k], out.output.valid[k])
-                for k, joint in enumerate(out.joints)]
-        self._file.write("\n".join(rows) + "\n")
+        e, rows, n = out.output.estimate, self._rows, len(out.joints)
+        rows["stamp"].extend([out.stamp] * n)
+        rows["joint"].extend(out.joints)
+        for name in _CSV_FLOATS:
+            rows[name].extend(np.asarray(getattr(e, name), float).tolist())
+        rows["peak"].extend(np.asarray(out.output.peak, bool).tolist())
+        rows["valid"].extend(np.asarray(out.output.valid, bool).tolist())
+        if len(rows["stamp"]) >= ROWS_PER_WRITE:
+            self._flush()
 
     def block(self, block: BlockOutput) -> None:
+        self._flush()
         values, m, n = block_values(block), len(block.stamp), len(block.joints)
-        stamps = np.repeat(block.stamp, n).tolist()
-        columns = [values[f].reshape(-1).tolist() for f in ("mu", "mu_dot", "load_torque",
-                                                             "load_torque_dot")]
-        flags = [values[f].reshape(-1).astype(np.int8).tolist() for f in ("peak", "valid")]
-        self._file.write("\n".join(map(_CSV_ROW.__mod__, zip(stamps, block.joints * m,
-                                                              *columns, *flags))) + "\n")
+        columns = {"stamp": np.repeat(block.stamp, n), "joint": block.joints * m}
+        columns.update({name: values[name].reshape(-1) for name in _CSV_FLOATS})
+        columns.update({name: values[name].reshape(-1) for name in ("peak", "valid")})
+        self._write(columns, block.joints)
+
+    def _flush(self) -> None:
+        if self._rows["stamp"]:
+            self._write(self._rows, self._rows["joint"])
+            self._rows = {name: [] for name in CSV_COLUMNS}
+
+    def _write(self, columns: dict, joints: list[str]) -> None:
+        import pyarrow as pa
+        import pyarrow.csv as pa_csv
+        table = pa.table({name: pa.array(np.asarray(columns[name], np.int8))
+                          if name in ("peak", "valid") else columns[name]
+                          for name in CSV_COLUMNS})
+        quoting = "needed" if any(c in j for j in set(joints) for c in _QUOTED) else "none"
+        pa_csv.write_csv(table, self._file, pa_csv.WriteOptions(include_header=False,
+                                                                quoting_style=quoting))
 
     def close(self, abort: bool = False) -> None:
+        if not abort:
+            self._flush()
         self._file.close()
 
 
@@ -98,12 +124,22 @@ class EstimateBagWriter:
                         round(out.stamp * 1e9))
 
     def block(self, block: BlockOutput) -> None:
-        stamp_ns = np.rint(block.stamp * 1e9).astype(np.int64)
-        table, size = encode_estimates(stamp_ns, block.joints, block_values(block))
-        self._bag.write_block(ESTIMATE_TOPIC, table.tobytes(), size, stamp_ns)
+        self.encoded(*encode_block(block))
+
+    def encoded(self, data: bytes, size: int, stamp_ns: np.ndarray) -> None:
+        """Messages of ``size`` bytes each, already encoded (``encode_block``)."""
+        self._bag.write_block(ESTIMATE_TOPIC, data, size, stamp_ns)
 
     def close(self, abort: bool = False) -> None:
         self._bag.__exit__(None, None, None)
+
+
+def encode_block(block: BlockOutput) -> tuple[bytes, int, np.ndarray]:
+    """(CDR bytes of the block's AdhesionEstimate messages, one message's size, log times
+    [ns]) for ``EstimateBagWriter.encoded``."""
+    stamp_ns = np.rint(block.stamp * 1e9).astype(np.int64)
+    table, size = encode_estimates(stamp_ns, block.joints, block_values(block))
+    return table.tobytes(), size, stamp_ns
 
 
 class OutputWriter:
@@ -125,39 +161,39 @@ class OutputWriter:
             writer.close(abort)
 
 
-QUEUE_BLOCKS = 8        # blocks in flight to the CSV process (memory stays flat)
-POLL = 0.5              # [s] how often a blocked hand-over checks that the CSV process runs
+QUEUE_BLOCKS = 8        # blocks in flight to the bag process (memory stays flat)
+POLL = 0.5              # [s] how often a blocked hand-over checks that the bag process runs
 
 
 class BackgroundWriter:
-    """The estimate bag in this process, the CSV in a second one (forked; spawned where
-    fork is missing) fed through a bounded queue, so its formatting overlaps with reading,
-    estimating and the bag. Outputs of the message path are batched and handed over before
-    the next block; ``close`` waits for the CSV and raises OSError with the CSV process's
-    error if it failed."""
+    """The CSV in this process, the estimate bag in a second one (forked; spawned where fork
+    is missing) fed through a bounded queue, so its sqlite inserts (the costliest output)
+    overlap with reading, estimating, the CSV and the plot. Outputs of the message path are
+    batched and handed over before the next block; ``close`` waits for the bag and raises
+    OSError with the bag process's error if it failed."""
 
     def __init__(self, directory: Path, storage: str):
         methods = multiprocessing.get_all_start_methods()
         context = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
         self._queue = context.Queue(QUEUE_BLOCKS)
         self._errors = context.Queue()
-        self._process = context.Process(target=_write_csv, name="adhesion-replay-csv",
-                                        args=(self._queue, self._errors, str(directory)),
-                                        daemon=True)
+        self._process = context.Process(target=_write_bag, name="adhesion-replay-bag",
+                                        args=(self._queue, self._errors, str(directory),
+                                              storage), daemon=True)
         self._process.start()
-        self._bag = EstimateBagWriter(directory, storage)
+        self._csv = CsvWriter(directory)
         self._pending: list[SensorOutput] = []
 
     def __call__(self, out: SensorOutput) -> None:
-        self._bag(out)
+        self._csv(out)
         self._pending.append(out)
         if len(self._pending) >= 4096:
             self._flush()
 
     def block(self, block: BlockOutput) -> None:
         self._flush()
-        self._hand_over(block)
-        self._bag.block(block)
+        self._hand_over(encode_block(block))     # bytes travel faster than the block
+        self._csv.block(block)
 
     def _flush(self) -> None:
         if self._pending:
@@ -178,12 +214,12 @@ class BackgroundWriter:
         try:
             reason = self._errors.get(timeout=1.0)
         except queue.Empty:
-            reason = f"the CSV process ended with exit code {self._process.exitcode}"
-        raise OSError(f"writing estimates.csv failed: {reason}")
+            reason = f"the bag process ended with exit code {self._process.exitcode}"
+        raise OSError(f"writing the estimates bag failed: {reason}")
 
     def close(self, abort: bool = False) -> None:
-        """Finish both files (``abort``: stop the CSV process without waiting)."""
-        self._bag.close(abort)
+        """Finish both outputs (``abort``: stop the bag process without waiting)."""
+        self._csv.close(abort)
         if abort:
             self._process.kill()
             self._process.join()
@@ -196,16 +232,16 @@ class BackgroundWriter:
             self._raise()
 
 
-def _write_csv(items, errors, directory: str) -> None:
-    """The CSV process: a CsvWriter fed from ``items`` until None."""
+def _write_bag(items, errors, directory: str, storage: str) -> None:
+    """The bag process: an EstimateBagWriter fed from ``items`` until None."""
     try:
-        writer = CsvWriter(Path(directory))
+        writer = EstimateBagWriter(Path(directory), storage)
         for item in iter(items.get, None):
             if isinstance(item, list):
                 for out in item:
                     writer(out)
             else:
-                writer.block(item)
+                writer.encoded(*item)
         writer.close()
     except BaseException:
         errors.put(traceback.format_exc(limit=3))

@@ -14,6 +14,7 @@ import functools
 import gc
 import importlib.metadata
 import math
+import os
 import sys
 import threading
 import time
@@ -146,13 +147,18 @@ def run_node(name: str, make: Callable, argv: list[str] | None,
 
 #: rclpy major versions whose internals ``SubscriptionWaiter`` was written against (Jazzy).
 RCLPY_MAJORS = ("7",)
+#: Environment variable: 0 makes every node use rclpy's normal delivery (README "Performance").
+INTERNALS_SWITCH = "ADHESION_RCLPY_INTERNALS"
 SERVE_INTERVAL = 0.05  # [s] longest a node's other callbacks wait while data streams
 
 
 @functools.cache
 def _rclpy_internals():
-    """rclpy's C extension when it has what ``SubscriptionWaiter`` uses and rclpy is a known
-    major version; None otherwise (callers then let the executor deliver every message)."""
+    """rclpy's C extension when it has what ``SubscriptionWaiter`` uses, rclpy is a known
+    major version and INTERNALS_SWITCH is not 0; None otherwise (callers then let the executor
+    deliver every message)."""
+    if os.environ.get(INTERNALS_SWITCH, "1") == "0":
+        return None           # the user's (or the benchmark's) choice: normal delivery
     try:
         version = importlib.metadata.version("rclpy")
     except importlib.metadata.PackageNotFoundError:

@@ -47,23 +47,27 @@ def core_throughput(n_axles: int, rate: float, seconds: float = 1.0) -> tuple[fl
     return per_sample, (n - 1) * n_axles / (time.perf_counter() - t0)
 
 
-def write_long_bag(path: Path, seconds: float, n_axles: int = 6, rate: float = 1000.0) -> int:
-    """A synthetic JointState bag (constant-load axles) of ``seconds`` at ``rate``."""
+def write_long_bag(path: Path, seconds: float, n_axles: int = 6, rate: float = 1000.0,
+                   storage: str = "sqlite3") -> int:
+    """A synthetic JointState bag (constant-load axles) of ``seconds`` at ``rate``, written in
+    blocks of bulk-encoded messages."""
     from adhesion_sensor.io.bagio import (
         JOINT_STATE,
         JOINT_STATES_TOPIC,
         BagWriter,
-        joint_state_message,
+        encode_joint_states,
     )
     names = [f"axle_{i + 1}_motor_joint" for i in range(n_axles)]
     n = int(seconds * rate)
-    with BagWriter(path, "sqlite3") as bag:
+    with BagWriter(path, storage) as bag:
         bag.open(JOINT_STATES_TOPIC, JOINT_STATE)
-        for k in range(1, n + 1):
-            t = k / rate
-            msg = joint_state_message(t, names, 40.0 * t + 0.01 * np.arange(n_axles),
-                                      np.full(n_axles, 2000.0))
-            bag.write(JOINT_STATES_TOPIC, JOINT_STATE, msg, round(t * 1e9))
+        for first in range(1, n + 1, 10_000):
+            t = np.arange(first, min(first + 10_000, n + 1)) / rate
+            stamps = np.round(t * 1e9).astype(np.int64)
+            table = encode_joint_states(stamps, names,
+                                        40.0 * t[:, None] + 0.01 * np.arange(n_axles),
+                                        np.full((len(t), n_axles), 2000.0))
+            bag.write_block(JOINT_STATES_TOPIC, table.tobytes(), table.shape[1], stamps)
     return n
 
 
@@ -141,6 +145,9 @@ def _rss_mb(pid: int) -> float:
     return float("nan")
 
 
+INTERNALS = "ADHESION_RCLPY_INTERNALS"     # ``node_main.INTERNALS_SWITCH`` (no rclpy import)
+
+
 def _qos(reliable: bool):
     from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
     return QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE) if reliable \
@@ -180,11 +187,12 @@ def estimate_sink(seconds: float, reliable: bool) -> None:
 
 
 def node_run(rate: float, seconds: float, n_axles: int = 6, reliable: bool = False,
-             sample_rss_every: float = 0.0) -> dict:
+             sample_rss_every: float = 0.0, internals: bool = True) -> dict:
     """Feed the observer node JointState at ``rate`` for ``seconds`` (wall-clock stamps) from
     this process (publishing only, sleeping between sends), with the estimates taken by a
     separate sink process; returns the node's own latency percentiles and input counts (from
-    its /diagnostics), the sink's, the node's CPU share and RSS samples."""
+    its /diagnostics), the sink's, the node's CPU share and RSS samples. ``internals`` false:
+    the node uses rclpy's normal delivery (``node_main.INTERNALS_SWITCH``)."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from sensor_msgs.msg import JointState
@@ -199,7 +207,7 @@ def node_run(rate: float, seconds: float, n_axles: int = 6, reliable: bool = Fal
                  "-p", "qos_overrides./joint_states.subscription.depth:=1000",
                  "-p", "qos_overrides./adhesion/estimate.publisher.reliability:=reliable",
                  "-p", "qos_overrides./adhesion/estimate.publisher.depth:=1000"]
-    proc = start(args, tmp / "observer.log", env)
+    proc = start(args, tmp / "observer.log", {**env, INTERNALS: "1" if internals else "0"})
     sink = None
     try:
         sink = subprocess.Popen(
@@ -276,9 +284,10 @@ def node_run(rate: float, seconds: float, n_axles: int = 6, reliable: bool = Fal
 SECTIONS = ("core", "replay", "memory", "plant", "node", "hold", "soak")
 
 
-def plant_speed(scenario: str, truth_subscriber: bool) -> float:
+def plant_speed(scenario: str, truth_subscriber: bool, block_size: int = 64) -> float:
     """Real-time factor the plant node logs running ``scenario`` as fast as it can
-    (``speed_factor:=0``), with or without a subscriber to plant/truth (its own process)."""
+    (``speed_factor:=0``), with or without a subscriber to plant/truth (its own process);
+    ``block_size`` 1: one sample at a time (the path before block stepping)."""
     import re
     with tempfile.TemporaryDirectory() as tmp:
         env = ros_env()
@@ -290,6 +299,7 @@ def plant_speed(scenario: str, truth_subscriber: bool) -> float:
         log = Path(tmp) / "plant.log"
         plant = start([executable("plant_node"), "--ros-args", "-p", f"scenario:={scenario}",
                        "-p", "speed_factor:=0.0", "-p", "start_delay:=0.5", "-p",
+                       f"block_size:={block_size}", "-p",
                        f"wait_for_truth_subscribers:={int(truth_subscriber)}"], log, env)
         plant.wait(timeout=300)
         if sink is not None:
@@ -339,15 +349,19 @@ def run_performance(out: Path, soak_seconds: float, hold_seconds: float,
             say("`adhesion-replay BAG --params-file config/observer.yaml --out DIR`: CSV, "
                 "estimate bag (sqlite3), report.json, report.png, timed from process start to "
                 "exit (imports included). *Reference*: the same outputs written message by "
-                "message in one process (the path before the bulk outputs). Target: >= "
-                "500,000 messages/s and >= 0.6x the rosbags reader on the same bag.\n")
+                "message in one process (the path before the bulk outputs). Input bags: "
+                "sqlite3 unless named. Target: >= 500,000 messages/s and >= 0.6x the rosbags "
+                "reader on the same bag.\n")
             say("| bag | messages | rosbags reader alone | command: wall, messages/s, x "
                 "reader, peak RSS | reference: wall, messages/s, peak RSS |")
             say("|---|---|---|---|---|")
-            for label, seconds, axles, rate in (("1 axle, 20 kHz, 30 s", 30.0, 1, 20000.0),
-                                                ("6 axles, 1 kHz, 100 s", 100.0, 6, 1000.0)):
-                cbag = Path(tmp) / f"cmd{axles}"
-                n = write_long_bag(cbag, seconds, axles, rate)
+            for label, seconds, axles, rate, storage in (
+                    ("1 axle, 20 kHz, 30 s", 30.0, 1, 20000.0, "sqlite3"),
+                    ("6 axles, 1 kHz, 100 s", 100.0, 6, 1000.0, "sqlite3"),
+                    ("1 axle, 20 kHz, 30 s, mcap (Jazzy's default storage)", 30.0, 1, 20000.0,
+                     "mcap")):
+                cbag = Path(tmp) / f"cmd{axles}{storage}"
+                n = write_long_bag(cbag, seconds, axles, rate, storage)
                 reader = replay_throughput(cbag, reader_only=True)
                 wall, rss = replay_command(cbag)
                 ref_wall, ref_rss = replay_command(cbag, reference=True)
@@ -367,23 +381,32 @@ def run_performance(out: Path, soak_seconds: float, hold_seconds: float,
         say("\n## Plant node as fast as it can (`speed_factor:=0`, RK4 at 50 us, 1 kHz "
             "publishing; the node's logged real-time factor)\n")
         say("Target: >= 20x real time for six axles.\n")
-        say("| scenario | no plant/truth subscriber | a plant/truth subscriber (recorder) |")
-        say("|---|---|---|")
+        say("Blocks: the default (64 samples simulated per call, messages serialised in "
+            "bulk); one at a time: `-p block_size:=1` (the path before blocks), same run.\n")
+        say("| scenario | blocks, no plant/truth subscriber | blocks, a plant/truth subscriber "
+            "(recorder) | one at a time, no subscriber | one at a time, recorder |")
+        say("|---|---|---|---|---|")
         for scenario in ("case1_dry_to_wet", "six_axles"):
             say(f"| {scenario} | {plant_speed(scenario, False):.1f}x | "
-                f"{plant_speed(scenario, True):.1f}x |")
+                f"{plant_speed(scenario, True):.1f}x | {plant_speed(scenario, False, 1):.1f}x "
+                f"| {plant_speed(scenario, True, 1):.1f}x |")
     qos = "reliable" if reliable else "default sensor-data (best effort)"
     if "node" in sections:
         say("\n## Observer node (real DDS, loopback; a feeder process publishes, a separate "
             "sink process subscribes to the estimates)\n")
-        r = node_run(1000.0, 20.0, reliable=reliable)
-        say(f"1 kHz x 6 axles, 20 s, {qos} QoS. Input stamp to estimate published (the node's "
-            f"own figure on /diagnostics): p50 {r['node_p50_ms']:.2f} ms, p99 "
-            f"{r['node_p99_ms']:.2f} ms, max {r['node_max_ms']:.1f} ms; to estimate received "
-            f"by the sink: p50 {r['p50_ms']:.2f} ms, p99 {r['p99_ms']:.2f} ms. Node CPU "
-            f"{100 * r['cpu_share']:.1f} % of one core. {r['node_received']}/{r['sent']} "
-            f"inputs taken by the node, {r['received']} estimates at the sink. (Targets: p99 "
-            f"<= 2 ms, <= 15 %.) Feeder send lateness p99 {r['send_late_p99_ms']:.2f} ms.")
+        for internals in (True, False):
+            r = node_run(1000.0, 20.0, reliable=reliable, internals=internals)
+            path = ("waiting on the joint_states subscription alone (default)" if internals
+                    else f"rclpy's normal executor delivery ({INTERNALS}=0)")
+            say(f"- {path}: 1 kHz x 6 axles, 20 s, {qos} QoS. Input stamp to estimate "
+                f"published (the node's own figure on /diagnostics): p50 "
+                f"{r['node_p50_ms']:.2f} ms, p99 {r['node_p99_ms']:.2f} ms, max "
+                f"{r['node_max_ms']:.1f} ms; to estimate received by the sink: p50 "
+                f"{r['p50_ms']:.2f} ms, p99 {r['p99_ms']:.2f} ms. Node CPU "
+                f"{100 * r['cpu_share']:.1f} % of one core. {r['node_received']}/{r['sent']} "
+                f"inputs taken by the node, {r['received']} estimates at the sink. (Targets: "
+                f"p99 <= 1 ms, <= 15 %.) Feeder send lateness p99 "
+                f"{r['send_late_p99_ms']:.2f} ms.")
     if "hold" in sections:
         say(f"\n## Highest input rate without a dropped sample ({hold_seconds:g} s each, "
             f"6 axles, {qos} QoS)\n")

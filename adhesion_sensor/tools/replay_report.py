@@ -3,7 +3,6 @@ content, the paper-style plot, and the series of a live recording."""
 
 from __future__ import annotations
 
-from dataclasses import fields
 from pathlib import Path
 
 import numpy as np
@@ -121,48 +120,52 @@ def read_live_bag(bag: str | Path, estimate_topic: str = ESTIMATE_TOPIC,
     return series, truth
 
 
-PLOT_POINTS = 20_000
+PLOT_BUCKETS = 1500     # time buckets per line (about 4 per pixel column at the saved size)
 
 
-def _thinned(s: Series, every: int) -> Series:
-    """Every ``every``-th sample of ``s``, for the plot."""
-    if every == 1:
-        return s
-    return Series(*(getattr(s, f.name)[::every] for f in fields(Series)))
+def envelope(t: np.ndarray, y: np.ndarray, buckets: int = PLOT_BUCKETS
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """(t, y) reduced to the minimum and the maximum of each of ``buckets`` equal runs of
+    samples, drawn at the run's start: the picture of every sample at the plot's resolution
+    (spikes kept), with at most 2 x ``buckets`` points; NaN only where a run is all NaN."""
+    t, y = np.asarray(t, float), np.asarray(y, float)
+    if len(t) <= 2 * buckets:
+        return t, y
+    starts = np.linspace(0, len(t), buckets, endpoint=False).astype(int)
+    low, high = np.fmin.reduceat(y, starts), np.fmax.reduceat(y, starts)
+    return np.repeat(t[starts], 2), np.column_stack([low, high]).reshape(-1)
 
 
 def plot_report(path: Path, series: dict[str, Series], truth: dict, title: str,
                 max_axles: int = 6) -> None:
-    """Plots in the style of the paper's Figs. 4-11: mu, d(mu)/dt, theta, omega per axle."""
+    """Plots in the style of the paper's Figs. 4-11: mu, d(mu)/dt, theta, omega per axle.
+    Long series are drawn as their ``envelope`` (a 20 kHz half hour would otherwise draw tens
+    of millions of points for the same picture)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     joints = list(series)[:max_axles]
-    # at most about PLOT_POINTS points per line: a 20 kHz half hour would otherwise draw
-    # tens of millions of points for the same picture
-    every = max(1, max((len(s.stamp) for s in series.values()), default=0) // PLOT_POINTS)
     fig, axes = plt.subplots(4, len(joints), figsize=(4.2 * len(joints) + 1, 10),
                              squeeze=False, sharex="col")
     for col, joint in enumerate(joints):
-        s = _thinned(series[joint], every)
+        s = series[joint]
         t = np.array(s.stamp)
         tr = truth_series(truth, joint, t)
         ax = axes[:, col]
         if tr is not None:
             tt = t[tr["matched"]]
-            ax[0].plot(tt, tr["mu"], "r-", lw=1.5, label="actual")
-            ax[1].plot(tt, tr["mu_dot"], "r-", lw=1.5, label="actual")
-            ax[2].plot(tt, tr["motor_angle"], "r-", lw=1.5, label="actual")
-            ax[3].plot(tt, tr["motor_speed"], "r-", lw=1.5, label="actual")
-        ax[0].plot(t, s.mu, "k--", lw=1, label="observed")
-        ax[1].plot(t, s.mu_dot, "k--", lw=1, label="observed")
-        ax[2].plot(t, s.theta, "b:", lw=1, label="measured")
-        ax[3].plot(t, s.motor_speed, "k--", lw=1, label="observed")
-        peak = np.array(s.peak)
-        if peak.any():
-            ax[0].fill_between(t, 0, 1, where=peak, transform=ax[0].get_xaxis_transform(),
-                               color="orange", alpha=0.25, label="peak flag")
+            for a, name in zip(ax, ("mu", "mu_dot", "motor_angle", "motor_speed")):
+                a.plot(*envelope(tt, tr[name]), "r-", lw=1.5, label="actual")
+        ax[0].plot(*envelope(t, s.mu), "k--", lw=1, label="observed")
+        ax[1].plot(*envelope(t, s.mu_dot), "k--", lw=1, label="observed")
+        ax[2].plot(*envelope(t, s.theta), "b:", lw=1, label="measured")
+        ax[3].plot(*envelope(t, s.motor_speed), "k--", lw=1, label="observed")
+        flag_t, flag = envelope(t, np.array(s.peak, float))
+        if flag.any():
+            ax[0].fill_between(flag_t, 0, 1, where=flag > 0, step="post",
+                               transform=ax[0].get_xaxis_transform(), color="orange",
+                               alpha=0.25, label="peak flag")
         ax[0].set_title(joint, fontsize=9)
         for a, label in zip(ax, ("mu [-]", "dmu/dt [1/s]", "theta [rad]", "omega [rad/s]")):
             a.set_ylabel(label)
@@ -170,7 +173,10 @@ def plot_report(path: Path, series: dict[str, Series], truth: dict, title: str,
         ax[0].legend(fontsize=7)
         ax[-1].set_xlabel("stamp [s]")
     fig.suptitle(title)
-    fig.tight_layout()
+    # fixed margins: tight_layout would draw the whole figure once more to measure it
+    width = fig.get_figwidth()
+    fig.subplots_adjust(left=0.9 / width, right=1 - 0.2 / width, top=0.93, bottom=0.06,
+                        wspace=0.9 / 4.2, hspace=0.12)
     fig.savefig(path, dpi=90)
     plt.close(fig)
 
