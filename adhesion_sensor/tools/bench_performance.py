@@ -71,24 +71,36 @@ def write_long_bag(path: Path, seconds: float, n_axles: int = 6, rate: float = 1
     return n
 
 
-def replay_throughput(bag: Path, reader_only: bool = False):
-    """Messages/s of: the rosbags reader alone (raw bytes), decoding with rosbags, decoding with
-    the fast decoder, the end-to-end replay (no output files); ``reader_only``: the first."""
+def rosbags_reader_rate(bag: Path) -> float:
+    """Messages/s of rosbags' own reader alone on ``bag`` (raw bytes, no decoding): the
+    issue's yardstick, whatever path the replay takes."""
+    from adhesion_sensor.io.bagio import open_reader
+    reader = open_reader(bag)
+    try:
+        t0 = time.perf_counter()
+        n = sum(1 for _ in reader.messages())
+        return n / (time.perf_counter() - t0)
+    finally:
+        reader.close()
+
+
+def replay_throughput(bag: Path) -> tuple[float, ...]:
+    """Messages/s of: rosbags' reader alone (raw bytes), the replay's reader alone (a plain
+    sqlite3 bag straight from the file), decoding with rosbags, decoding with the fast
+    decoder, the end-to-end replay (no output files)."""
     from adhesion_sensor.io.bagio import (
         JOINT_STATES_TOPIC,
         _messages,
         read_joint_states,
         read_topics,
     )
-    rates = []
+    rates = [rosbags_reader_rate(bag)]
     for reader in (lambda: _messages(bag, [JOINT_STATES_TOPIC], {JOINT_STATES_TOPIC: len}),
                    lambda: read_topics(bag, [JOINT_STATES_TOPIC]),
                    lambda: read_joint_states(bag, JOINT_STATES_TOPIC)):
         t0 = time.perf_counter()
         n = sum(1 for _ in reader())
         rates.append(n / (time.perf_counter() - t0))
-        if reader_only:
-            return rates[0]
     settings = settings_for("smo")
     warm_up(settings.estimator)           # numba's cache is loaded once per process
     result = replay(bag, settings, keep_outputs=False)
@@ -338,12 +350,13 @@ def run_performance(out: Path, soak_seconds: float, hold_seconds: float,
             say("\n## Replay throughput (JointState messages/s)\n")
             bag = Path(tmp) / "bench"
             n = write_long_bag(bag, 60.0)
-            reader, generic, fast, e2e = replay_throughput(bag)
-            say(f"6 axles, {n} messages: rosbags reader alone (raw bytes, no decoding) "
-                f"{reader:,.0f}/s; decoding one by one: rosbags deserialiser {generic:,.0f}/s, "
-                f"fast CDR decoder {fast:,.0f}/s; end-to-end replay (read, bulk decode, "
-                f"validate, estimate; no output files) {e2e:,.0f}/s. Target 500,000/s: "
-                f"{'met' if e2e >= 5e5 else 'missed'}; reading the bag takes "
+            rosbags_rate, reader, generic, fast, e2e = replay_throughput(bag)
+            say(f"6 axles, {n} messages (sqlite3): rosbags' reader alone (raw bytes, no "
+                f"decoding) {rosbags_rate:,.0f}/s; the replay's reader alone (straight from the "
+                f"sqlite3 file) {reader:,.0f}/s; decoding one by one: rosbags deserialiser "
+                f"{generic:,.0f}/s, fast CDR decoder {fast:,.0f}/s; end-to-end replay (read, "
+                f"bulk decode, validate, estimate; no output files) {e2e:,.0f}/s. Target "
+                f"500,000/s: {'met' if e2e >= 5e5 else 'missed'}; reading the bag takes "
                 f"{100 * e2e / reader:.0f} % of the replay's time.")
             say("\n## Replay command, whole process with its default outputs\n")
             say("`adhesion-replay BAG --params-file config/observer.yaml --out DIR`: CSV, "
@@ -352,8 +365,8 @@ def run_performance(out: Path, soak_seconds: float, hold_seconds: float,
                 "message in one process (the path before the bulk outputs). Input bags: "
                 "sqlite3 unless named. Target: >= 500,000 messages/s and >= 0.6x the rosbags "
                 "reader on the same bag.\n")
-            say("| bag | messages | rosbags reader alone | command: wall, messages/s, x "
-                "reader, peak RSS | reference: wall, messages/s, peak RSS |")
+            say("| bag | messages | rosbags' reader alone | command: wall, messages/s, x "
+                "rosbags' reader, peak RSS | reference: wall, messages/s, peak RSS |")
             say("|---|---|---|---|---|")
             for label, seconds, axles, rate, storage in (
                     ("1 axle, 20 kHz, 30 s", 30.0, 1, 20000.0, "sqlite3"),
@@ -362,7 +375,7 @@ def run_performance(out: Path, soak_seconds: float, hold_seconds: float,
                      "mcap")):
                 cbag = Path(tmp) / f"cmd{axles}{storage}"
                 n = write_long_bag(cbag, seconds, axles, rate, storage)
-                reader = replay_throughput(cbag, reader_only=True)
+                reader = rosbags_reader_rate(cbag)
                 wall, rss = replay_command(cbag)
                 ref_wall, ref_rss = replay_command(cbag, reference=True)
                 say(f"| {label} | {n:,} | {reader:,.0f}/s | {wall:.2f} s, {n / wall:,.0f}/s, "
