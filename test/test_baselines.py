@@ -53,7 +53,8 @@ def test_one_registry_feeds_every_place_that_names_estimators():
 
 
 def test_unknown_estimator_is_refused():
-    with pytest.raises(ValueError, match="estimator must be one of smo, dob, kalman, sto"):
+    with pytest.raises(ValueError,
+                       match="estimator must be one of smo, dob, kalman, sto, sto_implicit"):
         settings_for("magic")
 
 
@@ -62,3 +63,63 @@ def test_replay_selects_estimator(bags, params_file, tmp_path):
     report = run_replay(bags / "case2_torque_ramp", params_file, tmp_path / "k", plot=False,
                         estimator="kalman")
     assert report["metrics"]["axle_1_motor_joint"]["mu_rmse"] < 0.003
+
+
+def test_implicit_root_solves_the_cubic_and_is_zero_inside_the_relay_set():
+    """``implicit_root``: in the observer's 8 Newton steps, the positive root of
+    s^3 + c2 s^2 + c1 s = target - c0 to machine precision for coefficients and roots over
+    many decades, and 0 where target <= c0."""
+    from adhesion_sensor.core.baselines import ImplicitSuperTwistingObserver, implicit_root
+    steps = ImplicitSuperTwistingObserver.NEWTON_STEPS
+    rng = np.random.default_rng(3)
+    c2, c1, c0 = (10.0 ** rng.uniform(-9, 1, 2000) for _ in range(3))
+    s_true = 10.0 ** rng.uniform(-6, 1, 2000)
+    r = ((s_true + c2) * s_true + c1) * s_true
+    s = implicit_root(r + c0, c2, c1, c0, steps)
+    residual = ((s + c2) * s + c1) * s - (r + c0 - c0)
+    assert (np.abs(residual) <= 1e-12 * (r + c0)).all()
+    well_posed = r > 1e-6 * c0       # where r + c0 - c0 keeps r's digits
+    np.testing.assert_allclose(s[well_posed], s_true[well_posed], rtol=1e-8)
+    inside = implicit_root(c0 * rng.uniform(0, 1, 2000), c2, c1, c0, steps)
+    assert (inside == 0.0).all()
+
+
+def test_implicit_super_twisting_step_satisfies_its_implicit_equation():
+    """Each step of ``sto_implicit`` ends where the backward-Euler equation puts it: the
+    residual it reports is theta - z0 after the step, and the discontinuous term stays inside
+    the relay's height (set-valued sign: |v2| <= l2 L) on exact and on noisy data."""
+    from adhesion_sensor.core.baselines import STO_GAINS, ImplicitSuperTwistingObserver
+    settings = settings_for("sto_implicit")
+    est = AdhesionEstimator(settings.estimator, 1, 1e-3)
+    observer = est.observer
+    assert isinstance(observer, ImplicitSuperTwistingObserver)
+    rng = np.random.default_rng(5)
+    t = np.arange(0, 1.0, 1e-3)
+    theta = 30.0 * t + 20.0 * t ** 2 + 2e-4 * rng.standard_normal(len(t)) * (t > 0.5)
+    torque = 2000.0 + 800.0 * t
+    height = STO_GAINS[2] * observer.lipschitz
+    for k in range(len(t)):
+        z2 = observer.z2.copy()
+        out = observer.step(theta[k:k + 1], torque[k:k + 1], np.full(1, 1e-3))
+        np.testing.assert_allclose(out.residual, theta[k] - observer.z0, atol=1e-9)
+        if k > 2:
+            assert abs(observer.z2[0] - z2[0]) <= 1e-3 * height * (1 + 1e-12)
+
+
+def test_implicit_discretisation_removes_the_numerical_chattering_of_the_explicit_one():
+    """On exact samples of a load ramping at 5200 N m/s the explicit super-twisting observer's
+    rate estimate chatters (README: hundreds of % dmu/dt error at 1 kHz); the implicit one
+    settles on the ramp within 0.1 %."""
+    t = np.arange(0, 3.0, 1e-3)
+    spread = {}
+    for name in ("sto", "sto_implicit"):
+        est = AdhesionEstimator(settings_for(name).estimator, 1, 1e-3)
+        rates = []
+        for k in range(len(t)):
+            out = est.step(np.array([30.0 * t[k]]), np.array([500.0 + 5200.0 * t[k]]),
+                           np.full(1, 1e-3))
+            rates.append(out.estimate.load_torque_dot[0])
+        tail = np.array(rates[-1000:])
+        spread[name] = np.abs(tail - 5200.0).max()
+    assert spread["sto_implicit"] < 5.2
+    assert spread["sto"] > 50 * spread["sto_implicit"]

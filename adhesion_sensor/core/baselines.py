@@ -14,6 +14,9 @@ compares methods, not tuning effort:
 * ``sto``: a third-order super-twisting (Levant robust exact differentiator) observer on the
   motor equation with Lipschitz constant L = |dT_L/dt|max / J_m and Levant's gains (2, 2.12,
   1.1); T_L = -J_m z2 and dT_L/dt from its switching term through the same filter as the SMO.
+  Explicit Euler, as it is usually coded.
+* ``sto_implicit``: the same observer with the relays discretised implicitly
+  (``ImplicitSuperTwistingObserver``): the fair sliding-mode baseline at the sample rate.
 """
 
 from __future__ import annotations
@@ -188,6 +191,68 @@ class SuperTwistingObserver(ObserverBase):
         self.rate = self.rate + b * (-j * v2 - self.rate)
         return self._estimate(torque, h, self.load.copy(), self.load, self.rate.copy(),
                               self.z1.copy(), e, act)
+
+
+class ImplicitSuperTwistingObserver(SuperTwistingObserver):
+    """The same differentiator observer as ``sto`` with its relays discretised implicitly
+    (backward Euler with the set-valued sign, solved in closed form per step: the 'implicit'
+    scheme of Mojallizadeh, Brogliato & Acary 2021 for Levant's differentiator, in the spirit
+    of Brogliato, Polyakov & Efimov 2020 for the super-twisting algorithm).
+
+    With the next error e' = theta - z0', the step z2' = z2 + h v2, z1' = z1 + h (T_m/J + z2'
+    + v1), z0' = z0 + h (z1' + v0) gives e' + h v0(e') + h^2 v1(e') + h^3 v2(e') = p, p the
+    error the step would have without correction. v_i = l_i L^(i+1)/3 |e'|^((2-i)/3) sgn(e'):
+    if |p| <= h^3 l2 L, e' = 0 and v2 = p / h^3 (inside the sign's set: no numerical
+    chattering); otherwise s = |e'|^(1/3) is the one positive root of
+    s^3 + h a0 s^2 + h^2 a1 s + h^3 a2 = |p| (Newton from above, monotone). Same gains,
+    start-up and output filters as ``sto``."""
+
+    NEWTON_STEPS = 8
+
+    def step(self, theta: np.ndarray, torque: np.ndarray, dt: np.ndarray,
+             active: np.ndarray | None = None) -> Estimate:
+        act, theta, torque, dt = self._inputs(theta, torque, dt, active, self.z0, self.load)
+        h = self._start(theta, torque, dt, act)[1]
+        j, big_l = self.params.motor_inertia, self.lipschitz
+        l0, l1, l2 = STO_GAINS
+        a0, a1, a2 = l0 * big_l ** (1 / 3), l1 * big_l ** (2 / 3), l2 * big_l
+        p = theta - self.z0 - h * self.z1 - h * h * (torque / j + self.z2)
+        s = implicit_root(np.abs(p), h * a0, h * h * a1, h ** 3 * a2, self.NEWTON_STEPS)
+        sign = np.sign(p)
+        e = sign * s ** 3
+        v0, v1 = a0 * s * s * sign, a1 * s * sign
+        sliding = s == 0.0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            v2 = np.where(sliding, np.where(h > 0, p / np.where(h > 0, h, 1.0) ** 3, 0.0),
+                          a2 * sign)
+        self.z2 = self.z2 + h * v2
+        self.z1 = self.z1 + h * (torque / j + self.z2 + v1)
+        self.z0 = self.z0 + h * (self.z1 + v0)
+        a = 1.0 - np.exp(-self.gains.load_filter_bandwidth * h)
+        b = 1.0 - np.exp(-self.gains.filter_bandwidth * h)
+        self.load = self.load + a * (-j * self.z2 - self.load)
+        self.rate = self.rate + b * (-j * v2 - self.rate)
+        return self._estimate(torque, h, self.load.copy(), self.load, self.rate.copy(),
+                              self.z1.copy(), e, act)
+
+
+def implicit_root(target: np.ndarray, c2: np.ndarray, c1: np.ndarray, c0: np.ndarray,
+                  steps: int) -> np.ndarray:
+    """The s >= 0 with s^3 + c2 s^2 + c1 s + c0 = target (coefficients >= 0), 0 where
+    target <= c0 (the relay's set-valued region). With r = target - c0, each of r^(1/3),
+    (r / c2)^(1/2) and r / c1 bounds the root from above; the cubic is increasing and convex
+    on s >= 0, so Newton from the least bound descends monotonically onto the root."""
+    r = np.maximum(target - c0, 0.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = np.minimum(np.cbrt(r), np.minimum(np.sqrt(r / c2), r / c1))
+    s = np.where(np.isfinite(s), s, np.cbrt(r))
+    for _ in range(steps):
+        f = ((s + c2) * s + c1) * s - r
+        slope = (3.0 * s + 2.0 * c2) * s + c1
+        with np.errstate(divide="ignore", invalid="ignore"):
+            s = np.where(slope > 0, np.maximum(s - f / np.where(slope > 0, slope, 1.0), 0.0),
+                         0.0)
+    return np.where(r > 0.0, s, 0.0)
 
 
 def _expm(m: np.ndarray) -> np.ndarray:

@@ -104,7 +104,10 @@ ESTIMATORS = (
     EstimatorEntry("kalman", "adhesion_sensor.core.baselines", "KalmanObserver",
                    "baseline: Kalman filter of the same bandwidth"),
     EstimatorEntry("sto", "adhesion_sensor.core.baselines", "SuperTwistingObserver",
-                   "baseline: super-twisting (Levant) observer"),
+                   "baseline: super-twisting (Levant) observer, explicit Euler"),
+    EstimatorEntry("sto_implicit", "adhesion_sensor.core.baselines",
+                   "ImplicitSuperTwistingObserver",
+                   "baseline: the same observer, relays discretised implicitly"),
 )
 ESTIMATOR_NAMES = tuple(e.name for e in ESTIMATORS)
 
