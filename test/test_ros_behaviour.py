@@ -369,3 +369,25 @@ def test_the_benchmark_switches_the_node_path_the_node_reads(monkeypatch):
     monkeypatch.delenv(node_main.INTERNALS_SWITCH)
     assert node_main.SubscriptionWaiter.available()
     node_main._rclpy_internals.cache_clear()
+
+
+def test_observer_input_decoding_big_endian_and_garbage():
+    """The node's input decoding: little-endian CDR by the project's decoder, big-endian by
+    rclpy's, both the same sample; a buffer neither reads is None (the node counts it as
+    ``undecodable``, a documented message-level reason)."""
+    import numpy as np
+
+    from adhesion_sensor.core.input_gate import MESSAGE_REASONS, REASONS
+    from adhesion_sensor.io.bagio import JOINT_STATE, joint_state_message, typestore
+    from adhesion_sensor.nodes.observer_node import decode_input
+    message = joint_state_message(12.5, ["a", "b"], [1.0, 2.0], [300.0, -400.0])
+    little = bytes(typestore().serialize_cdr(message, JOINT_STATE))
+    big = bytes(typestore().serialize_cdr(message, JOINT_STATE, little_endian=False))
+    assert little != big
+    for raw in (little, big):
+        sample = decode_input(raw)
+        assert (sample.sec, sample.nanosec, sample.name) == (12, 500_000_000, ["a", "b"])
+        np.testing.assert_array_equal(sample.position, [1.0, 2.0])
+        np.testing.assert_array_equal(sample.effort, [300.0, -400.0])
+    assert decode_input(b"\x00\x01\x00\x00\xff") is None
+    assert "undecodable" in MESSAGE_REASONS and "undecodable" in REASONS

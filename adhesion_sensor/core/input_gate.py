@@ -29,12 +29,13 @@ REASONS = {
     "missing_joint": "observed joint absent from the message: axle not advanced",
     "duplicate_joint": "joint name repeated in one message: message rejected",
     "no_valid_joint": "no observed joint of the message was usable: message dropped",
+    "undecodable": "serialised message no decoder could read: message dropped",
 }
 
 #: Reasons that account for a whole message (every received message is either estimated or
 #: counted under exactly one of these).
 MESSAGE_REASONS = ("mismatched_arrays", "bad_stamp", "duplicate_stamp", "out_of_order",
-                   "duplicate_joint", "no_valid_joint")
+                   "duplicate_joint", "no_valid_joint", "undecodable")
 
 
 @dataclass
@@ -104,6 +105,11 @@ class InputGate:
             self.axle_counts[joint][reason] += n
         if result is not None:
             result.events.append(reason)
+
+    def reject(self, reason: str) -> None:
+        """Count a received message that never reached ``process`` (e.g. ``undecodable``)."""
+        self.received += 1
+        self._count(reason, None)
 
     def process(self, stamp: float, names: Sequence[str], position: ArrayLike,
                 effort: ArrayLike) -> GateResult | None:

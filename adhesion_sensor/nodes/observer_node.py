@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import time
 
+import numpy as np
 from adhesion_msgs.msg import AdhesionEstimate
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
@@ -200,15 +201,11 @@ class ObserverMixin:
     def _on_joint_states(self, raw: bytes) -> None:
         """One serialised JointState (the subscription is raw: the project's CDR decoder is
         several times faster than rclpy's conversion to a message object, and the estimate
-        goes out as bytes from ``bagio.encode_estimates``)."""
-        try:
-            msg = decode_joint_state(raw)
-        except ValueError:        # a layout the fast decoder does not know (e.g. big-endian)
-            typed = deserialize_message(raw, JointState)
-            stamp = typed.header.stamp
-            msg = JointSample(stamp.sec + stamp.nanosec * 1e-9, list(typed.name),
-                              typed.position, typed.velocity, typed.effort, stamp.sec,
-                              stamp.nanosec, typed.header.frame_id)
+        goes out as bytes from ``bagio.encode_estimate``)."""
+        msg = decode_input(raw)
+        if msg is None:
+            self.pipeline.gate.reject("undecodable")
+            return
         out = self.pipeline.process(msg.stamp, msg.name, msg.position, msg.effort)
         if out is None:
             return
@@ -223,6 +220,24 @@ class ObserverMixin:
         if clock.clock_type == ClockType.ROS_TIME and not clock.ros_time_is_active:
             return time.time()
         return clock.now().nanoseconds * 1e-9
+
+
+def decode_input(raw: bytes) -> JointSample | None:
+    """A serialised sensor_msgs/JointState: by the project's decoder (little-endian CDR), else
+    by rclpy's (any layout it reads, e.g. big-endian); None when neither can."""
+    try:
+        return decode_joint_state(raw)
+    except ValueError:
+        pass
+    try:
+        typed = deserialize_message(raw, JointState)
+    except Exception:  # rclpy raises several types for a buffer it cannot read
+        return None
+    stamp = typed.header.stamp
+    return JointSample(stamp.sec + stamp.nanosec * 1e-9, list(typed.name),
+                       np.asarray(typed.position, float), np.asarray(typed.velocity, float),
+                       np.asarray(typed.effort, float), stamp.sec, stamp.nanosec,
+                       typed.header.frame_id)
 
 
 class ObserverNode(ObserverMixin, Node):

@@ -115,6 +115,33 @@ def scenario_rows(name: str, bags: Path, error: tuple[str, float, float] = ("", 
     return rows
 
 
+def cpu_per_sample(samples: int = 20_000) -> list[str]:
+    """Markdown rows: each estimator's CPU time per axle-sample [us] on this machine, in
+    blocks (``run``: replay, sweeps) and one call per sample (``step``: the node), 1 and 6
+    axles, on a steady 1 kHz ramp (numba kernels where the estimator has them)."""
+    lines = ["| estimator | run, 1 axle | run, 6 axles | step, 1 axle | step, 6 axles |",
+             "|---|---|---|---|---|"]
+    for name in ESTIMATOR_NAMES:
+        cells = []
+        for mode in ("run", "step"):
+            for n in (1, 6):
+                m = samples if mode == "run" else samples // 4
+                t = np.arange(m)[:, None] * 1e-3 + np.zeros(n)
+                theta, torque, dt = 40.0 * t + 100.0 * t ** 2, 2000.0 + 500.0 * t, \
+                    np.full((m, n), 1e-3)
+                est = AdhesionEstimator(settings_for(name).estimator, n, 1e-3)
+                est.run(theta[:3], torque[:3], dt[:3])          # compile / load the kernels
+                t0 = time.perf_counter()
+                if mode == "run":
+                    est.run(theta[3:], torque[3:], dt[3:])
+                else:
+                    for k in range(3, m):
+                        est.step(theta[k], torque[k], dt[k])
+                cells.append(f"{(time.perf_counter() - t0) / ((m - 3) * n) * 1e6:.2f}")
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return lines
+
+
 def fmt(value: object, spec: str) -> str:
     """``value`` formatted, '-' when absent or not finite."""
     if value is None or (isinstance(value, float) and not np.isfinite(value)):
@@ -122,7 +149,7 @@ def fmt(value: object, spec: str) -> str:
     return format(value, spec)
 
 
-def write_accuracy(rows, out: Path, header: str) -> None:
+def write_accuracy(rows, out: Path, header: str, cpu: list[str] = ()) -> None:
     out.mkdir(parents=True, exist_ok=True)
     keys = list(rows[0])
     with (out / "accuracy.csv").open("w", newline="") as fh:
@@ -141,6 +168,11 @@ def write_accuracy(rows, out: Path, header: str) -> None:
                   "the true values), same bags; compare each with its nominal row above.", "",
                   columns, "|---|---|---|---|---|---|---|---|---|---|"]
         lines += [_row(r, f"{r['case']} [{r['parameter_error']}]") for r in erred]
+    if cpu:
+        lines += ["", "## CPU per sample", "",
+                  "Microseconds per axle-sample, one thread, so wall time is CPU time "
+                  "(`cpu_per_sample`; this machine): "
+                  "`run` = blocks of samples, `step` = one call per sample.", "", *cpu]
     (out / "accuracy.md").write_text("\n".join(lines) + "\n")
     import matplotlib
     matplotlib.use("Agg")
@@ -207,7 +239,7 @@ def run_accuracy(out: Path, bags: Path = DEFAULT_BAGS) -> None:
               "flagged share of stable time and rises at a stable sample "
               "(`metrics.flag_metrics`). Convergence: time until the μ error stays below "
               "0.005 for 0.5 s.")
-    write_accuracy(rows, out, header)
+    write_accuracy(rows, out, header, cpu_per_sample())
     print((out / "accuracy.md").read_text())
 
 
