@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from adhesion_sensor.core.interfaces import PLANT_STATE_ARRAYS
 from adhesion_sim.adhesion_curves import BlendedCurve
 from adhesion_sim.physics import Plant, PlantTruth, RailPatch, RailTrack
 from adhesion_sim.route import Gnss
@@ -62,7 +63,8 @@ class SampleBlock:
     def of(cls, samples: list[Sample]) -> SampleBlock:
         """A block of samples from ``step``."""
         truths = [s.truth for s in samples]
-        arrays = {name: np.array([getattr(t, name) for t in truths]) for name in TRUTH_ARRAYS}
+        arrays = {name: np.array([getattr(t, name) for t in truths])
+                  for name in PLANT_STATE_ARRAYS}
         arrays["time"] = np.array([t.time for t in truths])
         arrays["train_speed"] = np.array([t.train_speed for t in truths])
         return cls(np.array([s.index for s in samples]), np.array([s.time for s in samples]),
@@ -80,11 +82,6 @@ class SampleBlock:
                    {k: np.concatenate([b.truth[k] for b in blocks]) for k in blocks[0].truth},
                    [c for b in blocks for c in b.rail_condition],
                    [f for b in blocks for f in b.fixes])
-
-
-#: PlantTruth's per-axle array fields.
-TRUTH_ARRAYS = ("mu", "mu_dot", "load_torque", "load_torque_dot", "motor_torque",
-                "motor_angle", "motor_speed", "wheel_speed", "creep_speed", "slope", "mu_max")
 
 
 class Sensors:

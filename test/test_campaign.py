@@ -67,3 +67,25 @@ def test_small_campaign_flags_little_stable_time(small_campaign):
 
 def test_small_campaign_accuracy(small_campaign):
     assert small_campaign["mu_rmse"]["median"] <= 0.003
+
+
+def test_parameter_error_variants_scale_the_observers_inertia_and_load():
+    """``--parameter-errors`` labels ('smo [J_m +20 %]') build the observer with the
+    vehicle's J_m and W scaled, and nothing else changed; an unknown error is refused."""
+    from adhesion_sensor.tools.bench_common import PARAMETER_ERRORS
+    from adhesion_sensor.tools.campaign import default_settings, variant, variants
+    from adhesion_sim.vehicle import Vehicle
+    labels = variants("smo")
+    assert len(labels) == len(PARAMETER_ERRORS) == 4
+    vehicle = Vehicle()
+    nominal = default_settings(vehicle).estimator.axle
+    for label, (_, inertia, load) in zip(labels, PARAMETER_ERRORS):
+        assert variant(label) == ("smo", inertia, load)
+        axle = default_settings(vehicle, label).estimator.axle
+        assert axle.motor_inertia == pytest.approx(nominal.motor_inertia * inertia)
+        assert axle.axle_load == pytest.approx(nominal.axle_load * load)
+        assert (axle.gear_ratio, axle.wheel_radius) == (nominal.gear_ratio,
+                                                        nominal.wheel_radius)
+    assert variant("kalman") == ("kalman", 1.0, 1.0)
+    with pytest.raises(ValueError, match="unknown parameter error"):
+        variant("smo [J_m +50 %]")

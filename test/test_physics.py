@@ -123,7 +123,7 @@ def test_block_stepping_gives_the_numbers_of_single_steps(scenario):
     """``Simulation.run`` (open loop: ``step_block``, the offline bags' and the plant node's
     path) yields bit for bit the samples of ``step`` one period at a time: stamps, measured
     values, every ground-truth field, rail labels."""
-    from adhesion_sim.simulation import TRUTH_ARRAYS
+    from adhesion_sensor.core.interfaces import PLANT_STATE_ARRAYS
     sc = scenario()
     single = Simulation(sc)
     single.skip_unpublished()
@@ -135,7 +135,7 @@ def test_block_stepping_gives_the_numbers_of_single_steps(scenario):
                                                   block_sample.fix)
         for name in ("motor_angle", "motor_torque"):
             np.testing.assert_array_equal(getattr(one, name), getattr(block_sample, name))
-        for name in TRUTH_ARRAYS:
+        for name in PLANT_STATE_ARRAYS:
             np.testing.assert_array_equal(getattr(one.truth, name),
                                           getattr(block_sample.truth, name), err_msg=name)
         assert (one.truth.time, one.truth.train_speed, one.truth.rail_condition) == (

@@ -450,15 +450,15 @@ def _raw_chunks(path: str | Path, topics: list[str]) -> Iterator[tuple[list, dic
 
 def _plain_sqlite(path: str | Path) -> tuple[Path, dict[str, tuple[str, int]]] | None:
     """(its sqlite3 file, {topic: (type, message count)}) of a bag that is one uncompressed
-    sqlite3 file of a metadata version rosbags reads, from metadata.yaml alone; None for any
-    other bag (read through rosbags, which also names what is wrong with a damaged one)."""
+    sqlite3 file (rosbag2 metadata versions 4-9: the messages and topics tables every rosbag2
+    sqlite3 schema has), from metadata.yaml alone; None for any other bag (read through
+    rosbags, which also names what is wrong with a damaged one)."""
     import yaml
     try:
         info = yaml.safe_load((Path(path) / "metadata.yaml").read_text())
         info = info["rosbag2_bagfile_information"]
         files = info["relative_file_paths"]
-        if not (_rosbags_version().startswith(BULK_SQLITE_VERSIONS)
-                and info["storage_identifier"] == "sqlite3" and len(files) == 1
+        if not (info["storage_identifier"] == "sqlite3" and len(files) == 1
                 and not info.get("compression_mode") and 4 <= int(info["version"]) <= 9):
             return None
         topics = {t["topic_metadata"]["name"]: (t["topic_metadata"]["type"],

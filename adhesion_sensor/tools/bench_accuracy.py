@@ -11,7 +11,7 @@ import numpy as np
 
 from adhesion_sensor.core.estimator import ESTIMATOR_NAMES, AdhesionEstimator
 from adhesion_sensor.core.metrics import axle_metrics, flag_metrics, score_mask
-from adhesion_sensor.tools.bench_common import machine, settings_for
+from adhesion_sensor.tools.bench_common import PARAMETER_ERRORS, machine, settings_for
 from adhesion_sensor.tools.replay_report import build_metrics
 from adhesion_sensor.tools.replay_run import replay
 from adhesion_sim.scenario import list_scenarios, parse_scenario
@@ -34,10 +34,8 @@ SWEEP = [
 ]
 
 
-#: (label, factor on the observer's J_m, factor on its W): parameter errors of a user
-PARAMETER_ERRORS = [("J_m -20 %", 0.8, 1.0), ("J_m +20 %", 1.2, 1.0), ("W -10 %", 1.0, 0.9),
-                    ("W +10 %", 1.0, 1.1)]
-#: shipped scenarios the parameter errors are run on (steady pull, ramps, slips, braking)
+#: shipped scenarios the parameter errors (``bench_common.PARAMETER_ERRORS``) are run on
+#: (steady pull, ramps, slips, braking)
 PARAMETER_ERROR_CASES = ("case1_dry_to_wet", "case2_torque_ramp", "ramp_past_peak",
                          "wet_recovery", "braking_onto_wet", "light_engine_pull")
 

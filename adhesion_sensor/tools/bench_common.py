@@ -39,6 +39,12 @@ def _version(package: str) -> str:
         return "absent"
 
 
+#: Observer parameter errors of the benchmarks: (label, J_m factor, W factor) against the
+#: simulated vehicle's.
+PARAMETER_ERRORS = [("J_m -20 %", 0.8, 1.0), ("J_m +20 %", 1.2, 1.0), ("W -10 %", 1.0, 0.9),
+                    ("W +10 %", 1.0, 1.1)]
+
+
 def settings_for(estimator: str, inertia_factor: float = 1.0, load_factor: float = 1.0
                  ) -> ObserverSettings:
     """The shipped observer parameters (config/observer.yaml) with ``estimator``; the factors

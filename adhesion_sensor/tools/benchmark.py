@@ -32,6 +32,8 @@ def run_campaign_command(args) -> None:
     """``adhesion-benchmark campaign``: print progress and the summary, write the report."""
     from adhesion_sensor.tools import campaign
     estimators = tuple(args.estimators)
+    if args.parameter_errors:
+        estimators += tuple(campaign.variants(estimators[0]))
     if args.only is not None and args.write_bags is not None:
         for path in campaign.write_bags(args.seed, args.only, args.write_bags):
             print(f"wrote {path}")
@@ -50,10 +52,14 @@ def run_campaign_command(args) -> None:
         records = campaign.run_campaign(args.runs, args.seed, estimators, args.workers,
                                         progress)
     seconds = time.perf_counter() - t0
+    flags = " --parameter-errors" if args.parameter_errors else ""
+    if list(args.estimators) != list(ESTIMATOR_NAMES):
+        flags += " --estimators " + " ".join(args.estimators)
     header = (f"# Peak-flag and accuracy campaign\n\n`adhesion-benchmark campaign --runs "
-              f"{args.runs} --seed {args.seed}` on {machine()}, {time.strftime('%Y-%m-%d')}, "
-              f"{seconds:.0f} s with {args.workers} worker(s). Flag metrics: "
-              "`adhesion_sensor/core/metrics.py` (`flag_metrics`); worst axle per run.")
+              f"{args.runs} --seed {args.seed}{flags}` on {machine()}, "
+              f"{time.strftime('%Y-%m-%d')}, {seconds:.0f} s with {args.workers} worker(s). "
+              "Flag metrics: `adhesion_sensor/core/metrics.py` (`flag_metrics`); worst axle per "
+              "run.")
     text = campaign.report_markdown(records, estimators, args.seed, header)
     print(text)
     if args.only is None:
@@ -79,6 +85,9 @@ def main(argv: list[str] | None = None) -> int:
     camp.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     camp.add_argument("--estimators", nargs="+", choices=ESTIMATOR_NAMES,
                       default=list(ESTIMATOR_NAMES))
+    camp.add_argument("--parameter-errors", action="store_true",
+                      help="also run the first estimator with its J_m off by -+20 %% and its "
+                           "W by -+10 %% (bench_common.PARAMETER_ERRORS)")
     camp.add_argument("--only", type=int, nargs="+", default=None,
                       help="run only these indices (with --write-bags: write their bags)")
     camp.add_argument("--write-bags", type=Path, default=None,

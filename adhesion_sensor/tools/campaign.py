@@ -17,6 +17,7 @@ import numpy as np
 from adhesion_sensor.core.metrics import flag_metrics
 from adhesion_sensor.core.parameters import ObserverSettings, settings_from
 from adhesion_sensor.core.pipeline import AdhesionPipeline
+from adhesion_sensor.tools.bench_common import PARAMETER_ERRORS
 from adhesion_sim.adhesion_curves import MODELS
 from adhesion_sim.scenario import Scenario
 from adhesion_sim.simulation import Simulation
@@ -282,11 +283,30 @@ def draw_scenario(seed: int, index: int) -> dict:
 
 
 def default_settings(vehicle, estimator: str = "smo") -> ObserverSettings:
-    """Observer settings from the four physical parameters only (everything else default)."""
-    return settings_from({"motor_inertia": vehicle.motor_inertia,
+    """Observer settings from the four physical parameters only (everything else default);
+    ``estimator`` may be a ``variant`` label: its J_m and W off the vehicle's."""
+    name, inertia, load = variant(estimator)
+    return settings_from({"motor_inertia": vehicle.motor_inertia * inertia,
                           "gear_ratio": vehicle.gear_ratio,
                           "wheel_radius": vehicle.wheel_radius,
-                          "axle_load": vehicle.axle_load, "estimator": estimator})
+                          "axle_load": vehicle.axle_load * load, "estimator": name})
+
+
+def variants(estimator: str) -> list[str]:
+    """Labels of ``estimator`` with each of the benchmarks' parameter errors, e.g.
+    'smo [J_m +20 %]'."""
+    return [f"{estimator} [{label}]" for label, _, _ in PARAMETER_ERRORS]
+
+
+def variant(label: str) -> tuple[str, float, float]:
+    """(estimator, J_m factor, W factor) of an estimator name or a ``variants`` label."""
+    if "[" not in label:
+        return label, 1.0, 1.0
+    name, error = label[:-1].split(" [", 1)
+    for text, inertia, load in PARAMETER_ERRORS:
+        if text == error:
+            return name, inertia, load
+    raise ValueError(f"unknown parameter error in {label!r}")
 
 
 # ------------------------------------------------------------------------------ running
