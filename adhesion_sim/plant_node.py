@@ -15,6 +15,7 @@ import time
 
 import numpy as np
 from adhesion_msgs.msg import PlantState
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rclpy.qos_overriding_options import QoSOverridingOptions
@@ -35,12 +36,16 @@ from adhesion_sim.simulation import Sample, SampleBlock, Simulation
 
 
 def _time_msg(seconds: float):
+    return _time_from_ns(round(seconds * 1e9))
+
+
+def _time_from_ns(ns: int):
     from builtin_interfaces.msg import Time
-    ns = round(seconds * 1e9)
     return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
 SERVE_INTERVAL = 0.01   # [s] wall time between two services of callbacks when not pacing
+FLUSH_TIMEOUT = 5.0     # [s] longest wait at the end for reliable subscribers' acknowledgements
 
 PARAMS = (
     NodeParam("scenario", "case1_dry_to_wet",
@@ -155,7 +160,7 @@ class PlantNode(Node):
                 self.pub_clock.publish(encode_clock(stamp_ns))
             self.pub_joints.publish(joint_states[k].tobytes())
             if block.fixes[k] is not None:
-                self._publish_fix(_time_msg(stamp_ns * 1e-9), block.fixes[k])
+                self._publish_fix(_time_from_ns(stamp_ns), block.fixes[k])
             if truth is not None:
                 self.pub_truth.publish(truth[k].tobytes())
 
@@ -184,6 +189,24 @@ class PlantNode(Node):
         msg.position_covariance_type = NavSatFix.COVARIANCE_TYPE_DIAGONAL_KNOWN if variance \
             else NavSatFix.COVARIANCE_TYPE_UNKNOWN
         self.pub_fix.publish(msg)
+
+    def flush(self, executor, stop, timeout: float = FLUSH_TIMEOUT) -> bool:
+        """Wait, serving callbacks, until every reliable subscriber has acknowledged all that
+        was published (up to ``timeout`` [s]; a warning if not): a run as fast as possible ends
+        in a burst, and a sample a reader missed is only sent again on the protocol's next
+        heartbeat, which must not find this node gone."""
+        publishers = [p for p in (self.pub_joints, self.pub_truth, self.pub_fix,
+                                  self.pub_clock) if p is not None]
+        deadline = time.monotonic() + timeout
+        while not stop.is_set():
+            if all(p.wait_for_all_acked(Duration(nanoseconds=20_000_000)) for p in publishers):
+                return True
+            if time.monotonic() > deadline:
+                self.get_logger().warning(f"a reliable subscriber had not acknowledged every "
+                                          f"sample {timeout:g} s after the end")
+                return False
+            executor.spin_once(timeout_sec=0.0)
+        return False
 
     def _wait_for_peers(self, executor, stop, timeout: float = 30.0) -> None:
         """Wait until the expected subscribers (and, in command mode, a commander) match."""
@@ -248,6 +271,7 @@ class PlantNode(Node):
 def main(argv: list[str] | None = None) -> int:
     def run(node: PlantNode, executor, stop) -> None:
         if node.run(executor, stop) is not None:
+            node.flush(executor, stop)
             serve_until(executor, stop, time.monotonic() + 0.2)  # let the last messages leave
     return run_node("adhesion_plant", PlantNode, argv, (ScenarioError, ValueError), run, HELP)
 

@@ -66,6 +66,10 @@ class CsvWriter:
     written in order before the next block."""
 
     def __init__(self, directory: Path):
+        try:
+            import pyarrow.csv  # noqa: F401  (a dependency of the package; checked up front)
+        except ImportError as exc:
+            raise OSError("writing estimates.csv needs pyarrow: pip install pyarrow") from exc
         self._file = (directory / "estimates.csv").open("wb")
         self._file.write((",".join(CSV_COLUMNS) + "\n").encode())
         self._rows: dict[str, list] = {name: [] for name in CSV_COLUMNS}
