@@ -175,16 +175,28 @@ class SuperTwistingObserver(ObserverBase):
              active: np.ndarray | None = None) -> Estimate:
         act, theta, torque, dt = self._inputs(theta, torque, dt, active, self.z0, self.load)
         h = self._start(theta, torque, dt, act)[1]
-        j, big_l = self.params.motor_inertia, self.lipschitz
-        l0, l1, l2 = STO_GAINS
+        j = self.params.motor_inertia
+        a0, a1, a2 = self.relay_gains()
         e = theta - self.z0
         sign = np.sign(e)
-        v0 = l0 * big_l ** (1 / 3) * np.abs(e) ** (2 / 3) * sign
-        v1 = l1 * big_l ** (2 / 3) * np.abs(e) ** (1 / 3) * sign
-        v2 = l2 * big_l * sign
+        v0 = a0 * np.abs(e) ** (2 / 3) * sign
+        v1 = a1 * np.abs(e) ** (1 / 3) * sign
+        v2 = a2 * sign
         self.z0 = self.z0 + h * (self.z1 + v0)
         self.z1 = self.z1 + h * (torque / j + self.z2 + v1)
         self.z2 = self.z2 + h * v2
+        return self._output(torque, h, v2, e, act)
+
+
+    def relay_gains(self) -> tuple[float, float, float]:
+        """Levant's (l0 L^(1/3), l1 L^(2/3), l2 L) with L = |dT_L/dt|max / J_m."""
+        l0, l1, l2 = STO_GAINS
+        big_l = self.lipschitz
+        return l0 * big_l ** (1 / 3), l1 * big_l ** (2 / 3), l2 * big_l
+
+    def _output(self, torque, h, v2, e, act) -> Estimate:
+        """T_L = -J_m z2 and dT_L/dt = -J_m v2 through the SMO's filters; the Estimate."""
+        j = self.params.motor_inertia
         a = 1.0 - np.exp(-self.gains.load_filter_bandwidth * h)
         b = 1.0 - np.exp(-self.gains.filter_bandwidth * h)
         self.load = self.load + a * (-j * self.z2 - self.load)
@@ -213,9 +225,8 @@ class ImplicitSuperTwistingObserver(SuperTwistingObserver):
              active: np.ndarray | None = None) -> Estimate:
         act, theta, torque, dt = self._inputs(theta, torque, dt, active, self.z0, self.load)
         h = self._start(theta, torque, dt, act)[1]
-        j, big_l = self.params.motor_inertia, self.lipschitz
-        l0, l1, l2 = STO_GAINS
-        a0, a1, a2 = l0 * big_l ** (1 / 3), l1 * big_l ** (2 / 3), l2 * big_l
+        j = self.params.motor_inertia
+        a0, a1, a2 = self.relay_gains()
         p = theta - self.z0 - h * self.z1 - h * h * (torque / j + self.z2)
         s = implicit_root(np.abs(p), h * a0, h * h * a1, h ** 3 * a2, self.NEWTON_STEPS)
         sign = np.sign(p)
@@ -228,12 +239,7 @@ class ImplicitSuperTwistingObserver(SuperTwistingObserver):
         self.z2 = self.z2 + h * v2
         self.z1 = self.z1 + h * (torque / j + self.z2 + v1)
         self.z0 = self.z0 + h * (self.z1 + v0)
-        a = 1.0 - np.exp(-self.gains.load_filter_bandwidth * h)
-        b = 1.0 - np.exp(-self.gains.filter_bandwidth * h)
-        self.load = self.load + a * (-j * self.z2 - self.load)
-        self.rate = self.rate + b * (-j * v2 - self.rate)
-        return self._estimate(torque, h, self.load.copy(), self.load, self.rate.copy(),
-                              self.z1.copy(), e, act)
+        return self._output(torque, h, v2, e, act)
 
 
 def implicit_root(target: np.ndarray, c2: np.ndarray, c1: np.ndarray, c0: np.ndarray,
