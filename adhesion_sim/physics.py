@@ -277,14 +277,22 @@ class Plant:
         plant_kernel.truth(omega, v_t, torque, self.model, self._padded(curve.params_from),
                            self._padded(curve.params_to), np.asarray(curve.weight, float),
                            self.constants, self.track.blend_length, rows)
-        mu, mu_dot, slope, v_s = rows
         return PlantTruth(
-            time=self.time, mu=mu, mu_dot=mu_dot, load_torque=mu * self.k_torque,
-            load_torque_dot=mu_dot * self.k_torque, motor_torque=np.array(torque, float),
-            motor_angle=self.theta.copy(), motor_speed=omega.copy(),
-            wheel_speed=omega * self.k_speed, creep_speed=v_s, slope=slope,
+            time=self.time, **self.truth_arrays(rows, np.array(torque, float),
+                                                self.theta.copy(), omega.copy()),
             mu_max=self._mu_max(curve, v_t), rail_condition=self.track.labels(),
             train_speed=v_t)
+
+    def truth_arrays(self, rows: np.ndarray, torque: np.ndarray, theta: np.ndarray,
+                     omega: np.ndarray) -> dict[str, np.ndarray]:
+        """PlantTruth's per-axle fields but mu_max from ``plant_kernel.truth`` rows (mu,
+        d(mu)/dt, slope, v_s: axis -2) and the motor torque, angle and speed: one sample or
+        a block of them (``Simulation.step_block``)."""
+        mu, mu_dot, slope, v_s = np.moveaxis(rows, -2, 0)
+        return {"mu": mu, "mu_dot": mu_dot, "load_torque": mu * self.k_torque,
+                "load_torque_dot": mu_dot * self.k_torque, "motor_torque": torque,
+                "motor_angle": theta, "motor_speed": omega, "wheel_speed": omega * self.k_speed,
+                "creep_speed": v_s, "slope": slope}
 
     def _mu_max(self, curve: BlendedCurve, v_t: float) -> np.ndarray:
         """Peak of each axle's curve, at blend weights rounded to 0.01 and the train speed to

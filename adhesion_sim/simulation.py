@@ -199,6 +199,11 @@ class Simulation:
                                            axles))
             self._timed.pop(0)
         self.plant.advance(t1, start + rate * (self.plant.time - t0), end)
+        return self._sampled(t1, end)
+
+    def _sampled(self, t1: float, end: np.ndarray) -> Sample:
+        """The sample of the period just integrated to t1 [s], the torque having reached
+        ``end``: truth, sensors, GNSS."""
         self._torque = end
         self.index += 1
         truth = self.plant.truth()
@@ -243,13 +248,7 @@ class Simulation:
             blocks.append(self._recorded(m, t1[:m], rec, noise, segment))
             self._torque = ends[m - 1]
         if finished:       # the period that reached a patch: the rest of ``step``
-            self._torque = ends[m]
-            self.index += 1
-            truth = self.plant.truth()
-            angle, torque = sensors.measure(truth.motor_angle, truth.motor_torque)
-            fix = self.gnss.fix(float(t1[m]), self.plant.position) if self.gnss else None
-            blocks.append(SampleBlock.of([Sample(self.index, float(t1[m]), angle, torque,
-                                                 truth, fix)]))
+            blocks.append(SampleBlock.of([self._sampled(float(t1[m]), ends[m])]))
         if not blocks:
             return SampleBlock.of([self.step()])
         return SampleBlock.join(blocks)
@@ -259,12 +258,12 @@ class Simulation:
         (``RailTrack``'s lookup at the block's start): ``Plant.truth`` as arrays, with the
         blended curve, its peak and the rail labels as ``RailTrack.curve`` gives them."""
         plant, track = self.plant, self.plant.track
-        mu, mu_dot, slope, v_s = (rec["truth"][:, row] for row in range(4))
+        truth = plant.truth_arrays(rec["truth"], rec["torque"], rec["theta"], rec["omega"])
         speed = rec["state"][:, 2]
         rounded_speed = np.round(speed * 2.0) / 2.0
         weights = rec["weight"]
         names = segment.after
-        mu_max = np.empty_like(mu)
+        mu_max = np.empty_like(truth["mu"])
         if (weights >= 1.0).all():
             settled = BlendedCurve(track._params(names), track._params(names), weights[0])
             for value in np.unique(rounded_speed):
@@ -278,12 +277,7 @@ class Simulation:
                 mu_max[k] = plant.peak_at(curve, float(rounded_speed[k]))
                 labels.append([a if b == a or x >= 1.0 else f"{b}->{a}"
                                for b, a, x in zip(before, names, label_w)])
-        truth = {"mu": mu, "mu_dot": mu_dot, "load_torque": mu * plant.k_torque,
-                 "load_torque_dot": mu_dot * plant.k_torque, "motor_torque": rec["torque"],
-                 "motor_angle": rec["theta"], "motor_speed": rec["omega"],
-                 "wheel_speed": rec["omega"] * plant.k_speed, "creep_speed": v_s,
-                 "slope": slope, "mu_max": mu_max, "time": rec["state"][:, 0],
-                 "train_speed": speed}
+        truth.update(mu_max=mu_max, time=rec["state"][:, 0], train_speed=speed)
         angle, torque = self.sensors.measure_block(rec["theta"], rec["torque"], noise)
         fixes = [self.gnss.fix(float(t), float(x)) for t, x in zip(t1, rec["state"][:, 1])] \
             if self.gnss else [None] * m

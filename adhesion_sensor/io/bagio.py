@@ -418,34 +418,32 @@ def _raw_chunks(path: str | Path, topics: list[str]) -> Iterator[tuple[list, dic
     topic); straight from the sqlite3 file of a plain sqlite3 bag (``_plain_sqlite``), else
     from rosbags' reader one message per chunk."""
     plain = _plain_sqlite(path)
-    if plain is not None:
-        db, available = plain
-        _check_topics(path, topics, available)
-        store = typestore()
-        decoders = {t: _decoding(path, lambda raw, m=available[t][0]:
-                                 store.deserialize_cdr(raw, m)) for t in topics}
-        try:
-            yield from ((rows, decoders) for rows in _sqlite_chunks(db, topics))
-        except BagError:
-            raise
-        except Exception as exc:
-            raise _corrupt(path, exc) from exc
-        return
-    reader = open_reader(path)
+    reader = None if plain is not None else open_reader(path)
     try:
-        _check_topics(path, topics, {c.topic for c in reader.connections})
-        connections = [c for c in reader.connections if c.topic in topics]
-        decoders = {c.topic: _decoding(path, lambda raw, t=c.msgtype: reader.deserialize(raw, t))
-                    for c in connections}
+        if plain is not None:
+            db, available = plain
+            _check_topics(path, topics, available)
+            store = typestore()
+            decoders = {t: _decoding(path, lambda raw, m=available[t][0]:
+                                     store.deserialize_cdr(raw, m)) for t in topics}
+            chunks = _sqlite_chunks(db, topics)
+        else:
+            _check_topics(path, topics, {c.topic for c in reader.connections})
+            connections = [c for c in reader.connections if c.topic in topics]
+            decoders = {c.topic: _decoding(path, lambda raw, t=c.msgtype:
+                                           reader.deserialize(raw, t)) for c in connections}
+            chunks = ([(c.topic, t, raw)] for c, t, raw in
+                      reader.messages(connections=connections))
         try:
-            for connection, timestamp, raw in reader.messages(connections=connections):
-                yield [(connection.topic, timestamp, raw)], decoders
+            for rows in chunks:
+                yield rows, decoders
         except BagError:
             raise
         except Exception as exc:
             raise _corrupt(path, exc) from exc
     finally:
-        reader.close()
+        if reader is not None:
+            reader.close()
 
 
 def _plain_sqlite(path: str | Path) -> tuple[Path, dict[str, tuple[str, int]]] | None:
@@ -474,7 +472,7 @@ def _sqlite_chunks(db: Path, topics: list[str], chunk: int = 8192
                    ) -> Iterator[list[tuple[str, int, bytes]]]:
     """(topic, log time [ns], raw CDR) rows of ``topics`` in log-time order, fetched from the
     bag's sqlite3 file ``chunk`` rows at a time (the query rosbags' reader runs, without its
-    per-message generator layers: about 4x faster)."""
+    per-message generator layers and the whole-table counts it makes on opening)."""
     import sqlite3
     connection = sqlite3.connect(f"file:{db}?immutable=1", uri=True)
     try:
