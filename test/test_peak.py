@@ -101,6 +101,23 @@ def test_creep_growing_at_constant_adhesion_raises_after_the_stall_time():
     assert hist.any() and 40 <= first <= 90, f"rose at sample {first}"
 
 
+def test_a_flat_peak_after_a_climb_raises_soon_after_the_adhesion_stops_rising():
+    """A ramp drives the creep up the curve (|mu| rising, not fast enough to read as a clearly
+    positive slope), then |mu| stops at the peak while the creep keeps growing: only the recent
+    growth counts, so the climb does not hide the stall (summed from its start the flag rose
+    about a second later)."""
+    flag = settled(PeakFlagConfig(stall_time=0.05))
+    climb, top = 400, 400
+    mu = np.concatenate([np.linspace(0.11, 0.11 + 0.06 * climb * H, climb),
+                         np.full(top, 0.11 + 0.06 * climb * H)])
+    rate = np.concatenate([np.full(climb, 0.06), np.zeros(top)])
+    accel = np.concatenate([np.linspace(0.25, 1.25, 20), np.full(climb + top - 20, 1.25)])
+    hist = drive(flag, mu, rate, accel)
+    assert not hist[:climb].any(), "raised on the climb"
+    first = int(np.argmax(hist))
+    assert hist.any() and climb + 20 <= first <= climb + 150, f"rose at sample {first}"
+
+
 def test_recovery_beyond_peak_holds_then_readhesion_clears():
     flag = settled()
     drive(flag, 0.11, [-0.1] * 50, [3.0] * 50)

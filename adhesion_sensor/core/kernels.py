@@ -69,6 +69,9 @@ REBOUND_TIME = 0.06
 #: [s/m] slope d|mu|/d|v_s| below which a growing creep counts as stalled (the metrics'
 #: "clearly stable" slope).
 STALL_SLOPE = 0.05
+#: [-] memory of the stall test in units of ``stall_time``: growth older than about this
+#: many stall times no longer counts.
+STALL_MEMORY = 1.0
 #: [s] decay of the recent |mu| peak behind the bounds on the train's acceleration.
 MU_ENVELOPE_DECAY = 1.0
 #: [m/s^3] change of the train's acceleration not caused by the axles' adhesion (drag,
@@ -404,17 +407,21 @@ def peak_axle(f, c, i, mu, mu_dot, motor_accel, torque_rate, torque_surge, torqu
     positive = ((rising and magnitude_rate - rate_thr > STALL_SLOPE * (creep_accel + acc_thr))
                 or (shrinks and falling)
                 or ((grows or shrinks) and not (rising or falling) and plausible)) and calm
-    # the creep grows while |mu| barely does: at or past a flat peak. Over the window of
-    # growth, by (7) integrated, the slope is D|mu| / D|v_s|; it stalls when even its upper
-    # bound with the noise margins, (D|mu| + rate_thr T) / (D|v_s| - acc_thr T), is below
-    # STALL_SLOPE
+    # the creep grows while |mu| barely does: at or past a flat peak. Over the recent window
+    # of growth (the last STALL_MEMORY x stall_time of it, exponentially weighted: growth
+    # along the stable part of the curve before the peak must not hide the stall), by (7)
+    # integrated, the slope is D|mu| / D|v_s|; it stalls when even its upper bound with the
+    # noise margins, (D|mu| + rate_thr T) / (D|v_s| - acc_thr T), is below STALL_SLOPE
     growing = rising and calm and settled and ramp_settled and not rebounding and not onset \
         and not positive
     window = f[STALL_T, i] + h if growing and counting else 0.0
-    f[STALL_DV, i] = f[STALL_DV, i] + creep_accel * h if window > 0.0 else 0.0
-    f[STALL_DMU, i] = f[STALL_DMU, i] + magnitude_rate * h if window > 0.0 else 0.0
-    stalled = window > 0.0 and f[STALL_DMU, i] + rate_thr * window < STALL_SLOPE * (
-        f[STALL_DV, i] - acc_thr * window)
+    memory = STALL_MEMORY * stall_time
+    forget = math.exp(-h / memory)
+    weight = memory * (1.0 - math.exp(-window / memory))   # the weighted window [s]
+    f[STALL_DV, i] = f[STALL_DV, i] * forget + creep_accel * h if window > 0.0 else 0.0
+    f[STALL_DMU, i] = f[STALL_DMU, i] * forget + magnitude_rate * h if window > 0.0 else 0.0
+    stalled = window > 0.0 and f[STALL_DMU, i] + rate_thr * weight < STALL_SLOPE * (
+        f[STALL_DV, i] - acc_thr * weight)
     # |mu| steady while the wheel keeps pace with the train (a point beyond the peak is not
     # steady: its creep runs away)
     steady = plausible and abs(mu_dot) < rate_thr and not rising

@@ -38,7 +38,7 @@ _FLAG_DOCS = {
     "reference_time_constant": "[s] lag of the train-acceleration reference (which rises only "
                                "as fast as the adhesion allows)",
     "stall_time": "[s] the creep growing while |mu| does not (a flat peak) raises the flag after "
-                  "this long",
+                  "this long; the test weighs about the last this long of growth",
     "torque_rate_blanking": "[1/s] torque rate (mu units) above which clearing waits",
     "relative_threshold": "[-] evidence also needs |d(mu)/dt| above this share of its recent peak",
     "envelope_time_constant": "[s] decay time of that recent peak",

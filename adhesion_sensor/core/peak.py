@@ -9,7 +9,8 @@ stays within (|mu| + margin) g. Evidence thresholds are the fixed minima or ``no
 times the noise measured on each signal.
 
 * raised after ``dwell`` of slip onset (|mu| falling while the creep grows), or after
-  ``stall_time`` of a stalled creep (growing while the slope bound stays below 0.05 s/m);
+  ``stall_time`` of a stalled creep (growing while the slope bound over the last
+  ``stall_time`` or so of growth stays below 0.05 s/m);
 * held while |mu| recovers as the creep falls (coming back over the peak);
 * cleared after ``dwell`` of a clearly positive slope, or after ``steady_clear_time`` of steady
   running at an acceleration a train can have;
