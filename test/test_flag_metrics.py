@@ -68,6 +68,18 @@ def test_delayed_flag_reads_its_delay():
     assert flag_metrics(t, slope, mu, mu_max, creep, too_late, valid).missed == 1
 
 
+def test_a_flag_that_drops_out_past_the_peak_reads_its_dropped_time():
+    t, slope, mu, mu_max, creep, flag, valid = slip_case()
+    assert flag_metrics(t, slope, mu, mu_max, creep, flag, valid).dropped_time == 0.0
+    dropout = flag & ~((t >= 2.3) & (t < 2.7))     # cleared 0.4 s while still past the peak
+    m = flag_metrics(t, slope, mu, mu_max, creep, dropout, valid)
+    assert m.missed == 0 and m.detection_delays == [pytest.approx(0.04, abs=1.5e-3)]
+    assert m.dropped_time == pytest.approx(0.4, abs=2e-3)
+    flicker = flag & ~((t >= 2.5) & (t < 2.501))   # one sample down
+    assert flag_metrics(t, slope, mu, mu_max, creep, flicker, valid).dropped_time == \
+        pytest.approx(0.001, abs=1e-4)
+
+
 def test_shallow_excursions_past_the_peak_are_not_slips_to_detect():
     t, slope, mu, mu_max, creep, flag, valid = slip_case()
     creep = np.where((t >= 2.0) & (t < 3.0), 1.0 + 0.1 * (t - 2.0), 0.3)

@@ -115,8 +115,11 @@ class FlagMetrics:
     grows by more than ``SLIP_DEPTH`` past its value where the slope turned negative; each is
     *detected* when the
     flag is up at its start or rises before it ends (+ ``DETECTION_GRACE``), with delay = rise -
-    start (0 if already up), else *missed*. *Clear delay*: from the first stable sample after a
-    detected episode to the first sample with the flag down (*never cleared* if it stays up)."""
+    start (0 if already up), else *missed*. *Dropped time*: time of a detected episode, from
+    the detection to the episode's end, with the flag down (cleared while the wheel is still
+    past the peak: a controller would raise |T_m| again). *Clear delay*: from the first stable
+    sample after a detected episode to the first sample with the flag down (*never cleared* if
+    it stays up)."""
 
     scored_time: float
     stable_time: float
@@ -128,6 +131,7 @@ class FlagMetrics:
     detection_delays: list
     clear_delays: list
     never_cleared: int              # detected episodes followed by stable time, flag never down
+    dropped_time: float             # [s] flag down past the peak after detecting the episode
 
     @property
     def detection_delay_max(self) -> float:
@@ -183,7 +187,7 @@ def flag_metrics(time: np.ndarray, slope: np.ndarray, mu: np.ndarray, mu_max: np
             episodes[-1] = (episodes[-1][0], last)
         else:
             episodes.append((first, last))
-    delays, clears, missed, counted, never_cleared = [], [], 0, 0, 0
+    delays, clears, missed, counted, never_cleared, dropped = [], [], 0, 0, 0, 0.0
     for first, last in episodes:
         if creep[first:last + 1].max() - creep[first] <= SLIP_DEPTH:
             continue
@@ -196,6 +200,8 @@ def flag_metrics(time: np.ndarray, slope: np.ndarray, mu: np.ndarray, mu_max: np
         else:
             missed += 1
             continue
+        past = (t >= t[first] + delays[-1]) & (np.arange(n) <= last) & (slope < 0)
+        dropped += float(weight[past & ~flag].sum())
         after = np.flatnonzero(curve_stable & (np.arange(n) > last))
         if after.size:
             down = np.flatnonzero(~flag & (np.arange(n) >= after[0]))
@@ -208,7 +214,7 @@ def flag_metrics(time: np.ndarray, slope: np.ndarray, mu: np.ndarray, mu_max: np
         stable_flagged_share=flagged / stable_time if stable_time > 0 else 0.0,
         rises=int(rise_idx.size), false_rises=int(stable[rise_idx].sum()),
         episodes=counted, missed=missed, detection_delays=delays, clear_delays=clears,
-        never_cleared=never_cleared)
+        never_cleared=never_cleared, dropped_time=dropped)
 
 
 class LatencyHistogram:

@@ -356,6 +356,7 @@ def run_one(seed: int, index: int, estimators: tuple[str, ...] = ("smo",)) -> li
             "episodes": sum(a["episodes"] for a in axles),
             "missed": sum(a["missed"] for a in axles),
             "never_cleared": sum(a["never_cleared"] for a in axles),
+            "dropped_time": max(a["dropped_time"] for a in axles),
             "detection_delays": [d for a in axles for d in a["detection_delays"]],
             "clear_delays": [d for a in axles for d in a["clear_delays"]],
             "samples": int(recording.stamp.size), "simulated_seconds": simulated,
@@ -403,7 +404,8 @@ def summarise(records: list[dict], estimator: str) -> dict:
     the bars (for the record)."""
     rs = [r for r in records if r["estimator"] == estimator]
     out: dict = {"runs": len(rs)}
-    for key in ("mu_rmse", "mu_rmse_all", "mu_dot_mae", "stable_flagged_share", "valid_after"):
+    for key in ("mu_rmse", "mu_rmse_all", "mu_dot_mae", "stable_flagged_share", "dropped_time",
+                "valid_after"):
         median, p95, worst = _stats([r[key] for r in rs])
         worst_run = max(rs, key=lambda r: r[key] if np.isfinite(r[key]) else -1)["run"] \
             if rs else None
@@ -480,6 +482,8 @@ def report_markdown(records: list[dict], estimators: tuple[str, ...], seed: int,
                                 ("detection_delay (traction)", "detection delay, traction", _ms),
                                 ("detection_delay (braking)", "detection delay, braking", _ms),
                                 ("clear_delay", "clear delay after re-adhesion", _ms),
+                                ("dropped_time", "flag down past the peak after detection "
+                                 "(per run)", _ms),
                                 ("valid_after", "valid after start", _ms)):
             v = s[key]
             lines.append(f"| {label} | {fmt(v['median'])} | {fmt(v['p95'])} | "

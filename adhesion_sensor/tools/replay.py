@@ -107,7 +107,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  {joint}: mu RMSE {m['mu_rmse']:.5f}, d(mu)/dt MAE {m['mu_dot_mae']:.5f} /s; "
               f"flag: {100 * f['stable_flagged_share']:.2f} % of stable time flagged, "
               f"{f['false_rises']} false rises, slips {f['episodes']} (missed {f['missed']}), "
-              f"detection delay {'-' if delay is None else f'{1000 * delay:.0f} ms'}")
+              f"detection delay {'-' if delay is None else f'{1000 * delay:.0f} ms'}, "
+              f"down past the peak {1000 * f['dropped_time']:.0f} ms")
     return 0
 
 
