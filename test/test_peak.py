@@ -130,6 +130,22 @@ def test_recovery_beyond_peak_holds_then_readhesion_clears():
     assert not clear[-1] and clear[:5].all()
 
 
+def test_a_deep_slide_that_looks_steady_holds_until_the_wheel_comes_back():
+    """A wheel that ran metres per second away from the train and then slides steadily in the
+    tail of the curve (|mu| small and steady, decelerating like a train) is still past the
+    peak: neither steady running nor a blip of positive slope clears the flag until the creep
+    has come back within EXCURSION_LIMIT."""
+    flag = settled()
+    assert drive(flag, 0.11, [-0.1] * 50, [3.0] * 50)[-1]
+    assert drive(flag, 0.05, [-0.1] * 500, [8.0] * 500).all()       # ~3.9 m/s away
+    assert drive(flag, 0.02, [0.0] * 1000, [0.25] * 1000).all(), "cleared as steady"
+    assert drive(flag, 0.02, [-0.3] * 30, [-2.0] * 30).all(), "cleared by a blip"
+    # the wheel comes back (|mu| recovering over the peak as the creep falls), then
+    # re-adheres: clears
+    assert drive(flag, 0.05, [0.05] * 600, [-5.0] * 600).all()
+    assert not drive(flag, 0.1, [-0.3] * 30, [-5.0] * 30)[-1]
+
+
 def test_clearing_waits_while_torque_moves_fast():
     flag = settled(PeakFlagConfig(torque_rate_blanking=0.2))
     drive(flag, 0.11, [-0.1] * 50, [3.0] * 50)

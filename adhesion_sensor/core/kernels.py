@@ -55,10 +55,10 @@ G_K1, G_DELTA1, G_K2, G_DELTA2, G_KAPPA1, G_DELTA3, G_KAPPA2, G_DELTA4, G_KAPPA3
 FLAG_ROWS = ("flag", "started", "reference", "stall_time", "envelope_up", "envelope_down",
              "raise_time", "clear_time", "steady_time", "direction", "age", "rate_slow",
              "rate_noise", "accel_slow", "accel_noise", "mu_envelope", "rise_budget",
-             "fall_envelope", "stall_creep", "stall_mu")
+             "fall_envelope", "stall_creep", "stall_mu", "excursion")
 FLAG, F_STARTED, REFERENCE, STALL_T, ENV_UP, ENV_DOWN, RAISE_T, CLEAR_T, STEADY_T, \
     DIRECTION, F_AGE, RATE_SLOW, RATE_NOISE, ACCEL_SLOW, ACCEL_NOISE, MU_ENV, BUDGET, \
-    FALL_ENV, STALL_DV, STALL_DMU = range(20)
+    FALL_ENV, STALL_DV, STALL_DMU, EXCURSION = range(21)
 
 #: [s] high-pass time constant of the noise estimates, and the longest averaging time.
 NOISE_HIGHPASS = 0.1
@@ -72,6 +72,10 @@ STALL_SLOPE = 0.05
 #: [-] memory of the stall test in units of ``stall_time``: growth older than about this
 #: many stall times no longer counts.
 STALL_MEMORY = 1.0
+#: [m/s] growth of |v_s| since the flag rose beyond which steady running does not clear it: a
+#: wheel sliding deep in the tail of the curve (|mu| tiny and steady, decelerating steadily)
+#: looks steady, but has run metres per second away from the train and not come back.
+EXCURSION_LIMIT = 2.0
 #: [s] decay of the recent |mu| peak behind the bounds on the train's acceleration.
 MU_ENVELOPE_DECAY = 1.0
 #: [m/s^3] change of the train's acceleration not caused by the axles' adhesion (drag,
@@ -126,7 +130,7 @@ def reset_flag(f, i):
     for row in (FLAG, F_STARTED, STALL_T, RAISE_T, CLEAR_T, STEADY_T, ENV_UP, ENV_DOWN, DIRECTION,
                 F_AGE,
                 RATE_SLOW, RATE_NOISE, ACCEL_SLOW, ACCEL_NOISE, MU_ENV, BUDGET, FALL_ENV,
-                STALL_DV, STALL_DMU):
+                STALL_DV, STALL_DMU, EXCURSION):
         f[row, i] = 0.0
 
 
@@ -433,16 +437,19 @@ def peak_axle(f, c, i, mu, mu_dot, motor_accel, torque_rate, torque_surge, torqu
                      or (stalled and window >= stall_time)):
         flag = True
         f[CLEAR_T, i] = 0.0
-    elif flag and f[CLEAR_T, i] >= dwell and f[CLEAR_T, i] > 0.0:
+        f[EXCURSION, i] = 0.0
+    elif flag and f[CLEAR_T, i] >= dwell and f[CLEAR_T, i] > 0.0 \
+            and f[EXCURSION, i] < EXCURSION_LIMIT:
         flag = False
         f[RAISE_T, i] = f[STALL_T, i] = f[STALL_DV, i] = f[STALL_DMU, i] = 0.0
-    elif flag and f[STEADY_T, i] >= steady_clear:
+    elif flag and f[STEADY_T, i] >= steady_clear and f[EXCURSION, i] < EXCURSION_LIMIT:
         # steady at a plausible acceleration: the wheel runs with the train (a steady point
         # beyond the peak is unstable), so the train's acceleration is the wheel's
         flag = False
         f[REFERENCE, i] = bounded_accel
     f[FLAG, i] = 1.0 if flag else 0.0
     if flag:
+        f[EXCURSION, i] += creep_accel * h
         # held while the flag is up, but for slow drift towards the wheel: a reference that
         # is wrong cannot hold the flag up (through "rising") for longer than its error /
         # TRAIN_JERK_DRIFT

@@ -13,7 +13,9 @@ times the noise measured on each signal.
   ``stall_time`` or so of growth stays below 0.05 s/m);
 * held while |mu| recovers as the creep falls (coming back over the peak);
 * cleared after ``dwell`` of a clearly positive slope, or after ``steady_clear_time`` of steady
-  running at an acceleration a train can have;
+  running at an acceleration a train can have, but neither while the creep has grown by more
+  than ``kernels.EXCURSION_LIMIT`` since the rise (a deep slide sliding steadily in the tail of
+  the curve looks steady; it is past the peak until the wheel comes back);
 * no evidence during ``settle_time`` after the estimate turns valid, while the torque moves
   faster than ``torque_rate_blanking`` (clearing) or while the observers' transient after a
   torque step lasts (the torque surge).
