@@ -72,9 +72,10 @@ STALL_SLOPE = 0.05
 #: [-] memory of the stall test in units of ``stall_time``: growth older than about this
 #: many stall times no longer counts.
 STALL_MEMORY = 1.0
-#: [m/s] growth of |v_s| since the flag rose beyond which steady running does not clear it: a
-#: wheel sliding deep in the tail of the curve (|mu| tiny and steady, decelerating steadily)
-#: looks steady, but has run metres per second away from the train and not come back.
+#: [m/s] growth of |v_s| since the flag rose beyond which nothing clears it (neither steady
+#: running nor a positive slope): a wheel sliding deep in the tail of the curve (|mu| tiny
+#: and steady, decelerating steadily) looks steady, and |mu| noise there looks like a positive
+#: slope, but it has run metres per second away from the train and not come back.
 EXCURSION_LIMIT = 2.0
 #: [s] decay of the recent |mu| peak behind the bounds on the train's acceleration.
 MU_ENVELOPE_DECAY = 1.0
