@@ -53,8 +53,8 @@ def test_one_registry_feeds_every_place_that_names_estimators():
 
 
 def test_unknown_estimator_is_refused():
-    with pytest.raises(ValueError,
-                       match="estimator must be one of smo, dob, kalman, sto, sto_implicit"):
+    with pytest.raises(ValueError, match="estimator must be one of smo, smo_implicit, dob, "
+                                         "kalman, sto, sto_implicit"):
         settings_for("magic")
 
 

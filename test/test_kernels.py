@@ -39,25 +39,28 @@ def run_block(settings, bag) -> np.ndarray:
 
 
 @pytest.mark.skipif(not kn.COMPILED, reason="numba not installed: nothing to compare")
-def test_compiled_equals_plain_python(bags, settings, params_file, tmp_path):
+@pytest.mark.parametrize("name", ["smo", "smo_implicit"])
+def test_compiled_equals_plain_python(bags, settings, params_file, tmp_path, name):
+    from dataclasses import replace
+    settings = replace(settings, estimator=replace(settings.estimator, estimator=name))
     compiled = run_block(settings, bags / SCENARIO)
     assert compiled[:, kn.PEAK].any(), "the comparison covers a raised flag"
     code = ("import sys, numpy as np; sys.path.insert(0, sys.argv[1]); "
             "from test_kernels import run_block; from adhesion_sensor.core import kernels; "
             "from adhesion_sensor.core.parameters import load_params_file, settings_from; "
             "assert not kernels.COMPILED; "
-            "s = settings_from(load_params_file(sys.argv[2])); "
-            "np.save(sys.argv[4], run_block(s, sys.argv[3]))")
+            "p = load_params_file(sys.argv[2]); p['estimator'] = sys.argv[5]; "
+            "np.save(sys.argv[4], run_block(settings_from(p), sys.argv[3]))")
     out = tmp_path / "python.npy"
     subprocess.run([sys.executable, "-c", code, str(bags.parent.parent), str(params_file),
-                    str(bags / SCENARIO), str(out)], check=True,
+                    str(bags / SCENARIO), str(out), name], check=True,
                    env={**os.environ, "ADHESION_NO_JIT": "1"})
     python = np.load(out)
     np.testing.assert_allclose(compiled, python, rtol=1e-12, atol=1e-12)
     assert np.array_equal(compiled[:, kn.PEAK], python[:, kn.PEAK])
 
 
-@pytest.mark.parametrize("name", ["smo", "kalman"])
+@pytest.mark.parametrize("name", ["smo", "smo_implicit", "kalman"])
 def test_step_equals_block(bags, settings, name):
     """Sample for sample, with a stuck encoder from 9.5 s on (divergence reset) as well."""
     from dataclasses import replace

@@ -1,4 +1,6 @@
-"""Cascaded SMO on closed-form plants: convergence, ramps, initial errors, axles, variable dt."""
+"""Cascaded SMO, with relays as in the paper (smooth approximation) and implicit, on
+closed-form plants: convergence, ramps, initial errors, axles, variable dt; the implicit relays'
+backward-Euler equations."""
 
 from __future__ import annotations
 
@@ -7,14 +9,17 @@ import pytest
 
 from adhesion_sensor.core import kernels as kn
 from adhesion_sensor.core.gains import AxleParameters, design_gains
-from adhesion_sensor.core.observer import CascadedSMO, relay
+from adhesion_sensor.core.observer import CascadedSMO, ImplicitCascadedSMO, relay
 
 AXLE = AxleParameters(motor_inertia=40.0, gear_ratio=2.6, wheel_radius=0.625, axle_load=25000.0)
 J = AXLE.motor_inertia
 
 
-def observer(n=1, rate=1000.0):
-    return CascadedSMO(AXLE, design_gains(AXLE, 1.0 / rate), n)
+BOTH = pytest.mark.parametrize("cls", [CascadedSMO, ImplicitCascadedSMO])
+
+
+def observer(n=1, rate=1000.0, cls=CascadedSMO):
+    return cls(AXLE, design_gains(AXLE, 1.0 / rate), n)
 
 
 def run_closed_form(obs, t, theta, torque):
@@ -32,13 +37,14 @@ def test_relay_is_the_paper_approximation():
     assert np.all(np.abs(relay(np.array([1e9, -1e9]), 3.0, 0.5)) < 3.0)
 
 
-def test_constant_load_torque_and_speed_are_recovered():
+@BOTH
+def test_constant_load_torque_and_speed_are_recovered(cls):
     # J w' = T_m - T_L with constant T_L and constant acceleration: theta is a parabola
     t = np.arange(0, 2.0, 1e-3)
     load, accel, w0 = 2700.0, 1.5, 40.0
     torque = np.full_like(t, load + J * accel)
     theta = w0 * t + 0.5 * accel * t ** 2
-    est = run_closed_form(observer(), t, theta, torque)[-1]
+    est = run_closed_form(observer(cls=cls), t, theta, torque)[-1]
     assert est.load_torque[0] == pytest.approx(load, abs=0.5)
     assert est.mu[0] == pytest.approx(AXLE.mu_per_load_torque * load, abs=1e-5)
     assert est.load_torque_dot[0] == pytest.approx(0.0, abs=1.0)
@@ -46,13 +52,14 @@ def test_constant_load_torque_and_speed_are_recovered():
     assert est.converged[0]
 
 
-def test_load_torque_ramp_rate_is_exact_and_mu_has_no_lag():
+@BOTH
+def test_load_torque_ramp_rate_is_exact_and_mu_has_no_lag(cls):
     t = np.arange(0, 3.0, 1e-3)
     rate = 2000.0 * 2.6  # N m/s
     load = 500.0 + rate * t
     torque = load.copy()  # no acceleration: theta grows linearly
     theta = 30.0 * t
-    outs = run_closed_form(observer(), t, theta, torque)
+    outs = run_closed_form(observer(cls=cls), t, theta, torque)
     est = outs[-1]
     assert est.load_torque_dot[0] == pytest.approx(rate, rel=1e-4)
     assert est.mu_dot[0] == pytest.approx(AXLE.mu_per_load_torque * rate, rel=1e-4)
@@ -60,11 +67,12 @@ def test_load_torque_ramp_rate_is_exact_and_mu_has_no_lag():
     assert est.load_torque[0] == pytest.approx(load[-1], rel=5e-4)
 
 
-def test_converges_from_wrong_initial_values():
+@BOTH
+def test_converges_from_wrong_initial_values(cls):
     t = np.arange(0, 1.5, 1e-3)
     load, w0 = 3000.0, 41.0
     theta, torque = w0 * t, np.full_like(t, load)
-    obs = observer()
+    obs = observer(cls=cls)
     obs.step(np.array([theta[0]]), np.array([torque[0]]), np.array([1e-3]))
     obs.step(np.array([theta[1]]), np.array([torque[1]]), np.array([1e-3]))
     s = obs.state
@@ -81,13 +89,14 @@ def test_converges_from_wrong_initial_values():
     assert abs(est.motor_speed[0] - w0) < 1e-3
 
 
-def test_axles_are_independent_and_equal_to_single_runs():
+@BOTH
+def test_axles_are_independent_and_equal_to_single_runs(cls):
     t = np.arange(0, 1.0, 1e-3)
     loads = np.array([1000.0, 2500.0, 4000.0])
     thetas = np.stack([20.0 * t, 35.0 * t + 0.2 * t ** 2, 50.0 * t], axis=1)
     torques = loads + np.array([0.0, J * 0.4, 0.0])
-    multi = observer(3)
-    singles = [observer(1) for _ in range(3)]
+    multi = observer(3, cls=cls)
+    singles = [observer(1, cls=cls) for _ in range(3)]
     for k in range(len(t)):
         m = multi.step(thetas[k], torques, np.full(3, 1e-3))
         for i, single in enumerate(singles):
@@ -95,8 +104,9 @@ def test_axles_are_independent_and_equal_to_single_runs():
             assert m.mu[i] == s.mu[0] and m.mu_dot[i] == s.mu_dot[0]
 
 
-def test_inactive_axles_keep_state():
-    obs = observer(2)
+@BOTH
+def test_inactive_axles_keep_state(cls):
+    obs = observer(2, cls=cls)
     for k in range(300):
         obs.step(np.array([0.03 * k, 0.04 * k]), np.array([1000.0, 1000.0]), np.full(2, 1e-3))
     frozen = obs.state[kn.Z3, 1]
@@ -106,14 +116,98 @@ def test_inactive_axles_keep_state():
     assert obs.state[kn.Z3, 1] == frozen and np.isfinite(obs.state[kn.Z3, 0])
 
 
+@BOTH
 @pytest.mark.parametrize("rate", [500.0, 20000.0])
-def test_variable_sample_intervals(rate):
+def test_variable_sample_intervals(rate, cls):
     rng = np.random.default_rng(3)
     h = 1.0 / rate
     t = np.cumsum(rng.uniform(0.5 * h, 1.5 * h, int(1.5 * rate)))
     load, accel = 2000.0, 0.8
     theta = 40.0 * t + 0.5 * accel * t ** 2
     torque = np.full_like(t, load + J * accel)
-    obs = CascadedSMO(AXLE, design_gains(AXLE, h), 1)
+    obs = cls(AXLE, design_gains(AXLE, h), 1)
     est = run_closed_form(obs, t, theta, torque)[-1]
     assert est.load_torque[0] == pytest.approx(load, abs=2.0)
+
+
+def test_implicit_relay_solves_the_backward_euler_relay_in_closed_form():
+    """v with e' = p - h v and v in k Sgn(e'): inside the set e' = 0, outside |v| = k with the
+    sign of e'; h = 0 gives 0."""
+    implicit_relay = kn.implicit_relay.py_func if kn.COMPILED else kn.implicit_relay
+    rng = np.random.default_rng(5)
+    inside = outside = 0
+    for p, h, k in zip(rng.normal(0, 1, 400), rng.uniform(1e-4, 1e-2, 400),
+                       rng.uniform(1, 300, 400)):
+        v = implicit_relay(p, h, k)
+        e = p - h * v
+        assert abs(v) <= k
+        if abs(v) < k:
+            inside += 1
+            assert abs(e) < 1e-12 * max(1.0, abs(p))
+        else:
+            outside += 1
+            assert np.sign(e) == np.sign(v) and e != 0.0
+    assert inside > 50 and outside > 50
+    assert implicit_relay(0.3, 0.0, 5.0) == 0.0
+
+
+def test_implicit_smo_steps_end_where_their_backward_euler_equations_put_them():
+    """Each stage of every step of ``smo_implicit_axle``, on a noisy coarse-encoder run that
+    drives relays both into and out of their sets: the stage's error at the end of the step
+    (e1', e2' = v1 - h (T_m/J + v2), E1', E2' = v3 - h ((T_m - z3)/J + v4), E3' = -J v4 - h v5)
+    is zero inside the relay's set and has the relay's sign on its boundary."""
+    rate = 1000.0
+    h = 1.0 / rate
+    obs = observer(cls=ImplicitCascadedSMO)
+    g = obs.gains
+    rng = np.random.default_rng(2)
+    t = np.arange(0.0, 1.0, h)
+    quantum = 2 * np.pi / 1024
+    theta = np.round((30.0 * t + 4.0 * t ** 2) / quantum) * quantum
+    torque = 3000.0 + 400.0 * t + rng.normal(0.0, 60.0, len(t))
+    hits = {name: [0, 0] for name in ("v1", "v2", "v3", "v4", "v5")}
+    for k in range(len(t)):
+        before = obs.state.copy()
+        obs.step(np.array([theta[k]]), np.array([torque[k]]), np.array([h]))
+        if k < 2:
+            continue
+        s, tq = obs.state[:, 0], before[kn.TORQUE_PREV, 0]
+        errors = {"v1": theta[k] - s[kn.X1], "v2": s[kn.V1] - h * (tq / J + s[kn.V2]),
+                  "v3": theta[k] - s[kn.Z1],
+                  "v4": s[kn.V3] - h * ((tq - before[kn.Z3, 0]) / J + s[kn.V4]),
+                  "v5": -J * s[kn.V4] - h * s[kn.V5]}
+        heights = {"v1": g.k1, "v2": g.k2, "v3": g.kappa1, "v4": g.kappa2, "v5": g.kappa3}
+        for name, e in errors.items():
+            v, height = s[kn.V1 + int(name[1]) - 1], heights[name]
+            assert abs(v) <= height
+            if abs(v) < height:
+                hits[name][0] += 1
+                assert abs(e) < 1e-9 * max(1.0, abs(v) * h), (k, name)
+            else:
+                hits[name][1] += 1
+                assert np.sign(e) == np.sign(v), (k, name)
+    assert all(inside > 0 for inside, _ in hits.values())
+    assert sum(on for _, on in hits.values()) > 0, "no relay reached its height"
+
+
+def test_implicit_smo_is_exact_without_boundary_layers_or_chattering():
+    """On a noise-free plant (constant T_L, constant acceleration) every implicit relay is
+    inside its set from the third sample: the raw equivalent control -J_m v2 of (29) is T_L
+    to rounding and v5 of (53) is zero, sample after sample (no numerical chattering); the
+    paper's smooth relays reach T_L only through their boundary-layer dynamics."""
+    t = np.arange(0.0, 0.5, 1e-3)
+    load, accel = 2700.0, 1.5
+    torque = np.full_like(t, load + J * accel)
+    theta = 40.0 * t + 0.5 * accel * t ** 2
+    raw = {}
+    for cls in (ImplicitCascadedSMO, CascadedSMO):
+        obs = observer(cls=cls)
+        values = []
+        for k in range(len(t)):
+            obs.step(np.array([theta[k]]), np.array([torque[k]]), np.array([1e-3]))
+            values.append((-J * obs.state[kn.V2, 0], obs.state[kn.V5, 0]))
+        raw[cls] = np.array(values)
+    implicit = raw[ImplicitCascadedSMO][4:]
+    np.testing.assert_allclose(implicit[:, 0], load, rtol=1e-6)
+    assert np.abs(implicit[:, 1]).max() < 1e-3 * AXLE.default_max_load_torque_rate()
+    assert abs(raw[CascadedSMO][4, 0] - load) > 10.0

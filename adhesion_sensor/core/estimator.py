@@ -99,6 +99,8 @@ class EstimatorEntry:
 ESTIMATORS = (
     EstimatorEntry("smo", "adhesion_sensor.core.observer", "CascadedSMO",
                    "the paper's cascaded SMO"),
+    EstimatorEntry("smo_implicit", "adhesion_sensor.core.observer", "ImplicitCascadedSMO",
+                   "the paper's cascaded SMO, relays discretised implicitly"),
     EstimatorEntry("dob", "adhesion_sensor.core.baselines", "DisturbanceObserver",
                    "baseline: load-torque disturbance observer, eq. (13)"),
     EstimatorEntry("kalman", "adhesion_sensor.core.baselines", "KalmanObserver",

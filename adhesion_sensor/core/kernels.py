@@ -39,6 +39,13 @@ STARTED, PRIMED, AGE, FIRST_THETA, WHEEL_ACCEL, ACCEL_MATCHED, TORQUE_FILTERED, 
 SMO_ROWS = ("x1", "x2", "z1", "z2", "z3", "load_torque", "load_torque_dot", "torque_prev",
             "v1", "v2", "v3", "v4", "v5")
 X1, X2, Z1, Z2, Z3, LOAD, LOAD_DOT, TORQUE_PREV, V1, V2, V3, V4, V5 = range(13)
+#: ImplicitCascadedSMO state rows: SMO_ROWS plus the inner stages of its output filters
+#: (``smo_implicit_axle``).
+IMPLICIT_ROWS = (*SMO_ROWS, "load_torque_stage", "load_torque_dot_stage1",
+                 "load_torque_dot_stage2")
+LOAD_STAGE, LOAD_DOT_STAGE1, LOAD_DOT_STAGE2 = range(13, 16)
+#: orders of the implicit SMO's equivalent-control filters (``smo_implicit_axle``)
+IMPLICIT_LOAD_ORDER, IMPLICIT_RATE_ORDER = 2, 3
 
 #: Gain vector of the SMO kernel, filled by name (``CascadedSMO.retune``) and read by the
 #: index constants below.
@@ -312,6 +319,106 @@ def smo_hold(s, base, g, i, out):
 
 
 @jit
+def implicit_relay(predicted, h, height):
+    """A relay v = height sgn(e) discretised implicitly (backward Euler with the set-valued
+    sign, Acary & Brogliato 2010): the v with e' = predicted - h v and v in height Sgn(e'),
+    in closed form. If |predicted| <= h height, e' = 0 and v = predicted / h (the sliding
+    mode reached within the step: v is the equivalent control); otherwise v = height
+    sgn(predicted) and e' keeps its sign. h = 0 gives 0."""
+    if h <= 0.0:
+        return 0.0
+    return min(max(predicted / h, -height), height)
+
+
+@jit
+def smo_implicit_axle(s, base, g, i, theta, torque, dt, out):
+    """One sample of axle i of the cascaded SMO with implicit relays (``implicit_relay``): the
+    load-torque observer (14)-(16), (24), (29) and the derivative observer (30)-(32), (43),
+    (48), (53), each stage's state at the end of the step in its relay's argument; mu and
+    d(mu)/dt by (9)-(10). Fills out[:8] (``OUT_ROWS``) and out[CONVERGED].
+
+    Heights k1, k2, kappa1..3 are the SMO's (conditions (21), (27), (40), (46), (51)); there is
+    no boundary layer. Each stage's error is read from the previous stage's relay, as the
+    cascade prescribes: e2 = v1 (24), E2 = v3 (43), E3 = -J_m v4 (48); while every relay is
+    inside its set the step is exact (deadbeat) and v2, v5 are the equivalent controls of (29),
+    (53) without filtering. Measurement noise goes through them unattenuated, so (29) is read
+    through IMPLICIT_LOAD_ORDER first-order lags at W and (53) through IMPLICIT_RATE_ORDER at
+    omega_o: the roll-off orders of the smo's own error dynamics (gains rule 1)."""
+    k1, k2, kappa1, kappa2, kappa3 = g[G_K1], g[G_K2], g[G_KAPPA1], g[G_KAPPA2], g[G_KAPPA3]
+    w, w_load, j = g[G_BANDWIDTH], g[G_LOAD_BANDWIDTH], g[G_INERTIA]
+    phase, speed = start_axle(base, i, theta, torque, dt)
+    if phase == FRESH:
+        s[X1, i] = s[Z1, i] = theta
+        s[X2, i] = s[Z2, i] = 0.0
+        s[Z3, i] = s[LOAD, i] = s[LOAD_STAGE, i] = torque
+        s[LOAD_DOT, i] = s[LOAD_DOT_STAGE1, i] = s[LOAD_DOT_STAGE2, i] = 0.0
+        s[TORQUE_PREV, i] = torque
+    elif phase == SECOND:
+        s[X1, i] = s[Z1, i] = theta
+        s[X2, i] = s[Z2, i] = speed
+        s[TORQUE_PREV, i] = torque
+    h = dt if phase == RUN else 0.0
+    tq = s[TORQUE_PREV, i]
+    # (14), (16): x1' = x1 + h (x2 + v1), v1 in k1 Sgn(theta - x1')
+    v1 = implicit_relay(theta - s[X1, i] - h * s[X2, i], h, k1)
+    s[X1, i] += h * (s[X2, i] + v1)
+    # e2 = v1 by (24); (14): x2' = x2 + h (T_m / J + v2), v2 in k2 Sgn(v1 - h (T_m / J + v2))
+    v2 = implicit_relay(v1 - h * tq / j, h, k2)
+    s[X2, i] += h * (tq / j + v2)
+    # (30), (32): z1' = z1 + h (z2 + v3), v3 in kappa1 Sgn(theta - z1')
+    residual = theta - s[Z1, i] - h * s[Z2, i]
+    v3 = implicit_relay(residual, h, kappa1)
+    s[Z1, i] += h * (s[Z2, i] + v3)
+    # E2 = v3 by (43); (30): z2' = z2 + h ((T_m - z3) / J + v4), v4 in kappa2 Sgn(E2')
+    drive = (tq - s[Z3, i]) / j
+    v4 = implicit_relay(v3 - h * drive, h, kappa2)
+    s[Z2, i] += h * (drive + v4)
+    # E3 = -J v4 by (48); (31): z3' = z3 + h v5, v5 in kappa3 Sgn(E3 - h v5); (53) reads v5
+    v5 = implicit_relay(-j * v4, h, kappa3)
+    s[Z3, i] += h * v5
+    s[V1, i], s[V2, i], s[V3, i], s[V4, i], s[V5, i] = v1, v2, v3, v4, v5
+    s[TORQUE_PREV, i] = torque
+    a = 1.0 - math.exp(-w_load * h)
+    s[LOAD_STAGE, i] += a * (-j * v2 - s[LOAD_STAGE, i])                    # (29)
+    s[LOAD, i] += a * (s[LOAD_STAGE, i] - s[LOAD, i])
+    b = 1.0 - math.exp(-w * h)
+    s[LOAD_DOT_STAGE1, i] += b * (v5 - s[LOAD_DOT_STAGE1, i])               # (53)
+    s[LOAD_DOT_STAGE2, i] += b * (s[LOAD_DOT_STAGE1, i] - s[LOAD_DOT_STAGE2, i])
+    s[LOAD_DOT, i] += b * (s[LOAD_DOT_STAGE2, i] - s[LOAD_DOT, i])
+    smo_implicit_estimates(s, g, i, out)
+    out[SPEED] = s[Z2, i]
+    out[ACCEL], out[TORQUE_RATE], out[TORQUE_SURGE], converged = flag_signals(
+        base, i, torque, h, s[LOAD, i], IMPLICIT_LOAD_ORDER / w_load, j, w, g[G_SETTLE],
+        g[G_MU_PER_LOAD])
+    out[RESIDUAL] = residual
+    out[CONVERGED] = 1.0 if converged else 0.0
+
+
+@jit
+def smo_implicit_estimates(s, g, i, out):
+    """T_L, dT_L/dt, mu (9) and d(mu)/dt (10) of axle i of the implicit SMO into out: the
+    filtered (29) plus its filter's DC delay IMPLICIT_LOAD_ORDER / W times (53) (gains rule
+    5)."""
+    lag_time = IMPLICIT_LOAD_ORDER / g[G_LOAD_BANDWIDTH]
+    load = s[LOAD, i] + g[G_LAG] * lag_time * s[LOAD_DOT, i]
+    out[MU] = g[G_MU_PER_LOAD] * load
+    out[MU_DOT] = g[G_MU_PER_LOAD] * s[LOAD_DOT, i]
+    out[OUT_LOAD] = load
+    out[OUT_LOAD_DOT] = s[LOAD_DOT, i]
+
+
+@jit
+def smo_implicit_hold(s, base, g, i, out):
+    """Outputs of an implicit-SMO axle that this sample does not advance."""
+    smo_implicit_estimates(s, g, i, out)
+    out[SPEED] = s[Z2, i]
+    out[ACCEL] = base[ACCEL_MATCHED, i]
+    out[TORQUE_RATE] = out[TORQUE_SURGE] = 0.0
+    out[RESIDUAL] = 0.0
+    out[CONVERGED] = 1.0 if converged_axle(base, i, g[G_SETTLE]) else 0.0
+
+
+@jit
 def train_accel_bounds(mu_envelope, margin, gravity):
     """Bounds [m/s^2] on the train's acceleration along the direction of the adhesion: the
     train is driven by adhesion forces of about this axle's recent |mu| peak at most, plus
@@ -498,17 +605,22 @@ def peak_axles(f, c, mu, mu_dot, motor_accel, torque_rate, torque_surge, torque,
 
 
 @jit
-def smo_run(s, base, g, f, c, over, bound, needed, theta, torque, dt, active, with_flag, out):
-    """Cascaded SMO (and, if ``with_flag``, the peak flag on converged axles) over a block of
-    samples: theta, torque, dt, active of shape (m, n); out (m, len(OUT_ROWS), n). An axle
-    whose residual diverges (``diverged``: over, bound, needed) is reset: not converged, no
-    flag, DIVERGED set on that sample."""
+def smo_run(s, base, g, f, c, over, bound, needed, theta, torque, dt, active, with_flag,
+            implicit, out):
+    """Cascaded SMO (``implicit``: with implicit relays) and, if ``with_flag``, the peak flag
+    on converged axles, over a block of samples: theta, torque, dt, active of shape (m, n);
+    out (m, len(OUT_ROWS), n). An axle whose residual diverges (``diverged``: over, bound,
+    needed) is reset: not converged, no flag, DIVERGED set on that sample."""
     m, n = theta.shape
     row = np.empty(len(OUT_ROWS))
     for k in range(m):
         for i in range(n):
-            if active[k, i]:
+            if active[k, i] and implicit:
+                smo_implicit_axle(s, base, g, i, theta[k, i], torque[k, i], dt[k, i], row)
+            elif active[k, i]:
                 smo_axle(s, base, g, i, theta[k, i], torque[k, i], dt[k, i], row)
+            elif implicit:
+                smo_implicit_hold(s, base, g, i, row)
             else:
                 smo_hold(s, base, g, i, row)
             if with_flag:

@@ -188,9 +188,12 @@ class CascadedSMO(ObserverBase):
     ``state`` rows are ``kernels.SMO_ROWS``.
     """
 
+    ROWS = kn.SMO_ROWS
+    IMPLICIT = False    # relays of kernels.smo_axle; True: kernels.smo_implicit_axle
+
     def __init__(self, params: AxleParameters, gains: SmoGains, n_axles: int):
         super().__init__(params, gains, n_axles)
-        self.state = np.zeros((len(kn.SMO_ROWS), n_axles))
+        self.state = np.zeros((len(self.ROWS), n_axles))
         self._set_gain_vector()
 
     def _set_gain_vector(self) -> None:
@@ -248,7 +251,7 @@ class CascadedSMO(ObserverBase):
         over, bound, needed = (np.zeros(self.n), 0.0, 0) if watch is None else \
             (watch.over, self.gains.delta3, watch.samples)
         kn.smo_run(self.state, self.base, self.gain_vector, f, c, over, bound, needed, theta,
-                   torque, dt, active, flag is not None, out)
+                   torque, dt, active, flag is not None, self.IMPLICIT, out)
         return out
 
     def step(self, theta: np.ndarray, torque: np.ndarray, dt: np.ndarray,
@@ -259,6 +262,25 @@ class CascadedSMO(ObserverBase):
         out = self.run(as_block(theta, shape), as_block(torque, shape), as_block(dt, shape),
                        None if active is None else as_block(active, shape, bool))
         return Estimate.from_rows(out[0])
+
+
+class ImplicitCascadedSMO(CascadedSMO):
+    """The same cascade, (14)-(16), (30)-(32), with every relay discretised implicitly
+    (``kernels.smo_implicit_axle``, ``kernels.implicit_relay``: backward Euler with the
+    set-valued sign, closed form per step; Acary & Brogliato 2010, Huber, Acary & Brogliato
+    2016). Relay heights k1, k2, kappa1..3 as designed for ``CascadedSMO`` (conditions (21),
+    (27), (40), (46), (51)); the boundary layers delta are not used. ``state`` rows are
+    ``kernels.IMPLICIT_ROWS``."""
+
+    ROWS = kn.IMPLICIT_ROWS
+    IMPLICIT = True
+
+    def retune(self, params: AxleParameters, gains: SmoGains) -> None:
+        """Switch parameters and gains between samples. Bumpless as it is: the state holds
+        estimates only (the relays are solved afresh each step, without memory)."""
+        self.params, self.gains = params, gains
+        self.settle_time = 8.0 / gains.filter_bandwidth
+        self._set_gain_vector()
 
 
 _NO_FLAG = np.zeros((len(kn.FLAG_ROWS), 0))
