@@ -33,7 +33,7 @@ def run_campaign_command(args) -> None:
     from adhesion_sensor.tools import campaign
     estimators = tuple(args.estimators)
     if args.parameter_errors:
-        estimators += tuple(campaign.variants(estimators[0]))
+        estimators += tuple(v for name in estimators for v in campaign.variants(name))
     if args.only is not None and args.write_bags is not None:
         for path in campaign.write_bags(args.seed, args.only, args.write_bags):
             print(f"wrote {path}")
@@ -86,7 +86,7 @@ def main(argv: list[str] | None = None) -> int:
     camp.add_argument("--estimators", nargs="+", choices=ESTIMATOR_NAMES,
                       default=list(ESTIMATOR_NAMES))
     camp.add_argument("--parameter-errors", action="store_true",
-                      help="also run the first estimator with its J_m off by -+20 %% and its "
+                      help="also run every estimator with its J_m off by -+20 %% and its "
                            "W by -+10 %% (bench_common.PARAMETER_ERRORS)")
     camp.add_argument("--only", type=int, nargs="+", default=None,
                       help="run only these indices (with --write-bags: write their bags)")

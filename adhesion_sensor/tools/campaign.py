@@ -470,6 +470,7 @@ def report_markdown(records: list[dict], estimators: tuple[str, ...], seed: int,
              "A run is named `campaign_<seed>_<index>_<kind>_<curve>`; replay one with "
              "`adhesion-benchmark campaign --seed S --only INDEX --write-bags DIR` and "
              "`adhesion-replay DIR/<name> ...`.", ""]
+    lines += [*comparison_table(records, estimators), ""]
     for name in estimators:
         s = summarise(records, name)
         lines += [f"## Estimator `{name}`", "",
@@ -518,6 +519,28 @@ def report_markdown(records: list[dict], estimators: tuple[str, ...], seed: int,
               + ", ".join(f"{r['run']} ({_pct(r['stable_flagged_share'])})" for r in worst),
               ""]
     return "\n".join(lines)
+
+
+def comparison_table(records: list[dict], estimators: tuple[str, ...]) -> list[str]:
+    """Markdown lines: every estimator (and parameter-error variant) side by side on the same
+    runs, with its CPU time per axle-sample (estimation and scoring, this machine)."""
+    lines = ["## Every estimator on the same runs", "",
+             "| estimator | μ RMSE median / p95 | dμ/dt abs error p95 [1/s] | flagged stable "
+             "time p95 / worst | detection p95 traction / braking | missed | rises at a "
+             "stable sample | CPU per axle-sample |", "|---|---|---|---|---|---|---|---|"]
+    for name in estimators:
+        s = summarise(records, name)
+        rs = [r for r in records if r["estimator"] == name]
+        work = sum(r["samples"] * r["axles"] for r in rs)
+        cpu = sum(r["estimate_seconds"] for r in rs) / work if work else math.nan
+        lines.append(
+            f"| {name} | {_num(s['mu_rmse']['median'])} / {_num(s['mu_rmse']['p95'])} | "
+            f"{_num(s['mu_dot_mae']['p95'])} | {_pct(s['stable_flagged_share']['p95'])} / "
+            f"{_pct(s['stable_flagged_share']['worst'])} | "
+            f"{_ms(s['detection_delay (traction)']['p95'])} / "
+            f"{_ms(s['detection_delay (braking)']['p95'])} | {s['missed']} | "
+            f"{s['false_rises']} | {1e6 * cpu:.1f} µs |")
+    return lines
 
 
 def write_csv(records: list[dict], path) -> None:
