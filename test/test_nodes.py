@@ -60,12 +60,17 @@ def feed_and_collect(context, bag, expected_outputs: int, window: int = 200,
     return sent, got
 
 
-@pytest.mark.parametrize("name", ["case1_dry_to_wet", "case2_torque_ramp", "ramp_past_peak",
-                                  "wet_recovery", "noisy_sensors", "six_axles"])
+@pytest.mark.parametrize(("name", "estimator"), [
+    ("case1_dry_to_wet", "smo"), ("case2_torque_ramp", "smo"), ("ramp_past_peak", "smo"),
+    ("wet_recovery", "smo"), ("noisy_sensors", "smo"), ("six_axles", "smo"),
+    ("ramp_past_peak", "smo_implicit")])
 def test_observer_node_agrees_with_replay_sample_for_sample(bags, params_file, settings,
-                                                           rclpy_context, tmp_path, name):
+                                                           rclpy_context, tmp_path, name,
+                                                           estimator):
+    from dataclasses import replace
+    settings = replace(settings, estimator=replace(settings.estimator, estimator=estimator))
     reference = replay(bags / name, settings)
-    proc, log = start_observer(tmp_path, params_file)
+    proc, log = start_observer(tmp_path, params_file, ["-p", f"estimator:={estimator}"])
     try:
         wait_for_text(log, "observing", proc)
         sent, got = feed_and_collect(rclpy_context, bags / name, len(reference.outputs))
