@@ -11,6 +11,7 @@ from adhesion_sensor.tools.campaign import (
     RANGES,
     draw_scenario,
     run_campaign,
+    run_one,
     summarise,
 )
 from adhesion_sim.scenario import parse_scenario
@@ -36,6 +37,24 @@ def test_draws_are_reproducible_and_inside_the_ranges():
         kinds.add(data["name"].split("_", 3)[3].rsplit("_", 1)[0])
     assert kinds == set(KINDS)
     assert draw_scenario(3, 0) != draw_scenario(4, 0)
+
+
+def test_a_cached_run_scores_as_the_simulated_one(tmp_path):
+    """``--cache``: the first run simulates and keeps the recording, the second reads it;
+    the records agree (timings apart), and a different draw is not mistaken for it."""
+    timing = ("simulated_seconds", "estimate_seconds")
+
+    def records(index):
+        return [{k: v for k, v in r.items() if k not in timing}
+                for r in run_one(5, index, ("smo",), cache=tmp_path)]
+
+    first = records(0)
+    kept = list(tmp_path.iterdir())
+    assert len(kept) == 1 and kept[0].suffix == ".npz"
+    assert records(0) == first
+    assert list(tmp_path.iterdir()) == kept
+    records(2)
+    assert len(list(tmp_path.iterdir())) == 2
 
 
 @pytest.fixture(scope="module")

@@ -47,10 +47,11 @@ def run_campaign_command(args) -> None:
               f"{r['missed']} ({time.perf_counter() - t0:.0f} s)", flush=True)
 
     if args.only is not None:
-        records = [rec for i in args.only for rec in campaign.run_one(args.seed, i, estimators)]
+        records = [rec for i in args.only
+                   for rec in campaign.run_one(args.seed, i, estimators, args.cache)]
     else:
         records = campaign.run_campaign(args.runs, args.seed, estimators, args.workers,
-                                        progress)
+                                        progress, args.cache)
     seconds = time.perf_counter() - t0
     flags = " --parameter-errors" if args.parameter_errors else ""
     if list(args.estimators) != list(ESTIMATOR_NAMES):
@@ -92,6 +93,10 @@ def main(argv: list[str] | None = None) -> int:
                       help="run only these indices (with --write-bags: write their bags)")
     camp.add_argument("--write-bags", type=Path, default=None,
                       help="write the bags of --only (or of the 5 worst runs) here")
+    camp.add_argument("--cache", type=Path, default=None,
+                      help="keep the simulated runs in this folder and reuse them (re-scoring "
+                           "an estimator or flag change then takes seconds per 100 runs; "
+                           "empty it after changing the simulator)")
     camp.add_argument("--out", type=Path, default=Path("results"))
     survey = sub.add_parser("survey", help="fleet survey: 1 and 2 workers, memory, validation")
     survey.add_argument("--fleet", type=Path, default=Path("build/fleet"),

@@ -9,8 +9,11 @@ run can be written out and replayed (``--write-worst DIR``).
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -70,6 +73,29 @@ def record(scenario: Scenario) -> Recording:
         theta=np.array([s.motor_angle for s in samples]),
         torque=np.array([s.motor_torque for s in samples]), truth=truth,
         blending=np.array([["->" in c for c in s.truth.rail_condition] for s in samples]))
+
+
+def cached_record(scenario: Scenario, data: dict, cache: Path | None) -> Recording:
+    """``record(scenario)``, kept in the folder ``cache`` (None: not kept) under a name that
+    changes with the drawn scenario ``data``. The simulator's code is not part of the name:
+    empty the folder after changing it."""
+    if cache is None:
+        return record(scenario)
+    key = hashlib.sha256(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest()
+    path = Path(cache) / f"{data['name']}_{key[:12]}.npz"
+    if path.exists():
+        with np.load(path) as f:
+            return Recording(joints=list(f["joints"]), stamp=f["stamp"], theta=f["theta"],
+                             torque=f["torque"], blending=f["blending"],
+                             truth={k[6:]: f[k] for k in f.files if k.startswith("truth_")})
+    rec = record(scenario)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    partial = path.with_suffix(".partial.npz")
+    np.savez(partial, joints=np.array(rec.joints), stamp=rec.stamp, theta=rec.theta,
+             torque=rec.torque, blending=rec.blending,
+             **{f"truth_{k}": v for k, v in rec.truth.items()})
+    partial.replace(path)
+    return rec
 
 
 def estimate(rec: Recording, settings: ObserverSettings) -> list[AxleRun]:
@@ -319,16 +345,17 @@ BARS = {
 }
 
 
-def run_one(seed: int, index: int, estimators: tuple[str, ...] = ("smo",)) -> list[dict]:
+def run_one(seed: int, index: int, estimators: tuple[str, ...] = ("smo",),
+            cache: Path | None = None) -> list[dict]:
     """Run ``index`` of campaign ``seed`` through every estimator; one record per estimator
-    (worst axle, or the total over axles for counts)."""
+    (worst axle, or the total over axles for counts). ``cache``: ``cached_record``."""
     import time
 
     from adhesion_sim.scenario import parse_scenario
     data = draw_scenario(seed, index)
     scenario = parse_scenario(data, data["name"])
     t0 = time.perf_counter()
-    recording = record(scenario)
+    recording = cached_record(scenario, data, cache)
     simulated = time.perf_counter() - t0
     records = []
     for name in estimators:
@@ -366,11 +393,11 @@ def run_one(seed: int, index: int, estimators: tuple[str, ...] = ("smo",)) -> li
 
 
 def run_campaign(runs: int, seed: int, estimators: tuple[str, ...] = ("smo",),
-                 workers: int = 2, progress=None) -> list[dict]:
+                 workers: int = 2, progress=None, cache: Path | None = None) -> list[dict]:
     """Every run of the campaign (in index order), on ``workers`` processes."""
     from concurrent.futures import ProcessPoolExecutor
     from functools import partial
-    job = partial(_run_indexed, seed=seed, estimators=estimators)
+    job = partial(_run_indexed, seed=seed, estimators=estimators, cache=cache)
     records: list[dict] = []
     if workers <= 1:
         results = map(job, range(runs))
@@ -388,8 +415,9 @@ def run_campaign(runs: int, seed: int, estimators: tuple[str, ...] = ("smo",),
     return records
 
 
-def _run_indexed(index: int, seed: int, estimators: tuple[str, ...]) -> list[dict]:
-    return run_one(seed, index, estimators)
+def _run_indexed(index: int, seed: int, estimators: tuple[str, ...],
+                 cache: Path | None) -> list[dict]:
+    return run_one(seed, index, estimators, cache)
 
 
 def _stats(values: list[float]) -> tuple[float, float, float]:
