@@ -286,20 +286,30 @@ def smo_axle(s, base, g, i, theta, torque, dt, out):
     # Equivalent control through a first-order filter (exact discretisation per dt).
     s[LOAD, i] += (1.0 - math.exp(-w_load * h)) * (load_raw - s[LOAD, i])
     s[LOAD_DOT, i] += (1.0 - math.exp(-w * h)) * (v5 - s[LOAD_DOT, i])
-    smo_estimates(s, g, i, out)
+    lag_time = load_lag(s, g, i, False)
+    smo_estimates(s, g, i, lag_time, out)
     out[SPEED] = s[Z2, i] + (v3 if phase == RUN else 0.0)
     out[ACCEL], out[TORQUE_RATE], out[TORQUE_SURGE], converged = flag_signals(
-        base, i, torque, h, s[LOAD, i], lag(s[V1, i], k2, d2, w_load), j, w, settle, k_mu)
+        base, i, torque, h, s[LOAD, i], lag_time, j, w, settle, k_mu)
     out[RESIDUAL] = residual
     out[CONVERGED] = 1.0 if converged else 0.0
 
 
 @jit
-def smo_estimates(s, g, i, out):
+def load_lag(s, g, i, implicit):
+    """DC group delay [s] of axle i's filtered equivalent control (29) (gains rule 5): at the
+    operating point v1 for the smo; IMPLICIT_LOAD_ORDER / W, its filter's, for the implicit
+    SMO."""
+    if implicit:
+        return IMPLICIT_LOAD_ORDER / g[G_LOAD_BANDWIDTH]
+    return lag(s[V1, i], g[G_K2], g[G_DELTA2], g[G_LOAD_BANDWIDTH])
+
+
+@jit
+def smo_estimates(s, g, i, lag_time, out):
     """T_L, dT_L/dt, mu (9) and d(mu)/dt (10) of axle i from its state into out. Rule 5 of
-    gains: T_L is the filtered equivalent control (29) plus the DC group delay at the operating
-    point v1 times dT_L/dt (53)."""
-    lag_time = lag(s[V1, i], g[G_K2], g[G_DELTA2], g[G_LOAD_BANDWIDTH])
+    gains: T_L is the filtered equivalent control (29) plus its DC group delay ``lag_time``
+    (``load_lag``) times dT_L/dt (53)."""
     load = s[LOAD, i] + g[G_LAG] * lag_time * s[LOAD_DOT, i]
     out[MU] = g[G_MU_PER_LOAD] * load
     out[MU_DOT] = g[G_MU_PER_LOAD] * s[LOAD_DOT, i]
@@ -308,10 +318,12 @@ def smo_estimates(s, g, i, out):
 
 
 @jit
-def smo_hold(s, base, g, i, out):
-    """Outputs of an axle that this sample does not advance (its state as it is)."""
-    smo_estimates(s, g, i, out)
-    out[SPEED] = s[Z2, i] + s[V3, i]
+def smo_hold(s, base, g, i, implicit, out):
+    """Outputs of an axle (of the smo, or of the implicit SMO) that this sample does not
+    advance (its state as it is)."""
+    smo_estimates(s, g, i, load_lag(s, g, i, implicit), out)
+    # the speed the derivative observer integrates (the implicit step has applied v3)
+    out[SPEED] = s[Z2, i] if implicit else s[Z2, i] + s[V3, i]
     out[ACCEL] = base[ACCEL_MATCHED, i]
     out[TORQUE_RATE] = out[TORQUE_SURGE] = 0.0
     out[RESIDUAL] = 0.0
@@ -385,37 +397,13 @@ def smo_implicit_axle(s, base, g, i, theta, torque, dt, out):
     s[LOAD_DOT_STAGE1, i] += b * (v5 - s[LOAD_DOT_STAGE1, i])               # (53)
     s[LOAD_DOT_STAGE2, i] += b * (s[LOAD_DOT_STAGE1, i] - s[LOAD_DOT_STAGE2, i])
     s[LOAD_DOT, i] += b * (s[LOAD_DOT_STAGE2, i] - s[LOAD_DOT, i])
-    smo_implicit_estimates(s, g, i, out)
+    lag_time = load_lag(s, g, i, True)
+    smo_estimates(s, g, i, lag_time, out)
     out[SPEED] = s[Z2, i]
     out[ACCEL], out[TORQUE_RATE], out[TORQUE_SURGE], converged = flag_signals(
-        base, i, torque, h, s[LOAD, i], IMPLICIT_LOAD_ORDER / w_load, j, w, g[G_SETTLE],
-        g[G_MU_PER_LOAD])
+        base, i, torque, h, s[LOAD, i], lag_time, j, w, g[G_SETTLE], g[G_MU_PER_LOAD])
     out[RESIDUAL] = residual
     out[CONVERGED] = 1.0 if converged else 0.0
-
-
-@jit
-def smo_implicit_estimates(s, g, i, out):
-    """T_L, dT_L/dt, mu (9) and d(mu)/dt (10) of axle i of the implicit SMO into out: the
-    filtered (29) plus its filter's DC delay IMPLICIT_LOAD_ORDER / W times (53) (gains rule
-    5)."""
-    lag_time = IMPLICIT_LOAD_ORDER / g[G_LOAD_BANDWIDTH]
-    load = s[LOAD, i] + g[G_LAG] * lag_time * s[LOAD_DOT, i]
-    out[MU] = g[G_MU_PER_LOAD] * load
-    out[MU_DOT] = g[G_MU_PER_LOAD] * s[LOAD_DOT, i]
-    out[OUT_LOAD] = load
-    out[OUT_LOAD_DOT] = s[LOAD_DOT, i]
-
-
-@jit
-def smo_implicit_hold(s, base, g, i, out):
-    """Outputs of an implicit-SMO axle that this sample does not advance."""
-    smo_implicit_estimates(s, g, i, out)
-    out[SPEED] = s[Z2, i]
-    out[ACCEL] = base[ACCEL_MATCHED, i]
-    out[TORQUE_RATE] = out[TORQUE_SURGE] = 0.0
-    out[RESIDUAL] = 0.0
-    out[CONVERGED] = 1.0 if converged_axle(base, i, g[G_SETTLE]) else 0.0
 
 
 @jit
@@ -619,10 +607,8 @@ def smo_run(s, base, g, f, c, over, bound, needed, theta, torque, dt, active, wi
                 smo_implicit_axle(s, base, g, i, theta[k, i], torque[k, i], dt[k, i], row)
             elif active[k, i]:
                 smo_axle(s, base, g, i, theta[k, i], torque[k, i], dt[k, i], row)
-            elif implicit:
-                smo_implicit_hold(s, base, g, i, row)
             else:
-                smo_hold(s, base, g, i, row)
+                smo_hold(s, base, g, i, implicit, row)
             if with_flag:
                 if active[k, i] and row[CONVERGED] == 1.0:
                     peak_axle(f, c, i, row[MU], row[MU_DOT], row[ACCEL], row[TORQUE_RATE],
