@@ -198,13 +198,51 @@ def estimate_sink(seconds: float, reliable: bool) -> None:
                       "p99_ms": float(np.percentile(lat, 99))}), flush=True)
 
 
+def relay_node() -> int:
+    """The CPU floor of the node benchmark: a node on the observer's own wait loop
+    (``node_main.serve_stream``) that takes each serialised JointState and publishes a fixed
+    serialised 6-axle AdhesionEstimate carrying the input's stamp, and does nothing else: what
+    rclpy and the DDS cost per message, without the observer's work. Stops on SIGINT/SIGTERM."""
+    from adhesion_sensor.nodes import stopping
+    stop = stopping.install()
+    import rclpy
+    from adhesion_msgs.msg import AdhesionEstimate
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import qos_profile_sensor_data
+    from rclpy.serialization import serialize_message
+    from rclpy.signals import SignalHandlerOptions
+    from sensor_msgs.msg import JointState
+
+    from adhesion_sensor.nodes.node_main import serve_stream
+    rclpy.init(args=sys.argv, signal_handler_options=SignalHandlerOptions.NO)
+    node = rclpy.create_node("adhesion_observer")
+    msg = AdhesionEstimate(joint_names=[f"axle_{i + 1}_motor_joint" for i in range(6)],
+                           peak=[False] * 6, valid=[True] * 6)
+    for name in ("mu", "mu_dot", "load_torque", "load_torque_dot", "motor_speed"):
+        setattr(msg, name, [0.1] * 6)
+    fixed = serialize_message(msg)
+    pub = node.create_publisher(AdhesionEstimate, "adhesion/estimate", qos_profile_sensor_data)
+    sub = node.create_subscription(JointState, "joint_states", lambda _: None,
+                                   qos_profile_sensor_data, raw=True)
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    # the header stamp is bytes 4-12 of both messages (CDR encapsulation, then sec, nanosec)
+    serve_stream(executor, stop, node.context, lambda: sub,
+                 lambda raw: pub.publish(fixed[:4] + raw[4:12] + fixed[12:]))
+    executor.shutdown(timeout_sec=0)
+    node.destroy_node()
+    rclpy.try_shutdown()
+    return 0
+
+
 def node_run(rate: float, seconds: float, n_axles: int = 6, reliable: bool = False,
-             sample_rss_every: float = 0.0, internals: bool = True) -> dict:
+             sample_rss_every: float = 0.0, internals: bool = True, relay: bool = False) -> dict:
     """Feed the observer node JointState at ``rate`` for ``seconds`` (wall-clock stamps) from
     this process (publishing only, sleeping between sends), with the estimates taken by a
     separate sink process; returns the node's own latency percentiles and input counts (from
     its /diagnostics), the sink's, the node's CPU share and RSS samples. ``internals`` false:
-    the node uses rclpy's normal delivery (``node_main.INTERNALS_SWITCH``)."""
+    the node uses rclpy's normal delivery (``node_main.INTERNALS_SWITCH``). ``relay``: the
+    ``relay_node`` in its place (best-effort QoS, no diagnostics)."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from sensor_msgs.msg import JointState
@@ -214,6 +252,9 @@ def node_run(rate: float, seconds: float, n_axles: int = 6, reliable: bool = Fal
     tmp = Path(tempfile.mkdtemp())
     args = [executable("adhesion_observer"), "--ros-args", "--params-file",
             str(config_path("observer.yaml")), "-p", f"expected_rate:={rate}"]
+    if relay:
+        args = [sys.executable, "-c", "from adhesion_sensor.tools.bench_performance import "
+                "relay_node; raise SystemExit(relay_node())", "--ros-args"]
     if reliable:
         args += ["-p", "qos_overrides./joint_states.subscription.reliability:=reliable",
                  "-p", "qos_overrides./joint_states.subscription.depth:=1000",
@@ -269,7 +310,7 @@ def node_run(rate: float, seconds: float, n_axles: int = 6, reliable: bool = Fal
         cpu = (_cpu_seconds(proc.pid) - cpu0) / (time.monotonic() - wall0)
         rss.append((seconds, _rss_mb(proc.pid)))
         own = {}
-        end = time.monotonic() + 5.0
+        end = time.monotonic() + (0.0 if relay else 5.0)
         while time.monotonic() < end and not own.get("messages_received", 0) >= n:
             executor.spin_once(timeout_sec=0.05)
             for status in (diagnostics[-1].status if diagnostics else []):
@@ -420,6 +461,14 @@ def run_performance(out: Path, soak_seconds: float, hold_seconds: float,
                 f"inputs taken by the node, {r['received']} estimates at the sink. (Targets: "
                 f"p99 <= 1 ms, <= 15 %.) Feeder send lateness p99 "
                 f"{r['send_late_p99_ms']:.2f} ms.")
+        if not reliable:
+            r = node_run(1000.0, 20.0, relay=True)
+            say(f"- the floor: a node on the same wait loop that takes each JointState and "
+                f"publishes a fixed pre-serialised estimate, nothing else "
+                f"(`bench_performance.relay_node`), same feeder and sink: node CPU "
+                f"{100 * r['cpu_share']:.1f} % of one core, p50 {r['p50_ms']:.2f} ms, p99 "
+                f"{r['p99_ms']:.2f} ms at the sink, {r['received']}/{r['sent']} at the sink. "
+                f"What rclpy and Fast DDS cost per message before any of the observer's work.")
     if "hold" in sections:
         say(f"\n## Highest input rate without a dropped sample ({hold_seconds:g} s each, "
             f"6 axles, {qos} QoS)\n")
