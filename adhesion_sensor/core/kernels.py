@@ -44,8 +44,9 @@ X1, X2, Z1, Z2, Z3, LOAD, LOAD_DOT, TORQUE_PREV, V1, V2, V3, V4, V5 = range(13)
 IMPLICIT_ROWS = (*SMO_ROWS, "load_torque_stage", "load_torque_dot_stage1",
                  "load_torque_dot_stage2")
 LOAD_STAGE, LOAD_DOT_STAGE1, LOAD_DOT_STAGE2 = range(13, 16)
-#: orders of the implicit SMO's equivalent-control filters (``smo_implicit_axle``)
-IMPLICIT_LOAD_ORDER, IMPLICIT_RATE_ORDER = 2, 3
+#: first-order lags in cascade that read the implicit SMO's (29) (``smo_implicit_axle``; its
+#: DC delay is this many 1/W); (53) is read through three at omega_o
+IMPLICIT_LOAD_ORDER = 2
 
 #: Gain vector of the SMO kernel, filled by name (``CascadedSMO.retune``) and read by the
 #: index constants below.
@@ -346,16 +347,16 @@ def implicit_relay(predicted, h, height):
 def smo_implicit_axle(s, base, g, i, theta, torque, dt, out):
     """One sample of axle i of the cascaded SMO with implicit relays (``implicit_relay``): the
     load-torque observer (14)-(16), (24), (29) and the derivative observer (30)-(32), (43),
-    (48), (53), each stage's state at the end of the step in its relay's argument; mu and
-    d(mu)/dt by (9)-(10). Fills out[:8] (``OUT_ROWS``) and out[CONVERGED].
+    (48), (53), each relay solved with its stage's error at the end of the step (backward
+    Euler); mu and d(mu)/dt by (9)-(10). Fills out[:8] (``OUT_ROWS``) and out[CONVERGED].
 
     Heights k1, k2, kappa1..3 are the SMO's (conditions (21), (27), (40), (46), (51)); there is
     no boundary layer. Each stage's error is read from the previous stage's relay, as the
     cascade prescribes: e2 = v1 (24), E2 = v3 (43), E3 = -J_m v4 (48); while every relay is
     inside its set the step is exact (deadbeat) and v2, v5 are the equivalent controls of (29),
     (53) without filtering. Measurement noise goes through them unattenuated, so (29) is read
-    through IMPLICIT_LOAD_ORDER first-order lags at W and (53) through IMPLICIT_RATE_ORDER at
-    omega_o: the roll-off orders of the smo's own error dynamics (gains rule 1)."""
+    through IMPLICIT_LOAD_ORDER (2) first-order lags at W and (53) through three at omega_o:
+    the roll-off orders of the smo's own error dynamics (gains rule 1)."""
     k1, k2, kappa1, kappa2, kappa3 = g[G_K1], g[G_K2], g[G_KAPPA1], g[G_KAPPA2], g[G_KAPPA3]
     w, w_load, j = g[G_BANDWIDTH], g[G_LOAD_BANDWIDTH], g[G_INERTIA]
     phase, speed = start_axle(base, i, theta, torque, dt)
