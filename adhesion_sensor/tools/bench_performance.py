@@ -222,13 +222,16 @@ def relay_node() -> int:
         setattr(msg, name, [0.1] * 6)
     fixed = serialize_message(msg)
     pub = node.create_publisher(AdhesionEstimate, "adhesion/estimate", qos_profile_sensor_data)
-    sub = node.create_subscription(JointState, "joint_states", lambda _: None,
-                                   qos_profile_sensor_data, raw=True)
+
+    def relay(raw: bytes) -> None:
+        # the header stamp is bytes 4-12 of both messages (CDR encapsulation, sec, nanosec)
+        pub.publish(fixed[:4] + raw[4:12] + fixed[12:])
+
+    sub = node.create_subscription(JointState, "joint_states", relay, qos_profile_sensor_data,
+                                   raw=True)
     executor = SingleThreadedExecutor()
     executor.add_node(node)
-    # the header stamp is bytes 4-12 of both messages (CDR encapsulation, then sec, nanosec)
-    serve_stream(executor, stop, node.context, lambda: sub,
-                 lambda raw: pub.publish(fixed[:4] + raw[4:12] + fixed[12:]))
+    serve_stream(executor, stop, node.context, lambda: sub, relay)
     executor.shutdown(timeout_sec=0)
     node.destroy_node()
     rclpy.try_shutdown()
