@@ -243,6 +243,29 @@ def flag_signals_axles(base, torque, h, load_filtered, active, motor_inertia, ba
 
 
 @jit
+def smo_start(s, base, i, theta, torque, dt, implicit):
+    """Start-up of axle i of either SMO (``start_axle``): the first sample sets the angle
+    estimates and the load torque to T_m (no acceleration), the filters from there (the
+    ``implicit`` SMO's inner filter stages too); the second the speed. Returns (phase, h),
+    h the step to advance by (0 until the axle runs)."""
+    phase, speed = start_axle(base, i, theta, torque, dt)
+    if phase == FRESH:
+        s[X1, i] = s[Z1, i] = theta
+        s[X2, i] = s[Z2, i] = 0.0
+        s[Z3, i] = s[LOAD, i] = torque
+        s[LOAD_DOT, i] = 0.0
+        if implicit:
+            s[LOAD_STAGE, i] = torque
+            s[LOAD_DOT_STAGE1, i] = s[LOAD_DOT_STAGE2, i] = 0.0
+        s[TORQUE_PREV, i] = torque
+    elif phase == SECOND:
+        s[X1, i] = s[Z1, i] = theta
+        s[X2, i] = s[Z2, i] = speed
+        s[TORQUE_PREV, i] = torque
+    return phase, (dt if phase == RUN else 0.0)
+
+
+@jit
 def smo_axle(s, base, g, i, theta, torque, dt, out):
     """One sample of axle i of the cascaded SMO: load-torque observer (14)-(16), (24), (29),
     derivative observer (30)-(32), (43), (48), (53), mu and d(mu)/dt by (9)-(10); fills out[:8]
@@ -252,18 +275,7 @@ def smo_axle(s, base, g, i, theta, torque, dt, out):
     kappa3, d5 = g[G_KAPPA3], g[G_DELTA5]
     w, w_load, j = g[G_BANDWIDTH], g[G_LOAD_BANDWIDTH], g[G_INERTIA]
     settle, k_mu = g[G_SETTLE], g[G_MU_PER_LOAD]
-    phase, speed = start_axle(base, i, theta, torque, dt)
-    if phase == FRESH:
-        s[X1, i] = s[Z1, i] = theta
-        s[X2, i] = s[Z2, i] = 0.0
-        s[Z3, i] = s[LOAD, i] = torque
-        s[LOAD_DOT, i] = 0.0
-        s[TORQUE_PREV, i] = torque
-    elif phase == SECOND:
-        s[X1, i] = s[Z1, i] = theta
-        s[X2, i] = s[Z2, i] = speed
-        s[TORQUE_PREV, i] = torque
-    h = dt if phase == RUN else 0.0
+    phase, h = smo_start(s, base, i, theta, torque, dt, False)
     # Predict from the previous sample to this one with the previous torque and switching
     # terms: observers (14) and (30)-(31), forward Euler.
     tq = s[TORQUE_PREV, i]
@@ -359,18 +371,7 @@ def smo_implicit_axle(s, base, g, i, theta, torque, dt, out):
     the roll-off orders of the smo's own error dynamics (gains rule 1)."""
     k1, k2, kappa1, kappa2, kappa3 = g[G_K1], g[G_K2], g[G_KAPPA1], g[G_KAPPA2], g[G_KAPPA3]
     w, w_load, j = g[G_BANDWIDTH], g[G_LOAD_BANDWIDTH], g[G_INERTIA]
-    phase, speed = start_axle(base, i, theta, torque, dt)
-    if phase == FRESH:
-        s[X1, i] = s[Z1, i] = theta
-        s[X2, i] = s[Z2, i] = 0.0
-        s[Z3, i] = s[LOAD, i] = s[LOAD_STAGE, i] = torque
-        s[LOAD_DOT, i] = s[LOAD_DOT_STAGE1, i] = s[LOAD_DOT_STAGE2, i] = 0.0
-        s[TORQUE_PREV, i] = torque
-    elif phase == SECOND:
-        s[X1, i] = s[Z1, i] = theta
-        s[X2, i] = s[Z2, i] = speed
-        s[TORQUE_PREV, i] = torque
-    h = dt if phase == RUN else 0.0
+    h = smo_start(s, base, i, theta, torque, dt, True)[1]
     tq = s[TORQUE_PREV, i]
     # (14), (16): x1' = x1 + h (x2 + v1), v1 in k1 Sgn(theta - x1')
     v1 = implicit_relay(theta - s[X1, i] - h * s[X2, i], h, k1)
