@@ -15,6 +15,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from adhesion_sensor.core.checks import checked_number
+from adhesion_sensor.core.kernels import clean_sample
 
 REASONS = {
     "mismatched_arrays": "position/effort length differs from name length: message rejected",
@@ -186,12 +187,12 @@ class InputGate:
         finite and plausible values, no unwrapping. Then exactly what the checks one joint at a
         time below give; None for anything else (they decide and count)."""
         c = self.config
-        if not (stamp > self.last_stamp and names == self.joints and c.unwrap_period == 0.0):
+        if not (names == self.joints and c.unwrap_period == 0.0):
             return None
-        since = stamp - self.last_joint_stamp
-        if not ((since <= c.gap_threshold).all() and np.isfinite(position).all()
-                and (np.abs(effort) <= c.max_abs_torque).all()):
-            return None         # (since <= threshold also rules out a joint not yet started)
+        since = np.empty(len(names))
+        if not clean_sample(stamp, self.last_stamp, self.last_joint_stamp, position, effort,
+                            c.gap_threshold, c.max_abs_torque, since):
+            return None
         self.last_stamp = stamp
         self.last_joint_stamp[:] = stamp
         n = len(names)

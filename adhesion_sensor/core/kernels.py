@@ -630,6 +630,22 @@ def smo_run(s, base, g, f, c, over, bound, needed, theta, torque, dt, active, wi
 
 
 @jit
+def clean_sample(stamp, last_stamp, last_joint_stamp, position, effort, gap_threshold,
+                 max_abs_torque, since):
+    """The input gate's usual message (``InputGate._clean``), the joints already matched: a
+    later stamp [s] than ``last_stamp``, every axle heard from within ``gap_threshold`` [s]
+    (``since`` [s] receives stamp - last_joint_stamp; a joint not yet started is never within),
+    finite positions, efforts within ``max_abs_torque`` [N m] (NaN never is)."""
+    clean = stamp > last_stamp
+    for i in range(len(last_joint_stamp)):
+        since[i] = stamp - last_joint_stamp[i]
+        if not (since[i] <= gap_threshold and math.isfinite(position[i])
+                and abs(effort[i]) <= max_abs_torque):
+            clean = False
+    return clean
+
+
+@jit
 def watch_axles(base, f, over, residual, active, bound, needed, out):
     """``diverged`` over the active axles of one sample (baselines): resets the diverged axles
     and marks them in the sample's output rows ``out``."""

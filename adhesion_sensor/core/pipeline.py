@@ -76,8 +76,16 @@ class AdhesionPipeline:
         self.gate = InputGate(settings.joints, settings.gate, settings.nominal_period)
         self.estimator: AdhesionEstimator | None = None
         self.divergence_samples = divergence_samples
-        self.health: dict[str, AxleHealth] = {}
+        self._health: dict[str, AxleHealth] = {}
         self.published = 0
+        self._untallied = 0           # messages of ``advanced`` not yet in the health figures
+        self._untallied_rows: np.ndarray | None = None   # the output rows of the last of them
+
+    @property
+    def health(self) -> dict[str, AxleHealth]:
+        """Running health figures per observed joint."""
+        self._tally()
+        return self._health
 
     @property
     def counts(self) -> Counter:
@@ -109,6 +117,7 @@ class AdhesionPipeline:
     def process(self, stamp: float, names: Sequence[str], position: ArrayLike,
                 effort: ArrayLike) -> SensorOutput | None:
         """One message; None when nothing was estimated (the gate counted why)."""
+        self._tally()
         result = self.gate.process(stamp, names, position, effort)
         if result is None:
             return None
@@ -116,7 +125,7 @@ class AdhesionPipeline:
             self.estimator = AdhesionEstimator(self.settings.estimator, len(self.gate.joints),
                                                self.settings.nominal_period,
                                                self.divergence_samples)
-            self.health = {j: AxleHealth() for j in self.gate.joints}
+            self._health = {j: AxleHealth() for j in self.gate.joints}
         if result.reset.any():
             self.estimator.reset(result.reset)
             reason = "time_reset" if "time_reset" in result.events else "gap"
@@ -142,6 +151,7 @@ class AdhesionPipeline:
         by one."""
         if self.estimator is None:
             return None
+        self._tally()
         result = self.gate.process_block(stamp, names, position, effort)
         if result is None:
             return None
@@ -155,8 +165,36 @@ class AdhesionPipeline:
         self.published += len(stamp)
         return block
 
+    def advanced(self, stamp: float, rows: np.ndarray, diverged: bool) -> None:
+        """Account one message estimated outside ``process``, in what ``process`` does for a
+        message its gate takes on the clean path (``InputGate._clean``; the node's compiled
+        lane, ``io.message_lane``): the gate's and the pipeline's counts now, the health figures
+        from ``rows`` (the sample's output, (len(OUT_ROWS), n), a buffer the next such message
+        overwrites) when they are read, or now if an axle ``diverged``."""
+        self.gate.received += 1
+        self.gate.last_stamp = stamp
+        self.published += 1
+        self._untallied += 1
+        self._untallied_rows = rows
+        if diverged:
+            self._tally(stamp)
+
+    def _tally(self, diverged_stamp: float | None = None) -> None:
+        """Fold the messages of ``advanced`` into the health figures; ``diverged_stamp``: the
+        last of them reset the axles its rows mark diverged."""
+        if not self._untallied:
+            return
+        rows, samples = self._untallied_rows, self._untallied
+        self._untallied = 0
+        diverged = rows[OUT_ROWS.index("diverged")]
+        for i in range(len(self.gate.joints)):
+            at = (diverged_stamp,) if diverged_stamp is not None and diverged[i] else ()
+            self._update_health(i, samples, rows[OUT_ROWS.index("residual"), i],
+                                rows[OUT_ROWS.index("converged"), i] == 1.0,
+                                rows[OUT_ROWS.index("peak"), i] == 1.0, at)
+
     def _note_reset(self, joint: str, stamp: float, reason: str) -> None:
-        h = self.health[joint]
+        h = self._health[joint]
         h.resets += 1
         h.last_reset_stamp, h.last_reset_reason = stamp, reason
 
@@ -172,7 +210,7 @@ class AdhesionPipeline:
         """Axle i advanced by ``samples`` (residual [rad], converged and peak of the last one);
         ``diverged_at``: stamps [s] at which the estimator reset it for divergence."""
         joint = self.gate.joints[i]
-        h = self.health[joint]
+        h = self._health[joint]
         h.samples += samples
         h.residual = float(residual)
         h.converged, h.peak = bool(converged), bool(peak)

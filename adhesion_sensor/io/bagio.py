@@ -533,7 +533,7 @@ class JointSample:
     frame_id: str = ""
 
 
-def _joint_state_layout(raw: bytes | memoryview
+def joint_state_offsets(raw: bytes | memoryview
                         ) -> tuple[int, int, str, list[str], list[tuple]]:
     """(sec, nanosec, frame_id, names, [(offset, count)] of position, velocity, effort) of a
     little-endian CDR sensor_msgs/JointState (fixed layout: header, name sequence, three float64
@@ -576,7 +576,7 @@ def _joint_state_layout(raw: bytes | memoryview
 def decode_joint_state(raw: bytes | memoryview) -> JointSample:
     """Decode a CDR sensor_msgs/JointState directly, several times faster than the generic
     deserialiser. Raises ValueError on a truncated or malformed buffer."""
-    sec, nanosec, frame_id, names, arrays = _joint_state_layout(raw)
+    sec, nanosec, frame_id, names, arrays = joint_state_offsets(raw)
     return JointSample(sec + nanosec * 1e-9, names,
                        *(np.frombuffer(raw, "<f8", count, offset) for offset, count in arrays),
                        sec, nanosec, frame_id)
@@ -606,7 +606,7 @@ def decode_joint_state_block(raws: list) -> JointBlock | None:
     size = len(raws[0])
     if any(len(r) != size for r in raws):
         return None
-    _, _, _, names, arrays = _joint_state_layout(raws[0])
+    _, _, _, names, arrays = joint_state_offsets(raws[0])
     table = np.frombuffer(b"".join(raws), np.uint8).reshape(len(raws), size)
     fixed = np.ones(size, bool)
     fixed[4:12] = False                                  # header.stamp

@@ -43,6 +43,7 @@ from adhesion_sensor.io.bagio import (
     encode_estimate,
     typestore,
 )
+from adhesion_sensor.io.message_lane import MessageLane, warm_up_lane
 from adhesion_sensor.nodes.node_main import run_node, serve_stream, usage
 
 
@@ -106,6 +107,7 @@ class ObserverMixin:
         self.values = values
         self.pipeline = AdhesionPipeline(self.settings)
         warm_up(self.settings.estimator)
+        warm_up_lane(self.settings)
         self._applied(self.settings)
 
     def _applied(self, settings: ObserverSettings) -> None:
@@ -129,6 +131,7 @@ class ObserverMixin:
             JointState, "joint_states", self._on_joint_states, qos_profile_sensor_data,
             qos_overriding_options=qos, raw=True)
         self.diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.lane = MessageLane(self.pipeline)
         typestore()            # the estimate encoder's message definitions (0.1 s): not on
         #                        the first sample
         self.reporter = HealthReporter(self.pipeline, NODE_NAME,
@@ -199,9 +202,17 @@ class ObserverMixin:
         return self.subscription if self._io else None
 
     def _on_joint_states(self, raw: bytes) -> None:
-        """One serialised JointState (the subscription is raw: the project's CDR decoder is
-        several times faster than rclpy's conversion to a message object, and the estimate
-        goes out as bytes from ``bagio.encode_estimate``)."""
+        """One serialised JointState (the subscription is raw). The usual message takes the
+        compiled lane (``io.message_lane``: bytes in, bytes out, one call); any other the
+        message path: the project's CDR decoder (several times faster than rclpy's
+        conversion to a message object), the pipeline, ``bagio.encode_estimate``; the lane
+        then learns its layout."""
+        taken = self.lane.process(raw)
+        if taken is not None:
+            estimate, stamp = taken
+            self.publisher.publish(estimate)
+            self._ages.append(self._now() - stamp)
+            return
         msg = decode_input(raw)
         if msg is None:
             self.pipeline.gate.reject("undecodable")
@@ -212,6 +223,7 @@ class ObserverMixin:
         self.publisher.publish(encode_estimate(msg.sec, msg.nanosec, out.joints,
                                                estimate_fields(out.output), msg.frame_id))
         self._ages.append(self._now() - msg.stamp)
+        self.lane.learn(raw)
 
     def _now(self) -> float:
         """This node's time [s] (ROS time: /clock under use_sim_time), cheaply: the system

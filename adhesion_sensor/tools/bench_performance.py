@@ -19,6 +19,7 @@ import numpy as np
 from adhesion_sensor.core import kernels
 from adhesion_sensor.core.estimator import AdhesionEstimator, warm_up
 from adhesion_sensor.core.parameters import config_path
+from adhesion_sensor.io.message_lane import LANE_SWITCH
 from adhesion_sensor.nodes.processes import executable, ros_env, start, stop
 from adhesion_sensor.tools.bench_common import machine, settings_for
 from adhesion_sensor.tools.replay_run import replay
@@ -239,12 +240,14 @@ def relay_node() -> int:
 
 
 def node_run(rate: float, seconds: float, n_axles: int = 6, reliable: bool = False,
-             sample_rss_every: float = 0.0, internals: bool = True, relay: bool = False) -> dict:
+             sample_rss_every: float = 0.0, internals: bool = True, relay: bool = False,
+             lane: bool = True) -> dict:
     """Feed the observer node JointState at ``rate`` for ``seconds`` (wall-clock stamps) from
     this process (publishing only, sleeping between sends), with the estimates taken by a
     separate sink process; returns the node's own latency percentiles and input counts (from
     its /diagnostics), the sink's, the node's CPU share and RSS samples. ``internals`` false:
-    the node uses rclpy's normal delivery (``node_main.INTERNALS_SWITCH``). ``relay``: the
+    the node uses rclpy's normal delivery (``node_main.INTERNALS_SWITCH``); ``lane`` false:
+    every message takes the message path (``message_lane.LANE_SWITCH``). ``relay``: the
     ``relay_node`` in its place (best-effort QoS, no diagnostics)."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
@@ -263,7 +266,8 @@ def node_run(rate: float, seconds: float, n_axles: int = 6, reliable: bool = Fal
                  "-p", "qos_overrides./joint_states.subscription.depth:=1000",
                  "-p", "qos_overrides./adhesion/estimate.publisher.reliability:=reliable",
                  "-p", "qos_overrides./adhesion/estimate.publisher.depth:=1000"]
-    proc = start(args, tmp / "observer.log", {**env, INTERNALS: "1" if internals else "0"})
+    proc = start(args, tmp / "observer.log", {**env, INTERNALS: "1" if internals else "0",
+                                              LANE_SWITCH: "1" if lane else "0"})
     sink = None
     try:
         sink = subprocess.Popen(
@@ -451,10 +455,13 @@ def run_performance(out: Path, soak_seconds: float, hold_seconds: float,
     if "node" in sections:
         say("\n## Observer node (real DDS, loopback; a feeder process publishes, a separate "
             "sink process subscribes to the estimates)\n")
-        for internals in (True, False):
-            r = node_run(1000.0, 20.0, reliable=reliable, internals=internals)
-            path = ("waiting on the joint_states subscription alone (default)" if internals
-                    else f"rclpy's normal executor delivery ({INTERNALS}=0)")
+        for path, internals, lane in (
+                ("the compiled lane, waiting on the joint_states subscription alone (default)",
+                 True, True),
+                (f"the message path (decode, pipeline, encode in Python pieces; the path "
+                 f"before the lane, {LANE_SWITCH}=0)", True, False),
+                (f"rclpy's normal executor delivery ({INTERNALS}=0), the lane", False, True)):
+            r = node_run(1000.0, 20.0, reliable=reliable, internals=internals, lane=lane)
             say(f"- {path}: 1 kHz x 6 axles, 20 s, {qos} QoS. Input stamp to estimate "
                 f"published (the node's own figure on /diagnostics): p50 "
                 f"{r['node_p50_ms']:.2f} ms, p99 {r['node_p99_ms']:.2f} ms, max "

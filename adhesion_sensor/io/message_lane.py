@@ -1,0 +1,187 @@
+"""The observer node's compiled path for the usual message (issue #13): one serialised
+sensor_msgs/JointState in, one serialised adhesion_msgs/AdhesionEstimate out, in a single numba
+call: layout check, decode, the input gate's clean-sample test (``kernels.clean_sample``), the
+SMO and peak flag (``kernels.smo_run``), encode. It does for such a message exactly what
+``decode_joint_state``, ``AdhesionPipeline.process`` and ``encode_estimate`` do (the same
+numbers, the same bytes, the same counts); anything else (another layout, a rejection, a gap,
+unwrapping, a baseline estimator) it leaves to that path, having changed nothing.
+
+The usual message is learnt from one the path estimated (``learn``): the same size and the
+same bytes but for the stamp and the float64 data (frame_id, joint names and array lengths
+equal), its observed joints all present in the gate's order.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+
+from adhesion_sensor.core import kernels as kn
+from adhesion_sensor.core.interfaces import ESTIMATE_BOOLS, ESTIMATE_FLOATS
+from adhesion_sensor.core.kernels import jit
+from adhesion_sensor.core.observer import CascadedSMO
+from adhesion_sensor.core.parameters import ObserverSettings
+from adhesion_sensor.core.pipeline import AdhesionPipeline
+from adhesion_sensor.io.bagio import (
+    decode_joint_state,
+    encode_joint_states,
+    estimate_layout,
+    joint_state_offsets,
+)
+
+#: ``layout`` entries: JointState size and the byte offsets of its position, velocity (and
+#: count) and effort data; then the AdhesionEstimate's offsets of ESTIMATE_FLOATS and
+#: ESTIMATE_BOOLS data.
+LAYOUT = ("size", "position", "velocity", "velocity_count", "effort",
+          *ESTIMATE_FLOATS, *ESTIMATE_BOOLS)
+L_SIZE, L_POSITION, L_VELOCITY, L_VELOCITY_COUNT, L_EFFORT = range(5)
+L_FLOATS = 5
+L_BOOLS = L_FLOATS + len(ESTIMATE_FLOATS)
+#: kernel output rows of ESTIMATE_FLOATS (``interfaces.estimate_fields``)
+FLOAT_ROWS = np.array([kn.OUT_ROWS.index(name) for name in ESTIMATE_FLOATS], np.int64)
+#: kernel output rows behind ESTIMATE_BOOLS: peak, valid (= converged)
+BOOL_ROWS = np.array([kn.PEAK, kn.CONVERGED], np.int64)
+assert ESTIMATE_BOOLS == ("peak", "valid")
+#: Environment variable: 0 keeps every message on the message path (README "Performance").
+LANE_SWITCH = "ADHESION_MESSAGE_LANE"
+
+
+@jit
+def _same(raw, template, start, end):
+    """raw[start:end] == template[start:end], byte by byte (compiled; no slices)."""
+    k = start
+    while k < end and raw[k] == template[k]:
+        k += 1
+    return k == end
+
+
+@jit
+def _copy(dst, dst_start, src, src_start, count):
+    for k in range(count):
+        dst[dst_start + k] = src[src_start + k]
+
+
+@jit
+def lane_step(raw, layout, template, message, float_rows, bool_rows, inputs, input_bytes,
+              active, out, out_bytes, last_joint_stamp, last_stamp, gap_threshold,
+              max_abs_torque, s, base, g, f, c, over, bound, needed, implicit):
+    """Estimate the serialised JointState ``raw`` (bytes) if it is the learnt usual message:
+    returns (code, stamp [s]); code 0: not taken, nothing changed; 1: estimated, ``message``
+    holds the AdhesionEstimate; 2: so, and an axle diverged (its row DIVERGED is set).
+    ``inputs`` (3, n) float64 scratch with ``input_bytes`` its bytes; ``out`` (1, R, n) the
+    sample's output rows with ``out_bytes`` its bytes; the gate's ``last_joint_stamp`` and the
+    estimator's arrays as ``CascadedSMO.run`` passes them to ``kernels.smo_run``."""
+    size = layout[L_SIZE]
+    n = last_joint_stamp.shape[0]
+    position, velocity, effort = layout[L_POSITION], layout[L_VELOCITY], layout[L_EFFORT]
+    velocity_end = velocity + 8 * layout[L_VELOCITY_COUNT]
+    if not (len(raw) == size and _same(raw, template, 0, 4) and _same(raw, template, 12, position)
+            and _same(raw, template, position + 8 * n, velocity)
+            and _same(raw, template, velocity_end, effort)
+            and _same(raw, template, effort + 8 * n, size)):
+        return 0, math.nan
+    sec = raw[4] | raw[5] << 8 | raw[6] << 16 | raw[7] << 24
+    if sec >= 2 ** 31:
+        sec -= 2 ** 32
+    nanosec = raw[8] | raw[9] << 8 | raw[10] << 16 | raw[11] << 24
+    stamp = sec + nanosec * 1e-9
+    _copy(input_bytes, 0, raw, position, 8 * n)
+    _copy(input_bytes, 8 * n, raw, effort, 8 * n)
+    if not kn.clean_sample(stamp, last_stamp, last_joint_stamp, inputs[0], inputs[1],
+                           gap_threshold, max_abs_torque, inputs[2]):
+        return 0, math.nan
+    kn.smo_run(s, base, g, f, c, over, bound, needed, inputs[0:1], inputs[1:2], inputs[2:3],
+               active, True, implicit, out)
+    code = 1
+    for i in range(n):
+        last_joint_stamp[i] = stamp
+        if out[0, kn.DIVERGED, i] == 1.0:
+            code = 2
+    _copy(message, 4, raw, 4, 8)
+    for k in range(len(float_rows)):
+        _copy(message, layout[L_FLOATS + k], out_bytes, 8 * n * float_rows[k], 8 * n)
+    for k in range(len(bool_rows)):
+        for i in range(n):
+            message[layout[L_BOOLS + k] + i] = 1 if out[0, bool_rows[k], i] == 1.0 else 0
+    return code, stamp
+
+
+class MessageLane:
+    """The compiled per-message path of one ``AdhesionPipeline`` (see the module doc)."""
+
+    def __init__(self, pipeline: AdhesionPipeline):
+        self.pipeline = pipeline
+        self.layout: np.ndarray | None = None
+        self.enabled = os.environ.get(LANE_SWITCH, "1") != "0"
+
+    def learn(self, raw: bytes) -> None:
+        """Take ``raw``'s layout as the usual message, if the lane can estimate it: the
+        pipeline just estimated it (decoded by ``decode_joint_state``) with the cascaded SMO
+        (the lane runs ``kernels.smo_run``) on all its axles, the joints in the gate's order.
+        Otherwise (or with LANE_SWITCH=0) the lane stays off until a message that can be
+        learnt."""
+        self.layout = None
+        p = self.pipeline
+        if not (self.enabled and p.estimator is not None and p.gate.config.unwrap_period == 0.0
+                and isinstance(p.estimator.observer, CascadedSMO)):
+            return
+        try:
+            _, _, frame_id, names, arrays = joint_state_offsets(raw)
+        except ValueError:
+            return
+        (position, n_position), (velocity, n_velocity), (effort, n_effort) = arrays
+        n = len(p.gate.joints)
+        if names != p.gate.joints or n_position != n or n_effort != n:
+            return
+        template, offsets = estimate_layout(tuple(names), frame_id)
+        self.template = np.frombuffer(raw, np.uint8).copy()
+        self.message = np.frombuffer(template, np.uint8).copy()
+        self.inputs = np.zeros((3, n))
+        self.input_bytes = self.inputs.reshape(-1).view(np.uint8)
+        self.active = np.ones((1, n), bool)
+        self.out = np.zeros((1, len(kn.OUT_ROWS), n))
+        self.out_bytes = self.out.reshape(-1).view(np.uint8)
+        self.layout = np.array([len(raw), position, velocity, n_velocity, effort,
+                                *(offsets[name] for name in ESTIMATE_FLOATS + ESTIMATE_BOOLS)],
+                               np.int64)
+
+    def process(self, raw: bytes) -> tuple[bytes, float] | None:
+        """(serialised AdhesionEstimate, input stamp [s]) of ``raw`` if it is the usual
+        message, accounted in the pipeline (``AdhesionPipeline.advanced``); None, nothing
+        changed, when it is not (give it to the message path, then ``learn``)."""
+        p = self.pipeline
+        gate, estimator = p.gate, p.estimator
+        if self.layout is None or gate.config.unwrap_period != 0.0:
+            return None
+        observer, watch = estimator.observer, estimator.watch
+        code, stamp = lane_step(
+            raw, self.layout, self.template, self.message, FLOAT_ROWS, BOOL_ROWS, self.inputs,
+            self.input_bytes, self.active, self.out, self.out_bytes, gate.last_joint_stamp,
+            gate.last_stamp, gate.config.gap_threshold, gate.config.max_abs_torque,
+            observer.state, observer.base, observer.gain_vector, estimator.flag.state,
+            estimator.flag.config_vector, watch.over, observer.gains.delta3, watch.samples,
+            observer.IMPLICIT)
+        if code == 0:
+            return None
+        p.advanced(stamp, self.out[0], code == 2)
+        return self.message.tobytes(), stamp
+
+
+def warm_up_lane(settings: ObserverSettings) -> None:
+    """Compile (or load from numba's cache) ``lane_step`` on a throw-away pipeline of
+    ``settings``, so that the node's first usual message costs no compile time."""
+    pipeline = AdhesionPipeline(settings)
+    lane = MessageLane(pipeline)
+    joints = list(settings.joints) or ["axle_1_motor_joint"]
+    m, n = 4, len(joints)
+    stamps = np.arange(1, m + 1) * int(settings.nominal_period * 1e9)
+    table = encode_joint_states(stamps, joints, np.full((m, n), 0.1) * np.arange(m)[:, None],
+                                np.zeros((m, n)))
+    for row in table:
+        raw = row.tobytes()
+        if lane.process(raw) is None:
+            sample = decode_joint_state(raw)
+            pipeline.process(sample.stamp, sample.name, sample.position, sample.effort)
+            lane.learn(raw)
