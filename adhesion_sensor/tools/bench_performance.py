@@ -19,6 +19,7 @@ import numpy as np
 from adhesion_sensor.core import kernels
 from adhesion_sensor.core.estimator import AdhesionEstimator, warm_up
 from adhesion_sensor.core.parameters import config_path
+from adhesion_sensor.io.bagio import joint_state_layout
 from adhesion_sensor.io.message_lane import LANE_SWITCH
 from adhesion_sensor.nodes.processes import executable, ros_env, start, stop
 from adhesion_sensor.tools.bench_common import machine, settings_for
@@ -243,8 +244,8 @@ def node_run(rate: float, seconds: float, n_axles: int = 6, reliable: bool = Fal
              sample_rss_every: float = 0.0, internals: bool = True, relay: bool = False,
              lane: bool = True) -> dict:
     """Feed the observer node JointState at ``rate`` for ``seconds`` (wall-clock stamps) from
-    this process (publishing only, sleeping between sends), with the estimates taken by a
-    separate sink process; returns the node's own latency percentiles and input counts (from
+    this process (serialised messages, publishing only, sleeping between sends), with the
+    estimates taken by a separate sink process; returns the node's own latency percentiles and input counts (from
     its /diagnostics), the sink's, the node's CPU share and RSS samples. ``internals`` false:
     the node uses rclpy's normal delivery (``node_main.INTERNALS_SWITCH``); ``lane`` false:
     every message takes the message path (``message_lane.LANE_SWITCH``). ``relay``: the
@@ -290,8 +291,13 @@ def node_run(rate: float, seconds: float, n_axles: int = 6, reliable: bool = Fal
                 and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)
         time.sleep(1.0)
-        msg = JointState()
-        msg.name = [f"axle_{i + 1}_motor_joint" for i in range(n_axles)]
+        # serialised once, then only the stamp and the values change: the feeder's own cost
+        # per message stays small beside the node's on the two shared cores
+        template, offsets = joint_state_layout(
+            tuple(f"axle_{i + 1}_motor_joint" for i in range(n_axles)))
+        message = bytearray(template)
+        values = f"<{n_axles}d"
+        struct.pack_into(values, message, offsets["effort"], *([2000.0] * n_axles))
         cpu0, wall0 = _cpu_seconds(proc.pid), time.monotonic()
         rss = [(0.0, _rss_mb(proc.pid))]
         n = int(rate * seconds)
@@ -305,11 +311,11 @@ def node_run(rate: float, seconds: float, n_axles: int = 6, reliable: bool = Fal
                 time.sleep(wait)
             lateness.append(time.monotonic() - target)
             ns = time.time_ns()
-            msg.header.stamp.sec, msg.header.stamp.nanosec = ns // 10 ** 9, ns % 10 ** 9
             t = k / rate
-            msg.position = [40.0 * t + 0.01 * i for i in range(n_axles)]
-            msg.effort = [2000.0] * n_axles
-            pub.publish(msg)
+            struct.pack_into("<iI", message, 4, ns // 10 ** 9, ns % 10 ** 9)
+            struct.pack_into(values, message, offsets["position"],
+                             *(40.0 * t + 0.01 * i for i in range(n_axles)))
+            pub.publish(bytes(message))
             if sample_rss_every and t >= next_rss:
                 rss.append((t, _rss_mb(proc.pid)))
                 next_rss += sample_rss_every
