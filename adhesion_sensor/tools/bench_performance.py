@@ -245,8 +245,9 @@ def node_run(rate: float, seconds: float, n_axles: int = 6, reliable: bool = Fal
              lane: bool = True) -> dict:
     """Feed the observer node JointState at ``rate`` for ``seconds`` (wall-clock stamps) from
     this process (serialised messages, publishing only, sleeping between sends), with the
-    estimates taken by a separate sink process; returns the node's own latency percentiles and input counts (from
-    its /diagnostics), the sink's, the node's CPU share and RSS samples. ``internals`` false:
+    estimates taken by a separate sink process; returns the node's own latency percentiles and
+    input counts (from its /diagnostics), the sink's, the node's CPU share and RSS samples.
+    ``internals`` false:
     the node uses rclpy's normal delivery (``node_main.INTERNALS_SWITCH``); ``lane`` false:
     every message takes the message path (``message_lane.LANE_SWITCH``). ``relay``: the
     ``relay_node`` in its place (best-effort QoS, no diagnostics)."""
