@@ -140,14 +140,15 @@ def plot_report(path: Path, series: dict[str, Series], truth: dict, title: str,
                 max_axles: int = 6) -> None:
     """Plots in the style of the paper's Figs. 4-11: mu, d(mu)/dt, theta, omega per axle.
     Long series are drawn as their ``envelope`` (a 20 kHz half hour would otherwise draw tens
-    of millions of points for the same picture)."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    of millions of points for the same picture). Drawn on a bare Figure with the Agg canvas:
+    pyplot's import and figure manager cost a third more time than the drawing needs."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
     joints = list(series)[:max_axles]
-    fig, axes = plt.subplots(4, len(joints), figsize=(4.2 * len(joints) + 1, 10),
-                             squeeze=False, sharex="col")
+    fig = Figure(figsize=(4.2 * len(joints) + 1, 10))
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(4, len(joints), squeeze=False, sharex="col")
     for col, joint in enumerate(joints):
         s = series[joint]
         t = np.array(s.stamp)
@@ -178,7 +179,6 @@ def plot_report(path: Path, series: dict[str, Series], truth: dict, title: str,
     fig.subplots_adjust(left=0.9 / width, right=1 - 0.2 / width, top=0.93, bottom=0.06,
                         wspace=0.9 / 4.2, hspace=0.12)
     fig.savefig(path, dpi=90)
-    plt.close(fig)
 
 
 def rounded(value):
