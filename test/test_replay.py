@@ -228,3 +228,31 @@ def test_a_failing_bag_process_is_an_error(tmp_path, bags, params_file):
                    keep_outputs=False, sink=writer)
         finally:
             writer.close()
+
+
+def test_background_plot_equals_the_plot_drawn_in_process(tmp_path, bags, params_file):
+    """report.png from the plot process is the very picture ``plot_report`` draws."""
+    from adhesion_sensor.tools.replay_report import plot_report
+    from adhesion_sensor.tools.replay_run import replay
+
+    out = tmp_path / "out"
+    run_replay(bags / "case1_dry_to_wet", params_file, out)
+    result = replay(bags / "case1_dry_to_wet", settings_from(load_params_file(params_file)))
+    plot_report(tmp_path / "here.png", result.series, result.truth,
+                "adhesion replay: case1_dry_to_wet")
+    assert (out / "report.png").read_bytes() == (tmp_path / "here.png").read_bytes()
+
+
+def test_a_failing_plot_process_is_an_error(tmp_path, bags, params_file, monkeypatch):
+    """A plot that cannot be drawn fails the command (OSError with the plot process's reason)
+    and leaves no output folder behind."""
+    from adhesion_sensor.tools import replay_report
+
+    def broken(*args):
+        raise RuntimeError("no canvas today")
+
+    monkeypatch.setattr(replay_report, "draw_panels", broken)   # inherited by the fork
+    out = tmp_path / "out"
+    with pytest.raises(OSError, match=r"(?s)drawing report\.png failed: .*no canvas today"):
+        run_replay(bags / "case1_dry_to_wet", params_file, out)
+    assert not out.exists()

@@ -19,7 +19,13 @@ from adhesion_sensor.core.estimator import ESTIMATOR_NAMES
 from adhesion_sensor.core.parameters import load_params_file, settings_from
 from adhesion_sensor.io.bagio import JOINT_STATES_TOPIC, TRUTH_TOPIC, BagError
 from adhesion_sensor.io.replay_outputs import BackgroundWriter, OutputWriter
-from adhesion_sensor.tools.replay_report import build_report, plot_report, rounded
+from adhesion_sensor.tools.replay_report import (
+    BackgroundPlot,
+    build_report,
+    draw_panels,
+    plot_panels,
+    rounded,
+)
 from adhesion_sensor.tools.replay_run import replay
 
 
@@ -29,8 +35,9 @@ def run_replay(bag: str | Path, params_file: str | Path, out_dir: str | Path,
                estimator: str | None = None, force: bool = False,
                background: bool = True, bulk_outputs: bool = True) -> dict:
     """The whole tool: replay, then write every output atomically into ``out_dir``;
-    ``background``: the CSV is written by a second process
-    (``replay_outputs.BackgroundWriter``), else in this one; ``bulk_outputs`` false writes
+    ``background``: the estimate bag is written by a second process
+    (``replay_outputs.BackgroundWriter``) and the plot drawn by a third
+    (``replay_report.BackgroundPlot``), else both in this one; ``bulk_outputs`` false writes
     every output message by message (the benchmark's reference path).
 
     Raises:
@@ -51,27 +58,38 @@ def run_replay(bag: str | Path, params_file: str | Path, out_dir: str | Path,
     staging = out_dir.parent / f".{out_dir.name}.partial.{os.getpid()}"
     shutil.rmtree(staging, ignore_errors=True)
     staging.mkdir()
+    plotter = None
     try:
+        if plot and background:
+            plotter = BackgroundPlot()
         writer = (BackgroundWriter if background else OutputWriter)(staging, storage)
         try:
             result = replay(bag, settings, topic, truth_topic, keep_outputs=False,
                             progress=progress, sink=writer if bulk_outputs else writer.__call__)
-            # report and plot while the CSV process finishes its queue
+            # report and plot while the bag process finishes its queue
             report = rounded(build_report(result, bag, settings))
             (staging / "report.json").write_text(json.dumps(report, indent=2, default=float))
             if plot:
-                plot_report(staging / "report.png", result.series, result.truth,
-                            f"adhesion replay: {Path(bag).name}")
+                panels = plot_panels(result.series, result.truth)
+                title = f"adhesion replay: {Path(bag).name}"
+                if plotter is not None:
+                    plotter.draw(staging / "report.png", panels, title)
+                else:
+                    draw_panels(staging / "report.png", panels, title)
         except BaseException:
             writer.close(abort=True)
             raise
         writer.close()
+        if plotter is not None:
+            plotter.wait()
         if out_dir.is_dir():
             shutil.rmtree(out_dir)
         elif out_dir.exists():
             out_dir.unlink()
         staging.rename(out_dir)
     finally:
+        if plotter is not None:
+            plotter.close()
         shutil.rmtree(staging, ignore_errors=True)
     return report
 

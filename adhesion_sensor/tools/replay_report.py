@@ -3,6 +3,8 @@ content, the paper-style plot, and the series of a live recording."""
 
 from __future__ import annotations
 
+import multiprocessing
+import traceback
 from pathlib import Path
 
 import numpy as np
@@ -136,38 +138,50 @@ def envelope(t: np.ndarray, y: np.ndarray, buckets: int = PLOT_BUCKETS
     return np.repeat(t[starts], 2), np.column_stack([low, high]).reshape(-1)
 
 
-def plot_report(path: Path, series: dict[str, Series], truth: dict, title: str,
-                max_axles: int = 6) -> None:
-    """Plots in the style of the paper's Figs. 4-11: mu, d(mu)/dt, theta, omega per axle.
-    Long series are drawn as their ``envelope`` (a 20 kHz half hour would otherwise draw tens
-    of millions of points for the same picture). Drawn on a bare Figure with the Agg canvas:
-    pyplot's import and figure manager cost a third more time than the drawing needs."""
+def plot_panels(series: dict[str, Series], truth: dict, max_axles: int = 6) -> list[dict]:
+    """What the paper-style plot (Figs. 4-11) draws, as small arrays: per axle (the first
+    ``max_axles``) its joint, four rows of lines (mu, d(mu)/dt, theta, omega; each line
+    (t, y, style, width, label), truth first) and the peak flag, all as ``envelope`` (a 20 kHz
+    half hour would otherwise draw tens of millions of points for the same picture)."""
+    panels = []
+    for joint in list(series)[:max_axles]:
+        s = series[joint]
+        t = np.array(s.stamp)
+        rows: list[list[tuple]] = [[], [], [], []]
+        tr = truth_series(truth, joint, t)
+        if tr is not None:
+            tt = t[tr["matched"]]
+            for row, name in zip(rows, ("mu", "mu_dot", "motor_angle", "motor_speed")):
+                row.append((*envelope(tt, tr[name]), "r-", 1.5, "actual"))
+        for row, values, style, label in zip(
+                rows, (s.mu, s.mu_dot, s.theta, s.motor_speed), ("k--", "k--", "b:", "k--"),
+                ("observed", "observed", "measured", "observed")):
+            row.append((*envelope(t, values), style, 1.0, label))
+        panels.append({"joint": joint, "rows": rows,
+                       "flag": envelope(t, np.array(s.peak, float))})
+    return panels
+
+
+def draw_panels(path: Path | str, panels: list[dict], title: str) -> None:
+    """Draw ``plot_panels`` into the PNG ``path``, on a bare Figure with the Agg canvas
+    (pyplot's import and figure manager cost a third more time than the drawing needs)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    joints = list(series)[:max_axles]
-    fig = Figure(figsize=(4.2 * len(joints) + 1, 10))
+    fig = Figure(figsize=(4.2 * len(panels) + 1, 10))
     FigureCanvasAgg(fig)
-    axes = fig.subplots(4, len(joints), squeeze=False, sharex="col")
-    for col, joint in enumerate(joints):
-        s = series[joint]
-        t = np.array(s.stamp)
-        tr = truth_series(truth, joint, t)
+    axes = fig.subplots(4, len(panels), squeeze=False, sharex="col")
+    for col, panel in enumerate(panels):
         ax = axes[:, col]
-        if tr is not None:
-            tt = t[tr["matched"]]
-            for a, name in zip(ax, ("mu", "mu_dot", "motor_angle", "motor_speed")):
-                a.plot(*envelope(tt, tr[name]), "r-", lw=1.5, label="actual")
-        ax[0].plot(*envelope(t, s.mu), "k--", lw=1, label="observed")
-        ax[1].plot(*envelope(t, s.mu_dot), "k--", lw=1, label="observed")
-        ax[2].plot(*envelope(t, s.theta), "b:", lw=1, label="measured")
-        ax[3].plot(*envelope(t, s.motor_speed), "k--", lw=1, label="observed")
-        flag_t, flag = envelope(t, np.array(s.peak, float))
+        for a, lines in zip(ax, panel["rows"]):
+            for t, y, style, width, label in lines:
+                a.plot(t, y, style, lw=width, label=label)
+        flag_t, flag = panel["flag"]
         if flag.any():
             ax[0].fill_between(flag_t, 0, 1, where=flag > 0, step="post",
                                transform=ax[0].get_xaxis_transform(), color="orange",
                                alpha=0.25, label="peak flag")
-        ax[0].set_title(joint, fontsize=9)
+        ax[0].set_title(panel["joint"], fontsize=9)
         for a, label in zip(ax, ("mu [-]", "dmu/dt [1/s]", "theta [rad]", "omega [rad/s]")):
             a.set_ylabel(label)
             a.grid(alpha=0.3)
@@ -179,6 +193,67 @@ def plot_report(path: Path, series: dict[str, Series], truth: dict, title: str,
     fig.subplots_adjust(left=0.9 / width, right=1 - 0.2 / width, top=0.93, bottom=0.06,
                         wspace=0.9 / 4.2, hspace=0.12)
     fig.savefig(path, dpi=90)
+
+
+def plot_report(path: Path, series: dict[str, Series], truth: dict, title: str,
+                max_axles: int = 6) -> None:
+    """The paper-style plot of ``series`` (and the truth) into the PNG ``path``."""
+    draw_panels(path, plot_panels(series, truth, max_axles), title)
+
+
+def _plot_worker(jobs) -> None:
+    """The plot process: matplotlib imported at once (while the replay runs), then one
+    ``draw_panels`` job from the pipe ``jobs``; replies None or the error."""
+    try:
+        from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: F401
+        from matplotlib.figure import Figure  # noqa: F401
+        job = jobs.recv()
+    except EOFError:              # the replay ended without a plot
+        return
+    if job is None:
+        return
+    try:
+        draw_panels(*job)
+        jobs.send(None)
+    except BaseException:
+        jobs.send(traceback.format_exc(limit=3))
+
+
+class BackgroundPlot:
+    """report.png drawn by a second process (forked; spawned where fork is missing) that
+    imports matplotlib while the replay runs, and draws while the estimate bag finishes:
+    the plot leaves the command's critical path. ``wait`` raises OSError with the plot
+    process's error if it failed."""
+
+    def __init__(self):
+        methods = multiprocessing.get_all_start_methods()
+        context = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
+        self._jobs, child = context.Pipe()
+        self._process = context.Process(target=_plot_worker, args=(child,),
+                                        name="adhesion-replay-plot", daemon=True)
+        self._process.start()
+        child.close()
+
+    def draw(self, path: Path, panels: list[dict], title: str) -> None:
+        """Hand over the plot (``plot_panels``); returns at once."""
+        self._jobs.send((str(path), panels, title))
+
+    def wait(self) -> None:
+        """Until the plot is written; OSError if it could not be."""
+        try:
+            reason = self._jobs.recv()
+        except EOFError:
+            reason = f"the plot process ended with exit code {self._process.exitcode}"
+        self._process.join()
+        if reason is not None:
+            raise OSError(f"drawing report.png failed: {reason}")
+
+    def close(self) -> None:
+        """Stop the plot process if it still runs (after a failure elsewhere)."""
+        if self._process.is_alive():
+            self._process.kill()
+        self._process.join()
+        self._jobs.close()
 
 
 def rounded(value):
