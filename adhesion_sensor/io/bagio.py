@@ -143,6 +143,11 @@ class BagWriter:
 
 #: rosbags versions whose Writer internals ``_bulk_sqlite_insert`` was checked against
 BULK_SQLITE_VERSIONS = ("0.11.",)
+#: rows of one INSERT statement (3 parameters each: under SQLite's oldest limit of 999)
+ROWS_PER_INSERT = 256
+_INSERT_ONE = "INSERT INTO messages (topic_id, timestamp, data) VALUES(?, ?, ?)"
+_INSERT_MANY = ("INSERT INTO messages (topic_id, timestamp, data) VALUES"
+                + ",".join(["(?, ?, ?)"] * ROWS_PER_INSERT))
 
 
 @lru_cache(maxsize=1)
@@ -152,10 +157,11 @@ def _rosbags_version() -> str:
 
 
 def _bulk_sqlite_insert(writer: Writer, connection, stamps: list[int], rows) -> bool:
-    """Insert (log time, data) ``rows`` of ``connection`` with one ``executemany``, as
-    rosbags' sqlite3 storage inserts them one by one, and keep the writer's counts and time
-    range. Only for the rosbags versions in BULK_SQLITE_VERSIONS, an uncompressed sqlite3
-    bag and the attributes found there; False (nothing written) otherwise."""
+    """Insert (log time, data) ``rows`` of ``connection`` in order, ROWS_PER_INSERT per
+    statement, as rosbags' sqlite3 storage inserts them one by one, and keep the writer's
+    counts and time range. Only for the rosbags versions in BULK_SQLITE_VERSIONS, an
+    uncompressed sqlite3 bag and the attributes found there; False (nothing written)
+    otherwise."""
     from rosbags.rosbag2.enums import CompressionMode
     from rosbags.rosbag2.storage_sqlite3 import Sqlite3Writer
     storage = getattr(writer, "storage", None)
@@ -164,9 +170,12 @@ def _bulk_sqlite_insert(writer: Writer, connection, stamps: list[int], rows) -> 
             and getattr(writer, "compression_mode", None) == CompressionMode.NONE
             and all(hasattr(writer, a) for a in ("counts", "min_timestamp", "max_timestamp"))):
         return False
-    storage.cursor.executemany(
-        "INSERT INTO messages (topic_id, timestamp, data) VALUES(?, ?, ?)",
-        ((connection.id, t, data) for t, data in rows))
+    # many rows per statement: a quarter less time per row than one row per statement
+    values = [v for t, data in rows for v in (connection.id, t, data)]
+    width = 3 * ROWS_PER_INSERT
+    full = len(values) // width * width
+    storage.cursor.executemany(_INSERT_MANY, (values[k:k + width] for k in range(0, full, width)))
+    storage.cursor.executemany(_INSERT_ONE, (values[k:k + 3] for k in range(full, len(values), 3)))
     writer.counts[connection.id] += len(stamps)
     writer.min_timestamp = min(min(stamps), writer.min_timestamp)
     writer.max_timestamp = max(max(stamps), writer.max_timestamp)
