@@ -6,7 +6,8 @@
 #      under msg_defs/ changes),
 #   4. this package installed editable (re-installed when setup.py/setup.cfg/package.xml change),
 #   5. a check that the interfaces import,
-#   6. the estimator and plant kernels compiled into numba's cache (loaded from it later).
+#   6. the estimator, message-lane and plant kernels compiled into numba's cache (loaded from
+#      it later).
 # A re-run with nothing changed only compares stamps and takes a second or two.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -78,10 +79,14 @@ fi
 
 "$py" -c "from adhesion_msgs.msg import AdhesionEstimate, PlantState" \
   || { echo "[bootstrap] adhesion_msgs does not import" >&2; exit 1; }
-# compile the estimator kernels into numba's cache once (about 2 s), not in every node
+# compile the estimator kernels and the node's message lane into numba's cache once (about
+# 2 s and 5-15 s), not in every node
 "$py" -c "from adhesion_sensor.core.estimator import warm_up
 from adhesion_sensor.core.parameters import config_path, load_params_file, settings_from
-warm_up(settings_from(load_params_file(config_path('observer.yaml'))).estimator)" \
+from adhesion_sensor.io.message_lane import warm_up_lane
+settings = settings_from(load_params_file(config_path('observer.yaml')))
+warm_up(settings.estimator)
+warm_up_lane(settings)" \
   || { echo "[bootstrap] the estimator kernels do not compile" >&2; exit 1; }
 # and the plant's integrator (else the first live sample of every plant node waits for it)
 "$py" -c "from adhesion_sim.scenario import load_scenario
