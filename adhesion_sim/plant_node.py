@@ -226,7 +226,8 @@ class PlantNode(Node):
     def run(self, executor, stop) -> float | None:
         """Run the scenario to its end, or until ``stop`` is set (then None); returns the
         achieved real-time factor. Callbacks (parameter services, torque commands) are served
-        while it waits for the next sample's time, and every SERVE_INTERVAL of wall time when
+        while it waits for the next sample's time (behind real time: once per sample with a
+        torque command, else every SERVE_INTERVAL), and every SERVE_INTERVAL of wall time when
         running as fast as possible (``speed_factor`` 0; then, open loop, the samples are
         simulated and published in blocks: ``Simulation.step_block``, ``publish_block``)."""
         self.sim.skip_unpublished()
@@ -254,7 +255,13 @@ class PlantNode(Node):
             now = time.perf_counter()
             if speed > 0:
                 due = start + (sample.time - self.scenario.publish_from) / speed
-                serve_until(executor, stop, due, clock=time.perf_counter)
+                if now < due:
+                    serve_until(executor, stop, due, clock=time.perf_counter)
+                elif self.command is not None or now - served > SERVE_INTERVAL:
+                    # behind real time (a slow machine): still take the torque command of
+                    # every sample, and the services
+                    executor.spin_once(timeout_sec=0.0)
+                served = time.perf_counter()
             elif now - served > SERVE_INTERVAL:
                 executor.spin_once(timeout_sec=0.0)
                 served = now
