@@ -81,12 +81,9 @@ fi
   || { echo "[bootstrap] adhesion_msgs does not import" >&2; exit 1; }
 # compile the estimator kernels and the node's message lane into numba's cache once (about
 # 2 s and 5-15 s), not in every node
-"$py" -c "from adhesion_sensor.core.estimator import warm_up
-from adhesion_sensor.core.parameters import config_path, load_params_file, settings_from
+"$py" -c "from adhesion_sensor.core.parameters import config_path, load_params_file, settings_from
 from adhesion_sensor.io.message_lane import warm_up_lane
-settings = settings_from(load_params_file(config_path('observer.yaml')))
-warm_up(settings.estimator)
-warm_up_lane(settings)" \
+warm_up_lane(settings_from(load_params_file(config_path('observer.yaml'))))" \
   || { echo "[bootstrap] the estimator kernels do not compile" >&2; exit 1; }
 # and the plant's integrator (else the first live sample of every plant node waits for it)
 "$py" -c "from adhesion_sim.scenario import load_scenario

@@ -37,8 +37,7 @@ from adhesion_sensor.io.bagio import (
 LAYOUT = ("size", "position", "velocity", "velocity_count", "effort",
           *ESTIMATE_FLOATS, *ESTIMATE_BOOLS)
 L_SIZE, L_POSITION, L_VELOCITY, L_VELOCITY_COUNT, L_EFFORT = range(5)
-L_FLOATS = 5
-L_BOOLS = L_FLOATS + len(ESTIMATE_FLOATS)
+L_FLOATS, L_BOOLS = LAYOUT.index(ESTIMATE_FLOATS[0]), LAYOUT.index(ESTIMATE_BOOLS[0])
 #: kernel output rows of ESTIMATE_FLOATS (``interfaces.estimate_fields``)
 FLOAT_ROWS = np.array([kn.OUT_ROWS.index(name) for name in ESTIMATE_FLOATS], np.int64)
 #: kernel output rows behind ESTIMATE_BOOLS: peak, valid (= converged)
@@ -144,8 +143,7 @@ class MessageLane:
         self.out = np.zeros((1, len(kn.OUT_ROWS), n))
         self.out_bytes = self.out.reshape(-1).view(np.uint8)
         self.layout = np.array([len(raw), position, velocity, n_velocity, effort,
-                                *(offsets[name] for name in ESTIMATE_FLOATS + ESTIMATE_BOOLS)],
-                               np.int64)
+                                *(offsets[name] for name in LAYOUT[L_FLOATS:])], np.int64)
 
     def process(self, raw: bytes) -> tuple[bytes, float] | None:
         """(serialised AdhesionEstimate, input stamp [s]) of ``raw`` if it is the usual
@@ -170,8 +168,9 @@ class MessageLane:
 
 
 def warm_up_lane(settings: ObserverSettings) -> None:
-    """Compile (or load from numba's cache) ``lane_step`` on a throw-away pipeline of
-    ``settings``, so that the node's first usual message costs no compile time."""
+    """Compile (or load from numba's cache) ``lane_step`` and the message path's kernels
+    (``estimator.warm_up``'s) on a throw-away pipeline of ``settings``, so that the node's
+    first message costs no compile time."""
     pipeline = AdhesionPipeline(settings)
     lane = MessageLane(pipeline)
     joints = list(settings.joints) or ["axle_1_motor_joint"]

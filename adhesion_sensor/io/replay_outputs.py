@@ -169,6 +169,13 @@ QUEUE_BLOCKS = 8        # blocks in flight to the bag process (memory stays flat
 POLL = 0.5              # [s] how often a blocked hand-over checks that the bag process runs
 
 
+def process_context():
+    """The multiprocessing context of the replay's helper processes: fork (cheap, the
+    parent's imports come along), spawn where fork is missing."""
+    methods = multiprocessing.get_all_start_methods()
+    return multiprocessing.get_context("fork" if "fork" in methods else "spawn")
+
+
 class BackgroundWriter:
     """The CSV in this process, the estimate bag in a second one (forked; spawned where fork
     is missing) fed through a bounded queue, so its sqlite inserts (the costliest output)
@@ -177,8 +184,7 @@ class BackgroundWriter:
     OSError with the bag process's error if it failed."""
 
     def __init__(self, directory: Path, storage: str):
-        methods = multiprocessing.get_all_start_methods()
-        context = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
+        context = process_context()
         self._queue = context.Queue(QUEUE_BLOCKS)
         self._errors = context.Queue()
         self._process = context.Process(target=_write_bag, name="adhesion-replay-bag",

@@ -25,7 +25,6 @@ from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 
 from adhesion_sensor.core.diagnostics import HealthReporter
-from adhesion_sensor.core.estimator import warm_up
 from adhesion_sensor.core.interfaces import estimate_fields
 from adhesion_sensor.core.parameters import (
     EFFECTIVE_DOCS,
@@ -106,8 +105,7 @@ class ObserverMixin:
         self.settings = settings_from(values)
         self.values = values
         self.pipeline = AdhesionPipeline(self.settings)
-        warm_up(self.settings.estimator)
-        warm_up_lane(self.settings)
+        warm_up_lane(self.settings)     # the estimator's kernels and the lane
         self._applied(self.settings)
 
     def _applied(self, settings: ObserverSettings) -> None:

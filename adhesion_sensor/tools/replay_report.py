@@ -3,7 +3,6 @@ content, the paper-style plot, and the series of a live recording."""
 
 from __future__ import annotations
 
-import multiprocessing
 import traceback
 from pathlib import Path
 
@@ -19,6 +18,7 @@ from adhesion_sensor.io.bagio import (
     read_topics,
     stamp_seconds,
 )
+from adhesion_sensor.io.replay_outputs import process_context
 from adhesion_sensor.tools.replay_run import ReplayResult, Series, truth_row
 
 SIGNIFICANT_DIGITS = 9   # figures of report.json and the summary (float noise removed)
@@ -226,8 +226,7 @@ class BackgroundPlot:
     process's error if it failed."""
 
     def __init__(self):
-        methods = multiprocessing.get_all_start_methods()
-        context = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
+        context = process_context()
         self._jobs, child = context.Pipe()
         self._process = context.Process(target=_plot_worker, args=(child,),
                                         name="adhesion-replay-plot", daemon=True)
