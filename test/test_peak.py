@@ -175,6 +175,46 @@ def test_a_runaway_wheel_does_not_clear_as_steady():
     assert drive(flag, 0.06, [0.0] * 2000, [15.0] * 2000).all()
 
 
+def drive_axles(flag, mu, mu_dot, accel_ms2):
+    """Feed per-sample signals of every axle (arrays of shape (samples, axles)); returns the
+    flag history of the same shape."""
+    n, axles = np.shape(mu_dot)
+    mu = np.broadcast_to(mu, (n, axles))
+    accel = np.broadcast_to(accel_ms2, (n, axles))
+    return np.array([flag.update(mu[k], np.asarray(mu_dot[k]), accel[k] / K, np.zeros(axles),
+                                 np.zeros(axles), np.sign(mu[k]) * 6500.0, np.full(axles, H),
+                                 np.ones(axles, bool)) for k in range(n)])
+
+
+def test_another_axle_gaining_adhesion_moves_the_train_reference():
+    """A train is driven by all its axles (eq. (6)): when axle 0's |mu| climbs 0.02 -> 0.3 (a
+    slid axle gripping dry rail), the train, and so axle 1's wheel, accelerates by up to g x
+    that climb (here over 0.3 s) although axle 1's own |mu| stays at 0.02. Axle 1 is no slip; alone, with only
+    its own adhesion to explain it, the same wheel signal is one (a creep growing at constant
+    |mu|)."""
+    n_climb, n_hold = 300, 1000
+    mu0 = np.concatenate([np.linspace(0.02, 0.3, n_climb), np.full(n_hold, 0.3)])
+    rate0 = np.concatenate([np.full(n_climb, 0.28 / (n_climb * H)), np.zeros(n_hold)])
+    accel = np.concatenate([np.linspace(0.1, 1.5, n_climb), np.full(n_hold, 1.5)])
+    flag = settled(mu=0.02, accel=0.1, axles=2)
+    hist = drive_axles(flag, np.stack([mu0, np.full(mu0.size, 0.02)], 1),
+                       np.stack([rate0, np.zeros(mu0.size)], 1), np.stack([accel, accel], 1))
+    assert not hist.any()
+    alone = settled(mu=0.02, accel=0.1)
+    assert drive(alone, 0.02, np.zeros(mu0.size), accel).any()
+
+
+def test_a_slip_on_one_axle_raises_while_the_others_run_steady():
+    """The other axles lend the reference nothing while their |mu| stays put: a stall on axle
+    0 raises its flag as on a single axle; axle 1 stays down."""
+    accel = np.concatenate([np.linspace(0.25, 1.5, 30), np.full(200, 1.5)])
+    flag = settled(axles=2)
+    hist = drive_axles(flag, 0.11, np.zeros((230, 2)),
+                       np.stack([accel, np.full(230, 0.25)], 1))
+    assert hist[:, 0].any() and 40 <= int(np.argmax(hist[:, 0])) <= 90
+    assert not hist[:, 1].any()
+
+
 def test_axles_are_independent():
     flag = settled(axles=2)
     for _ in range(50):

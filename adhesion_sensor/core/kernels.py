@@ -63,10 +63,10 @@ G_K1, G_DELTA1, G_K2, G_DELTA2, G_KAPPA1, G_DELTA3, G_KAPPA2, G_DELTA4, G_KAPPA3
 FLAG_ROWS = ("flag", "started", "reference", "stall_time", "envelope_up", "envelope_down",
              "raise_time", "clear_time", "steady_time", "direction", "age", "rate_slow",
              "rate_noise", "accel_slow", "accel_noise", "mu_envelope", "rise_budget",
-             "fall_envelope", "stall_creep", "stall_mu", "excursion")
+             "fall_envelope", "stall_creep", "stall_mu", "excursion", "clear_rise")
 FLAG, F_STARTED, REFERENCE, STALL_T, ENV_UP, ENV_DOWN, RAISE_T, CLEAR_T, STEADY_T, \
     DIRECTION, F_AGE, RATE_SLOW, RATE_NOISE, ACCEL_SLOW, ACCEL_NOISE, MU_ENV, BUDGET, \
-    FALL_ENV, STALL_DV, STALL_DMU, EXCURSION = range(21)
+    FALL_ENV, STALL_DV, STALL_DMU, EXCURSION, CLEAR_RISE = range(22)
 
 #: [s] high-pass time constant of the noise estimates, and the longest averaging time.
 NOISE_HIGHPASS = 0.1
@@ -139,7 +139,7 @@ def reset_flag(f, i):
     for row in (FLAG, F_STARTED, STALL_T, RAISE_T, CLEAR_T, STEADY_T, ENV_UP, ENV_DOWN, DIRECTION,
                 F_AGE,
                 RATE_SLOW, RATE_NOISE, ACCEL_SLOW, ACCEL_NOISE, MU_ENV, BUDGET, FALL_ENV,
-                STALL_DV, STALL_DMU, EXCURSION):
+                STALL_DV, STALL_DMU, EXCURSION, CLEAR_RISE):
         f[row, i] = 0.0
 
 
@@ -455,7 +455,12 @@ def peak_axle(f, c, i, mu, mu_dot, motor_accel, torque_rate, torque_surge, torqu
         f[DIRECTION, i] = drive
     sigma = f[DIRECTION, i]
     f[MU_ENV, i] = max(abs(mu), f[MU_ENV, i] * math.exp(-h / MU_ENVELOPE_DECAY))
-    low, high = train_accel_bounds(f[MU_ENV, i], margin, gravity)
+    # the train is driven by every axle: the bounds take the largest recent |mu| of them all
+    # (the others' as last seen)
+    mu_train = 0.0
+    for j in range(f.shape[1]):
+        mu_train = max(mu_train, f[MU_ENV, j])
+    low, high = train_accel_bounds(mu_train, margin, gravity)
     bounded_accel = sigma * min(max(sigma * accel, low), high)
     if f[F_STARTED, i] == 0.0:
         f[F_STARTED, i] = 1.0
@@ -575,8 +580,15 @@ def peak_axle(f, c, i, mu, mu_dot, motor_accel, torque_rate, torque_surge, torqu
             step = 0.0
         f[BUDGET, i] = max(0.0, f[BUDGET, i] - max(step, 0.0))
         f[REFERENCE, i] += sigma * step
-    f[BUDGET, i] = f[BUDGET, i] * math.exp(-h / MU_ENVELOPE_DECAY) \
-        + gravity * max(magnitude_rate, 0.0) * h
+    # the train's acceleration grows with every axle's adhesion: by (6), d(a_t)/dt <=
+    # g sum_j (W_j / M) d|mu_j|/dt <= g max_j d|mu_j|/dt (sum_j W_j <= M). The other axles
+    # count with their clear rise only (beyond their noise thresholds), as last seen.
+    f[CLEAR_RISE, i] = max(magnitude_rate - rate_thr, 0.0) if counting else 0.0
+    rise = max(magnitude_rate, 0.0)
+    for j in range(f.shape[1]):
+        if j != i:
+            rise = max(rise, f[CLEAR_RISE, j])
+    f[BUDGET, i] = f[BUDGET, i] * math.exp(-h / MU_ENVELOPE_DECAY) + gravity * rise * h
     reference = sigma * f[REFERENCE, i]
     if reference < low or reference > high:
         f[REFERENCE, i] = sigma * min(max(reference, low), high)
