@@ -189,9 +189,9 @@ def drive_axles(flag, mu, mu_dot, accel_ms2):
 def test_another_axle_gaining_adhesion_moves_the_train_reference():
     """A train is driven by all its axles (eq. (6)): when axle 0's |mu| climbs 0.02 -> 0.3 (a
     slid axle gripping dry rail), the train, and so axle 1's wheel, accelerates by up to g x
-    that climb (here over 0.3 s) although axle 1's own |mu| stays at 0.02. Axle 1 is no slip; alone, with only
-    its own adhesion to explain it, the same wheel signal is one (a creep growing at constant
-    |mu|)."""
+    that climb (here over 0.3 s) although axle 1's own |mu| stays at 0.02. Axle 1 is no slip;
+    alone, with only its own adhesion to explain it, the same wheel signal is one (a creep
+    growing at constant |mu|)."""
     n_climb, n_hold = 300, 1000
     mu0 = np.concatenate([np.linspace(0.02, 0.3, n_climb), np.full(n_hold, 0.3)])
     rate0 = np.concatenate([np.full(n_climb, 0.28 / (n_climb * H)), np.zeros(n_hold)])
