@@ -86,7 +86,7 @@ STALL_MEMORY = 1.0
 #: slope, but it has run metres per second away from the train and not come back.
 EXCURSION_LIMIT = 2.0
 #: [s] decay of the recent |mu| peak behind the bounds on the train's acceleration.
-MU_ENVELOPE_DECAY = 1.0
+MU_ENVELOPE_DECAY = 0.5
 #: [m/s^3] change of the train's acceleration not caused by the axles' adhesion (drag,
 #: gradient changes) that the reference may follow.
 TRAIN_JERK_DRIFT = 0.05

@@ -40,7 +40,7 @@ class PeakFlagConfig:
     mu_rate_threshold: float = 0.005       # [1/s]
     creep_accel_threshold: float = 0.3     # [m/s^2]
     dwell: float = 0.01                    # [s]
-    steady_clear_time: float = 0.3         # [s]
+    steady_clear_time: float = 0.2         # [s]
     reference_time_constant: float = 0.05  # [s] lag of the train-acceleration reference
     torque_rate_blanking: float = 0.2      # [1/s] torque rate R_g dT_m/dt / (W g r)
     relative_threshold: float = 0.0        # [-] share of the recent |d(mu)/dt| peak (0: off)
