@@ -146,6 +146,27 @@ def test_a_deep_slide_that_looks_steady_holds_until_the_wheel_comes_back():
     assert not drive(flag, 0.1, [-0.3] * 30, [-5.0] * 30)[-1]
 
 
+def test_an_eased_torque_clears_once_the_axle_carries_a_fraction_of_it():
+    """Torque cut to a fifth after a rise: the wheel slows to the train's (now smaller)
+    acceleration, which the held reference (the train's acceleration under full torque) reads
+    as a falling creep. The flag clears once the creep is back below its value at the rise,
+    with |mu| below half of its value then and the wheel moving as a train can (not sooner);
+    a wheel that still transmits most of it, a torque not eased, or a wheel decelerating
+    harder than a train can (still coming back from beyond the peak) holds it. (Steady running
+    would clear it too: pushed out to 1 s here.)"""
+    def cut(mu, torque, accel=-0.2):
+        flag = settled(PeakFlagConfig(steady_clear_time=1.0))
+        drive(flag, 0.11, [-0.1] * 50, [3.0] * 50)
+        assert flag.flag[0]
+        return drive(flag, mu, [0.0] * 400, [accel] * 400, torque=np.full(400, torque))
+
+    eased = cut(0.02, 1300.0)
+    assert not eased[-1] and eased[:200].all()
+    assert cut(0.09, 1300.0).all()
+    assert cut(0.02, 6500.0).all()
+    assert cut(0.02, 1300.0, accel=-1.0).all()
+
+
 def test_clearing_waits_while_torque_moves_fast():
     flag = settled(PeakFlagConfig(torque_rate_blanking=0.2))
     drive(flag, 0.11, [-0.1] * 50, [3.0] * 50)

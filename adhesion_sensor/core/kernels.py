@@ -63,10 +63,11 @@ G_K1, G_DELTA1, G_K2, G_DELTA2, G_KAPPA1, G_DELTA3, G_KAPPA2, G_DELTA4, G_KAPPA3
 FLAG_ROWS = ("flag", "started", "reference", "stall_time", "envelope_up", "envelope_down",
              "raise_time", "clear_time", "steady_time", "direction", "age", "rate_slow",
              "rate_noise", "accel_slow", "accel_noise", "mu_envelope", "rise_budget",
-             "fall_envelope", "stall_creep", "stall_mu", "excursion", "clear_rise")
+             "fall_envelope", "stall_creep", "stall_mu", "excursion", "clear_rise",
+             "torque_at_rise", "mu_at_rise")
 FLAG, F_STARTED, REFERENCE, STALL_T, ENV_UP, ENV_DOWN, RAISE_T, CLEAR_T, STEADY_T, \
     DIRECTION, F_AGE, RATE_SLOW, RATE_NOISE, ACCEL_SLOW, ACCEL_NOISE, MU_ENV, BUDGET, \
-    FALL_ENV, STALL_DV, STALL_DMU, EXCURSION, CLEAR_RISE = range(22)
+    FALL_ENV, STALL_DV, STALL_DMU, EXCURSION, CLEAR_RISE, TORQUE_AT_RISE, MU_AT_RISE = range(24)
 
 #: [s] high-pass time constant of the noise estimates, and the longest averaging time.
 NOISE_HIGHPASS = 0.1
@@ -85,6 +86,9 @@ STALL_MEMORY = 1.0
 #: and steady, decelerating steadily) looks steady, and |mu| noise there looks like a positive
 #: slope, but it has run metres per second away from the train and not come back.
 EXCURSION_LIMIT = 2.0
+#: [-] share of the motor torque at the flag's rise (along the adhesion) below which an eased
+#: torque, once it has settled, with the creep not growing, counts as a positive slope.
+EASED_SHARE = 0.5
 #: [s] decay of the recent |mu| peak behind the bounds on the train's acceleration.
 MU_ENVELOPE_DECAY = 0.5
 #: [m/s^3] change of the train's acceleration not caused by the axles' adhesion (drag,
@@ -139,7 +143,7 @@ def reset_flag(f, i):
     for row in (FLAG, F_STARTED, STALL_T, RAISE_T, CLEAR_T, STEADY_T, ENV_UP, ENV_DOWN, DIRECTION,
                 F_AGE,
                 RATE_SLOW, RATE_NOISE, ACCEL_SLOW, ACCEL_NOISE, MU_ENV, BUDGET, FALL_ENV,
-                STALL_DV, STALL_DMU, EXCURSION, CLEAR_RISE):
+                STALL_DV, STALL_DMU, EXCURSION, CLEAR_RISE, TORQUE_AT_RISE, MU_AT_RISE):
         f[row, i] = 0.0
 
 
@@ -510,10 +514,21 @@ def peak_axle(f, c, i, mu, mu_dot, motor_accel, torque_rate, torque_surge, torqu
     onset = shrinks and rising and settled and ramp_settled and not rebounding
     negative = onset or (grows and falling)     # ... or |mu| recovers as the creep falls
     # |mu| and the creep move together along a clearly positive slope, or |mu| moves while
-    # the wheel keeps pace with the train (a steep, i.e. stable, part of the curve)
+    # the wheel keeps pace with the train (a steep, i.e. stable, part of the curve), or the
+    # torque was eased: below EASED_SHARE of its value at the rise, with |mu| below that share
+    # of its value then (a wheel still decelerating back from beyond the peak transmits most
+    # of it), the creep back below its value then and the wheel moving as a train can (one
+    # still coming back from a slide on a rail that has turned bad moves faster). The
+    # reference, held from before the cut, reads the train's smaller acceleration as a falling
+    # creep and the observer rings after the cut, so neither the slope nor steady running
+    # would show it for a while
     positive = ((rising and magnitude_rate - rate_thr > STALL_SLOPE * (creep_accel + acc_thr))
                 or (shrinks and falling)
-                or ((grows or shrinks) and not (rising or falling) and plausible)) and calm
+                or ((grows or shrinks) and not (rising or falling) and plausible)
+                or (flag and not rising and sigma * torque < EASED_SHARE * f[TORQUE_AT_RISE, i]
+                    and abs(mu) < EASED_SHARE * f[MU_AT_RISE, i] and f[EXCURSION, i] < 0.0
+                    and plausible)
+                ) and calm
     # the creep grows while |mu| barely does: at or past a flat peak. Over the recent window
     # of growth (the last STALL_MEMORY x stall_time of it, exponentially weighted: growth
     # along the stable part of the curve before the peak must not hide the stall), by (7)
@@ -541,6 +556,8 @@ def peak_axle(f, c, i, mu, mu_dot, motor_accel, torque_rate, torque_surge, torqu
         flag = True
         f[CLEAR_T, i] = 0.0
         f[EXCURSION, i] = 0.0
+        f[TORQUE_AT_RISE, i] = sigma * torque
+        f[MU_AT_RISE, i] = abs(mu)
     elif flag and f[CLEAR_T, i] >= dwell and f[CLEAR_T, i] > 0.0 \
             and f[EXCURSION, i] < EXCURSION_LIMIT:
         flag = False

@@ -13,7 +13,10 @@ times the noise measured on each signal.
   ``stall_time`` of a stalled creep (growing while the slope bound over the last
   ``stall_time`` or so of growth stays below 0.05 s/m);
 * held while |mu| recovers as the creep falls (coming back over the peak);
-* cleared after ``dwell`` of a clearly positive slope, or after ``steady_clear_time`` of steady
+* cleared after ``dwell`` of a clearly positive slope (or of an eased torque: below
+  ``kernels.EASED_SHARE`` of its value at the rise, settled, with |mu| below that share of its
+  value then, the creep back below its value then and the wheel moving as a train can), or
+  after ``steady_clear_time`` of steady
   running at an acceleration a train can have, but neither while the creep has grown by more
   than ``kernels.EXCURSION_LIMIT`` since the rise (a deep slide sliding steadily in the tail of
   the curve looks steady; it is past the peak until the wheel comes back);
