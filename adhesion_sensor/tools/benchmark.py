@@ -28,6 +28,16 @@ from adhesion_sensor.tools.bench_common import machine
 from adhesion_sensor.tools.bench_performance import SECTIONS, run_performance
 
 
+def simulated_note(records: list[dict]) -> str:
+    """How much of a campaign's time went into simulating its runs (none when every run came
+    from ``--cache``)."""
+    simulated = sum(r["simulated_seconds"] for r in records
+                    if r["estimator"] == records[0]["estimator"]) if records else 0.0
+    if simulated < 0.05 * len({r["index"] for r in records}):
+        return " (every simulated run read from --cache: estimation and scoring only)"
+    return f" ({simulated:.0f} s of it, summed over the workers, simulating the runs)"
+
+
 def run_campaign_command(args) -> None:
     """``adhesion-benchmark campaign``: print progress and the summary, write the report."""
     from adhesion_sensor.tools import campaign
@@ -58,7 +68,8 @@ def run_campaign_command(args) -> None:
         flags += " --estimators " + " ".join(args.estimators)
     header = (f"# Peak-flag and accuracy campaign\n\n`adhesion-benchmark campaign --runs "
               f"{args.runs} --seed {args.seed}{flags}` on {machine()}, "
-              f"{time.strftime('%Y-%m-%d')}, {seconds:.0f} s with {args.workers} worker(s). "
+              f"{time.strftime('%Y-%m-%d')}, {seconds:.0f} s with {args.workers} worker(s)"
+              f"{simulated_note(records)}. "
               "Flag metrics: `adhesion_sensor/core/metrics.py` (`flag_metrics`); worst axle per "
               "run.")
     text = campaign.report_markdown(records, estimators, args.seed, header)
