@@ -86,10 +86,12 @@ STALL_MEMORY = 1.0
 #: and steady, decelerating steadily) looks steady, and |mu| noise there looks like a positive
 #: slope, but it has run metres per second away from the train and not come back.
 EXCURSION_LIMIT = 2.0
-#: [-] share of the motor torque at the flag's rise (along the adhesion) below which an eased
-#: torque, once it has settled, with the creep not growing, counts as a positive slope.
+#: [-] share of the motor torque and of |mu| at the flag's rise (along the adhesion) below
+#: which an eased torque counts as a positive slope (``peak_axle``: with the creep back and
+#: the wheel moving as a train can).
 EASED_SHARE = 0.5
-#: [s] decay of the recent |mu| peak behind the bounds on the train's acceleration.
+#: [s] memory of the recent |mu| peak behind the bounds on the train's acceleration and of
+#: the budget by which the reference may rise.
 MU_ENVELOPE_DECAY = 0.5
 #: [m/s^3] change of the train's acceleration not caused by the axles' adhesion (drag,
 #: gradient changes) that the reference may follow.
