@@ -600,10 +600,12 @@ def peak_axle(f, c, i, mu, mu_dot, motor_accel, torque_rate, torque_surge, torqu
         f[BUDGET, i] = max(0.0, f[BUDGET, i] - max(step, 0.0))
         f[REFERENCE, i] += sigma * step
     # the train's acceleration grows with every axle's adhesion: by (6), d(a_t)/dt <=
-    # g sum_j (W_j / M) d|mu_j|/dt <= g max_j d|mu_j|/dt (sum_j W_j <= M). The other axles
-    # count with their clear rise only (beyond their noise thresholds), as last seen.
+    # g sum_j (W_j / M) d|mu_j|/dt <= g max_j d|mu_j|/dt (sum_j W_j <= M). This axle counts
+    # with its rise beyond its noise level (noise is no adhesion: the positive half of it fed
+    # the budget, and so the reference, on noisy sensors), the other axles with their clear
+    # rise only (beyond their noise thresholds), as last seen.
     f[CLEAR_RISE, i] = max(magnitude_rate - rate_thr, 0.0) if counting else 0.0
-    rise = max(magnitude_rate, 0.0)
+    rise = max(magnitude_rate - rate_noise, 0.0)
     for j in range(f.shape[1]):
         if j != i:
             rise = max(rise, f[CLEAR_RISE, j])
