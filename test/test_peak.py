@@ -14,16 +14,22 @@ H = 1e-3         # [s]
 def drive(flag, mu, mu_dot, accel_ms2, torque_rate=0.0, surge=0.0, torque=None):
     """Feed per-sample signals of one axle (mu, d(mu)/dt [1/s], wheel acceleration [m/s^2]);
     returns the flag history."""
-    n = len(mu_dot)
-    mu = np.broadcast_to(mu, n)
-    torque = np.sign(mu) * 6500.0 if torque is None else np.broadcast_to(torque, n)
-    out = []
-    for k in range(n):
-        out.append(flag.update(np.array([mu[k]]), np.array([mu_dot[k]]),
-                               np.array([accel_ms2[k] / K]), np.array([torque_rate]),
-                               np.array([surge]), np.array([torque[k]]), np.array([H]),
-                               np.array([True]))[0])
-    return np.array(out)
+    column = [np.reshape(np.asarray(x, float), (-1, 1)) for x in (mu, mu_dot, accel_ms2)]
+    torque = None if torque is None else np.reshape(np.asarray(torque, float), (-1, 1))
+    return drive_axles(flag, *column, torque_rate, surge, torque)[:, 0]
+
+
+def drive_axles(flag, mu, mu_dot, accel_ms2, torque_rate=0.0, surge=0.0, torque=None):
+    """Feed per-sample signals of every axle (arrays of shape (samples, axles), or broadcast
+    to it; torque default: 6500 N m in the direction of mu); returns the flag history of the
+    same shape."""
+    n, axles = np.shape(mu_dot)
+    mu = np.broadcast_to(mu, (n, axles))
+    accel = np.broadcast_to(accel_ms2, (n, axles))
+    torque = np.sign(mu) * 6500.0 if torque is None else np.broadcast_to(torque, (n, axles))
+    return np.array([flag.update(mu[k], np.asarray(mu_dot[k]), accel[k] / K,
+                                 np.full(axles, torque_rate), np.full(axles, surge), torque[k],
+                                 np.full(axles, H), np.ones(axles, bool)) for k in range(n)])
 
 
 def settled(config: PeakFlagConfig | None = None, mu: float = 0.11, accel: float = 0.25,
@@ -194,17 +200,6 @@ def test_a_runaway_wheel_does_not_clear_as_steady():
     flag = settled()
     drive(flag, 0.11, [-0.1] * 50, [3.0] * 50)
     assert drive(flag, 0.06, [0.0] * 2000, [15.0] * 2000).all()
-
-
-def drive_axles(flag, mu, mu_dot, accel_ms2):
-    """Feed per-sample signals of every axle (arrays of shape (samples, axles)); returns the
-    flag history of the same shape."""
-    n, axles = np.shape(mu_dot)
-    mu = np.broadcast_to(mu, (n, axles))
-    accel = np.broadcast_to(accel_ms2, (n, axles))
-    return np.array([flag.update(mu[k], np.asarray(mu_dot[k]), accel[k] / K, np.zeros(axles),
-                                 np.zeros(axles), np.sign(mu[k]) * 6500.0, np.full(axles, H),
-                                 np.ones(axles, bool)) for k in range(n)])
 
 
 def test_another_axle_gaining_adhesion_moves_the_train_reference():

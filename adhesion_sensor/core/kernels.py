@@ -424,6 +424,16 @@ def train_accel_bounds(mu_envelope, margin, gravity):
 
 
 @jit
+def largest_of_others(f, row, i, value):
+    """The largest of ``value`` and of row ``row`` over the axles other than i (their last
+    values: the flag's train-wide quantities)."""
+    for j in range(f.shape[1]):
+        if j != i:
+            value = max(value, f[row, j])
+    return value
+
+
+@jit
 def noise_level(f, i, value, slow_row, noise_row, floor, h, learn):
     """Track the noise of a signal of axle i: its high-pass part (value minus a
     ``NOISE_HIGHPASS`` lag) averaged in absolute value over up to ``NOISE_AVERAGING`` (less
@@ -463,10 +473,8 @@ def peak_axle(f, c, i, mu, mu_dot, motor_accel, torque_rate, torque_surge, torqu
     f[MU_ENV, i] = max(abs(mu), f[MU_ENV, i] * math.exp(-h / MU_ENVELOPE_DECAY))
     # the train is driven by every axle: the bounds take the largest recent |mu| of them all
     # (the others' as last seen)
-    mu_train = 0.0
-    for j in range(f.shape[1]):
-        mu_train = max(mu_train, f[MU_ENV, j])
-    low, high = train_accel_bounds(mu_train, margin, gravity)
+    low, high = train_accel_bounds(largest_of_others(f, MU_ENV, i, f[MU_ENV, i]), margin,
+                                   gravity)
     bounded_accel = sigma * min(max(sigma * accel, low), high)
     if f[F_STARTED, i] == 0.0:
         f[F_STARTED, i] = 1.0
@@ -605,10 +613,7 @@ def peak_axle(f, c, i, mu, mu_dot, motor_accel, torque_rate, torque_surge, torqu
     # the budget, and so the reference, on noisy sensors), the other axles with their clear
     # rise only (beyond their noise thresholds), as last seen.
     f[CLEAR_RISE, i] = max(magnitude_rate - rate_thr, 0.0) if counting else 0.0
-    rise = max(magnitude_rate - rate_noise, 0.0)
-    for j in range(f.shape[1]):
-        if j != i:
-            rise = max(rise, f[CLEAR_RISE, j])
+    rise = largest_of_others(f, CLEAR_RISE, i, max(magnitude_rate - rate_noise, 0.0))
     f[BUDGET, i] = f[BUDGET, i] * math.exp(-h / MU_ENVELOPE_DECAY) + gravity * rise * h
     reference = sigma * f[REFERENCE, i]
     if reference < low or reference > high:
