@@ -104,15 +104,36 @@ def test_nodes_exit_quietly_on_sigint_and_sigterm_at_any_moment(tmp_path, params
         _quiet_exit(observer, obs_log, f"observer, {what}")
 
 
+def _answer(client, executor, request, timeout, resend):
+    """Send ``request`` through ``client`` every ``resend`` s (once if None) until one is
+    answered or ``timeout`` s pass; returns (response or None, seconds from the sending of the
+    answered request to its answer)."""
+    started = time.monotonic()
+    sent = []
+    while time.monotonic() - started < timeout:
+        sent.append((client.call_async(request), time.monotonic()))
+        until = started + timeout if resend is None else min(time.monotonic() + resend,
+                                                              started + timeout)
+        while time.monotonic() < until:
+            executor.spin_once(timeout_sec=0.01)
+            for future, at in sent:
+                if future.done():
+                    return future.result(), time.monotonic() - at
+    return None, timeout
+
+
 def _call(node, executor, srv_type, name, request, timeout=5.0):
+    """Call an idempotent service; the request is sent again after 1 s without an answer.
+    ``wait_for_service`` leaves a race open: the server's response writer may not have matched
+    this new client's reader yet, and then Fast DDS drops the response (rclpy logs "failed to send
+    response (timeout)") and the client waits forever. Returns (response, seconds from the
+    sending of the answered request to its answer)."""
     client = node.create_client(srv_type, name)
     assert client.wait_for_service(timeout_sec=15.0), f"{name} not offered"
-    started = time.monotonic()
-    future = client.call_async(request)
-    executor.spin_until_future_complete(future, timeout_sec=timeout)
-    assert future.done(), f"{name} did not answer within {timeout} s"
+    response, took = _answer(client, executor, request, timeout, resend=1.0)
+    assert response is not None, f"{name} did not answer within {timeout} s"
     node.destroy_client(client)
-    return future.result(), time.monotonic() - started
+    return response, took
 
 
 def _parameter_value(value):
@@ -231,11 +252,24 @@ def _lifecycle(node, executor, transition: str | None = None,
     from lifecycle_msgs.srv import ChangeState, GetState
     accepted = True
     if transition is not None:
+        before = _call(node, executor, GetState, f"/{name}/get_state", GetState.Request())[0]
+        client = node.create_client(ChangeState, f"/{name}/change_state")
+        assert client.wait_for_service(timeout_sec=15.0), f"/{name}/change_state not offered"
         request = ChangeState.Request(transition=Transition(
             id=getattr(Transition, f"TRANSITION_{transition.upper()}")))
-        result, _ = _call(node, executor, ChangeState, f"/{name}/change_state", request,
-                          timeout=30.0)
-        accepted = result.success
+        for _ in range(3):
+            result, _ = _answer(client, executor, request, 10.0, resend=None)
+            if result is not None:
+                accepted = result.success
+                break
+            # a transition is not idempotent: send it again only if it did not run (its answer
+            # may have been lost as in ``_call``)
+            now = _call(node, executor, GetState, f"/{name}/get_state", GetState.Request())[0]
+            if now.current_state.id != before.current_state.id:
+                break
+        else:
+            raise AssertionError(f"/{name}/change_state did not answer {transition} 3 times")
+        node.destroy_client(client)
     state, _ = _call(node, executor, GetState, f"/{name}/get_state", GetState.Request())
     return accepted, state.current_state.label
 
@@ -279,8 +313,11 @@ def test_managed_observer_follows_the_lifecycle(rclpy_context, tmp_path, params_
         # own name: discovery may still list the services of the node just stopped)
         proc = start([executable("adhesion_observer_managed"), "--ros-args", "-r",
                       "__node:=bare_observer"], bare_log, ros_env())
-        assert _lifecycle(probe.node, probe.executor, "configure", "bare_observer") == (
-            False, "unconfigured")
+        try:
+            outcome = _lifecycle(probe.node, probe.executor, "configure", "bare_observer")
+        except AssertionError as error:
+            raise AssertionError(f"{error}; its log:\n{bare_log.read_text()}") from error
+        assert outcome == (False, "unconfigured")
         assert "motor_inertia" in bare_log.read_text()
     finally:
         stop(proc)
