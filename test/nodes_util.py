@@ -15,6 +15,38 @@ RELIABLE_OBSERVER = [
 ]
 
 
+def answer(client, executor, request, timeout, resend):
+    """Send ``request`` through ``client`` every ``resend`` s (once if None) until one is
+    answered or ``timeout`` s pass; returns (response or None, seconds from the sending of the
+    answered request to its answer)."""
+    started = time.monotonic()
+    sent = []
+    while time.monotonic() - started < timeout:
+        sent.append((client.call_async(request), time.monotonic()))
+        until = started + timeout if resend is None else min(time.monotonic() + resend,
+                                                              started + timeout)
+        while time.monotonic() < until:
+            executor.spin_once(timeout_sec=0.01)
+            for future, at in sent:
+                if future.done():
+                    return future.result(), time.monotonic() - at
+    return None, timeout
+
+
+def call(node, executor, srv_type, name, request, timeout=5.0):
+    """Call an idempotent service; the request is sent again after 1 s without an answer.
+    ``wait_for_service`` leaves a race open: the server's response writer may not have matched
+    this new client's reader yet, and then Fast DDS drops the response (rclpy logs "failed to send
+    response (timeout)") and the client waits forever. Returns (response, seconds from the
+    sending of the answered request to its answer)."""
+    client = node.create_client(srv_type, name)
+    assert client.wait_for_service(timeout_sec=15.0), f"{name} not offered"
+    response, took = answer(client, executor, request, timeout, resend=1.0)
+    assert response is not None, f"{name} did not answer within {timeout} s"
+    node.destroy_client(client)
+    return response, took
+
+
 def wait_for_text(log: Path, text: str, proc, timeout: float = 30.0) -> None:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:

@@ -10,7 +10,7 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticStatus
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from nodes_util import Probe, start_observer, stop, wait_for_text
+from nodes_util import Probe, call, start_observer, stop, wait_for_text
 
 from adhesion_sensor.core.input_gate import MESSAGE_REASONS
 
@@ -156,16 +156,12 @@ def test_runtime_parameters_validated_and_applied_without_glitch(observer, rclpy
     from rcl_interfaces.srv import SetParameters
 
     probe, _, log = observer
-    client = probe.node.create_client(SetParameters, "/adhesion_observer/set_parameters")
-    assert client.wait_for_service(timeout_sec=10)
 
     def set_param(name, value):
         req = SetParameters.Request(parameters=[ParameterMsg(name=name, value=ParameterValue(
             type=ParameterType.PARAMETER_DOUBLE, double_value=value))])
-        future = client.call_async(req)
-        while not future.done():
-            probe.spin(0.01)
-        return future.result().results[0]
+        return call(probe.node, probe.executor, SetParameters,
+                    "/adhesion_observer/set_parameters", req, timeout=15.0)[0].results[0]
 
     ramp = [2000.0 + 5200.0 * k * 1e-3 for k in range(2000)]
     for k in range(1000):

@@ -13,7 +13,17 @@ import time
 from pathlib import Path
 
 import pytest
-from nodes_util import RELIABLE_OBSERVER, Probe, executable, ros_env, start, stop, wait_for_text
+from nodes_util import (
+    RELIABLE_OBSERVER,
+    Probe,
+    answer,
+    call,
+    executable,
+    ros_env,
+    start,
+    stop,
+    wait_for_text,
+)
 
 NODE_EXECUTABLES = {
     "adhesion_observer": "observer_bandwidth",
@@ -104,38 +114,6 @@ def test_nodes_exit_quietly_on_sigint_and_sigterm_at_any_moment(tmp_path, params
         _quiet_exit(observer, obs_log, f"observer, {what}")
 
 
-def _answer(client, executor, request, timeout, resend):
-    """Send ``request`` through ``client`` every ``resend`` s (once if None) until one is
-    answered or ``timeout`` s pass; returns (response or None, seconds from the sending of the
-    answered request to its answer)."""
-    started = time.monotonic()
-    sent = []
-    while time.monotonic() - started < timeout:
-        sent.append((client.call_async(request), time.monotonic()))
-        until = started + timeout if resend is None else min(time.monotonic() + resend,
-                                                              started + timeout)
-        while time.monotonic() < until:
-            executor.spin_once(timeout_sec=0.01)
-            for future, at in sent:
-                if future.done():
-                    return future.result(), time.monotonic() - at
-    return None, timeout
-
-
-def _call(node, executor, srv_type, name, request, timeout=5.0):
-    """Call an idempotent service; the request is sent again after 1 s without an answer.
-    ``wait_for_service`` leaves a race open: the server's response writer may not have matched
-    this new client's reader yet, and then Fast DDS drops the response (rclpy logs "failed to send
-    response (timeout)") and the client waits forever. Returns (response, seconds from the
-    sending of the answered request to its answer)."""
-    client = node.create_client(srv_type, name)
-    assert client.wait_for_service(timeout_sec=15.0), f"{name} not offered"
-    response, took = _answer(client, executor, request, timeout, resend=1.0)
-    assert response is not None, f"{name} did not answer within {timeout} s"
-    node.destroy_client(client)
-    return response, took
-
-
 def _parameter_value(value):
     from rclpy.parameter import parameter_value_to_python
     return parameter_value_to_python(value)
@@ -163,16 +141,16 @@ def test_running_plant_serves_its_parameters(rclpy_context, tmp_path):
         while len(got) < 200:
             assert time.monotonic() < deadline and proc.poll() is None, log.read_text()
             executor.spin_once(timeout_sec=0.05)
-        listed, took = _call(node, executor, ListParameters, "/adhesion_plant/list_parameters",
+        listed, took = call(node, executor, ListParameters, "/adhesion_plant/list_parameters",
                              ListParameters.Request())
         assert "speed_factor" in listed.result.names and "scenario" in listed.result.names
         assert took < 1.0, f"list_parameters took {took:.2f} s"
-        values, _ = _call(node, executor, GetParameters, "/adhesion_plant/get_parameters",
+        values, _ = call(node, executor, GetParameters, "/adhesion_plant/get_parameters",
                           GetParameters.Request(names=["scenario", "publish_rate"]))
         assert [_parameter_value(v) for v in values.values] == ["wet_recovery", 1000]
         change = Parameter(name="speed_factor",
                            value=ParameterValue(type=3, double_value=2.0))
-        result, _ = _call(node, executor, SetParameters, "/adhesion_plant/set_parameters",
+        result, _ = call(node, executor, SetParameters, "/adhesion_plant/set_parameters",
                           SetParameters.Request(parameters=[change]))
         assert not result.results[0].successful
         assert "read-only" in result.results[0].reason
@@ -219,7 +197,7 @@ def test_observer_shows_effective_gains(rclpy_context, tmp_path, params_file, se
              "effective.sample_period"]
     try:
         wait_for_text(log, "observing", proc)
-        got, _ = _call(node, executor, GetParameters, "/adhesion_observer/get_parameters",
+        got, _ = call(node, executor, GetParameters, "/adhesion_observer/get_parameters",
                        GetParameters.Request(names=names))
         values = [_parameter_value(v) for v in got.values]
         assert values[0] == 0.0                          # "designed"
@@ -228,15 +206,15 @@ def test_observer_shows_effective_gains(rclpy_context, tmp_path, params_file, se
         assert values[3] == pytest.approx(1e-3)
         set_bw = Parameter(name="observer_bandwidth",
                            value=ParameterValue(type=3, double_value=30.0))
-        result, _ = _call(node, executor, SetParameters, "/adhesion_observer/set_parameters",
+        result, _ = call(node, executor, SetParameters, "/adhesion_observer/set_parameters",
                           SetParameters.Request(parameters=[set_bw]))
         assert result.results[0].successful, result.results[0].reason
-        got, _ = _call(node, executor, GetParameters, "/adhesion_observer/get_parameters",
+        got, _ = call(node, executor, GetParameters, "/adhesion_observer/get_parameters",
                        GetParameters.Request(names=names[:2]))
         assert [_parameter_value(v) for v in got.values] == [30.0, 30.0]
         forged = Parameter(name="effective.gains.k1",
                            value=ParameterValue(type=3, double_value=1.0))
-        result, _ = _call(node, executor, SetParameters, "/adhesion_observer/set_parameters",
+        result, _ = call(node, executor, SetParameters, "/adhesion_observer/set_parameters",
                           SetParameters.Request(parameters=[forged]))
         assert not result.results[0].successful and "read-only" in result.results[0].reason
     finally:
@@ -252,25 +230,25 @@ def _lifecycle(node, executor, transition: str | None = None,
     from lifecycle_msgs.srv import ChangeState, GetState
     accepted = True
     if transition is not None:
-        before = _call(node, executor, GetState, f"/{name}/get_state", GetState.Request())[0]
+        before = call(node, executor, GetState, f"/{name}/get_state", GetState.Request())[0]
         client = node.create_client(ChangeState, f"/{name}/change_state")
         assert client.wait_for_service(timeout_sec=15.0), f"/{name}/change_state not offered"
         request = ChangeState.Request(transition=Transition(
             id=getattr(Transition, f"TRANSITION_{transition.upper()}")))
         for _ in range(3):
-            result, _ = _answer(client, executor, request, 10.0, resend=None)
+            result, _ = answer(client, executor, request, 10.0, resend=None)
             if result is not None:
                 accepted = result.success
                 break
             # a transition is not idempotent: send it again only if it did not run (its answer
-            # may have been lost as in ``_call``)
-            now = _call(node, executor, GetState, f"/{name}/get_state", GetState.Request())[0]
+            # may have been lost as in ``call``)
+            now = call(node, executor, GetState, f"/{name}/get_state", GetState.Request())[0]
             if now.current_state.id != before.current_state.id:
                 break
         else:
             raise AssertionError(f"/{name}/change_state did not answer {transition} 3 times")
         node.destroy_client(client)
-    state, _ = _call(node, executor, GetState, f"/{name}/get_state", GetState.Request())
+    state, _ = call(node, executor, GetState, f"/{name}/get_state", GetState.Request())
     return accepted, state.current_state.label
 
 
@@ -288,7 +266,7 @@ def test_managed_observer_follows_the_lifecycle(rclpy_context, tmp_path, params_
     try:
         assert _lifecycle(probe.node, probe.executor) == (True, "unconfigured")
         assert _lifecycle(probe.node, probe.executor, "configure") == (True, "inactive")
-        got, _ = _call(probe.node, probe.executor, GetParameters,
+        got, _ = call(probe.node, probe.executor, GetParameters,
                        "/adhesion_observer/get_parameters",
                        GetParameters.Request(names=["effective.observer_bandwidth"]))
         assert _parameter_value(got.values[0]) > 0
