@@ -64,14 +64,16 @@ def serialised(seconds, names, position, effort, frame_id="", velocity=()):
     return bytes(typestore().serialize_cdr(msg, JOINT_STATE))
 
 
-def stream(m: int = 1500, seed: int = 0) -> list[bytes]:
+def stream(m: int = 1500, seed: int = 0, quantum: float = 0.0) -> list[bytes]:
     """m messages at 1 kHz of three axles (40 rad/s, torque swinging 2000 +- 3000 N m, encoder
-    noise) in the usual layout."""
+    noise, or angles on a lattice of ``quantum`` [rad]) in the usual layout."""
     rng = np.random.default_rng(seed)
     stamps = 3_000_000_000 + np.arange(m, dtype=np.int64) * 1_000_000
     t = stamps * 1e-9
     n = len(JOINTS)
     position = 40.0 * t[:, None] + 0.01 * np.arange(n) + 1e-4 * rng.standard_normal((m, n))
+    if quantum:
+        position = np.round(position / quantum) * quantum
     effort = 2000.0 + 3000.0 * np.sin(2.0 * t[:, None]) + np.zeros((m, n))
     return [row.tobytes() for row in encode_joint_states(stamps, JOINTS, position, effort)]
 
@@ -138,6 +140,20 @@ def test_lane_equals_the_message_path_through_every_fault(estimator):
     raws = faulty(stream())
     taken = compare(observer_settings(estimator), raws)
     assert taken > 0.9 * len(raws), "the usual message takes the lane"
+
+
+def test_lane_equals_the_message_path_while_it_learns_the_encoder():
+    """On a 4096-count encoder the mu observer is retuned to the learnt step mid-stream (gains
+    rule 6): from the same sample on both paths."""
+    settings = observer_settings()
+    assert compare(settings, faulty(stream(quantum=2 * np.pi / 4096))) > 1000
+    pipeline = AdhesionPipeline(settings)
+    lane = MessageLane(pipeline)
+    for raw in stream(300, quantum=2 * np.pi / 4096):
+        node_path(pipeline, lane, raw)
+    estimator = pipeline.estimator
+    assert estimator.encoder_step == pytest.approx(np.full(3, 2 * np.pi / 4096))
+    assert estimator.mu_bandwidth != estimator.observer.gains.filter_bandwidth
 
 
 def test_lane_takes_no_other_layout_and_changes_nothing():

@@ -7,13 +7,21 @@ parameters, or a ROS 2 parameter YAML file) into a validated configuration.
 
 from __future__ import annotations
 
+import copy
 import importlib
 from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
+from adhesion_sensor.core import kernels as kn
 from adhesion_sensor.core.checks import checked_number
-from adhesion_sensor.core.gains import AxleParameters, SmoGains, check_gains, design_gains
+from adhesion_sensor.core.gains import (
+    AxleParameters,
+    SmoGains,
+    check_gains,
+    design_gains,
+    matched_bandwidth,
+)
 from adhesion_sensor.core.kernels import CONVERGED, DIVERGED, PEAK
 from adhesion_sensor.core.observer import Estimate, as_block
 from adhesion_sensor.core.peak import PeakFlag, PeakFlagConfig
@@ -69,11 +77,18 @@ class EstimatorConfig:
                    bandwidth=optional("observer_bandwidth"), gain_overrides=gains, flag=flag,
                    estimator=estimator_name(values.get("estimator", "smo")))
 
-    def gains(self, sample_period: float) -> SmoGains:
-        """Default design for this sample period [s], with the user's overrides applied."""
+    def gains(self, sample_period: float, bandwidth: float | None = None) -> SmoGains:
+        """Default design for this sample period [s] (at ``bandwidth`` [rad/s] if given), with
+        the user's overrides applied."""
         designed = design_gains(self.axle, sample_period, self.max_load_torque,
-                                self.max_load_torque_rate, self.bandwidth or None)
+                                self.max_load_torque_rate, bandwidth or self.bandwidth or None)
         return replace(designed, **self.gain_overrides)
+
+    @property
+    def matches_encoder(self) -> bool:
+        """mu from a second observer matched to the encoder (gains rule 6): when neither the
+        bandwidth nor any gain is set by the user."""
+        return self.bandwidth == 0.0 and not self.gain_overrides
 
     def gain_warnings(self, sample_period: float) -> list[str]:
         """Conditions (21), (27), (40), (46), (51) and the discrete rule that the gains break."""
@@ -164,6 +179,35 @@ class AdhesionEstimator:
         self.flag = PeakFlag(config.flag, n_axles, *_flag_physics(config.axle, gains))
         self.n = n_axles
         self.watch = DivergenceWatch(np.zeros(n_axles), divergence_samples)
+        self.steps = np.zeros((len(kn.STEP_ROWS), n_axles))
+        self.mu_bandwidth = gains.filter_bandwidth
+        self.mu_observer = None
+        if config.matches_encoder:
+            self.mu_observer = estimator_class(config.estimator)(config.axle, gains, n_axles)
+            self.mu_watch = DivergenceWatch(np.zeros(n_axles), divergence_samples)
+
+    @property
+    def encoder_step(self) -> np.ndarray:
+        """Per axle, the learnt encoder step q [rad] (``kernels.encoder_steps``); NaN until it
+        has been seen STEPS_TRUSTED times with at most 5 % of the angle steps off its
+        lattice (a sensor that is not quantised never qualifies)."""
+        w = self.steps
+        trusted = (w[kn.NONZERO] >= kn.STEPS_TRUSTED) & (w[kn.OFF_LATTICE] <= 0.05 * w[kn.NONZERO])
+        return np.where(trusted, w[kn.STEP], np.nan)
+
+    def match_encoder(self) -> None:
+        """Retune the mu observer (bumpless) to w_mu of the coarsest learnt encoder step, or to
+        omega_o while any axle's step is not known (gains rule 6)."""
+        if self.mu_observer is None:
+            return
+        step = self.encoder_step
+        bandwidth = self.observer.gains.filter_bandwidth if np.isnan(step).any() else \
+            matched_bandwidth(self.config.axle, float(step.max()),
+                              float(self.steps[kn.PERIOD].max()))
+        if abs(bandwidth - self.mu_bandwidth) > 1e-3 * self.mu_bandwidth:
+            self.mu_bandwidth = bandwidth
+            self.mu_observer.retune(self.config.axle,
+                                    self.config.gains(self.sample_period, bandwidth))
 
     def check(self, config: EstimatorConfig) -> None:
         """ValueError if ``config`` cannot be applied to this running estimator."""
@@ -177,12 +221,23 @@ class AdhesionEstimator:
         gains = config.gains(self.sample_period)
         self.observer.retune(config.axle, gains)
         self.flag.configure(config.flag, *_flag_physics(config.axle, gains))
+        if not config.matches_encoder:
+            self.mu_observer = None
+            self.mu_bandwidth = gains.filter_bandwidth
+            return
+        if self.mu_observer is None:         # starts as the flag's observer: no bump
+            self.mu_observer = copy.deepcopy(self.observer)
+            self.mu_watch = DivergenceWatch(self.watch.over.copy(), self.watch.samples)
+        self.mu_bandwidth = 0.0              # match again for the new parameters
+        self.match_encoder()
 
     def reset(self, mask: np.ndarray | None = None) -> None:
         """Restart the masked axles (all by default) from their next sample."""
         mask = np.ones(self.n, bool) if mask is None else np.asarray(mask, bool)
         self.observer.reset(mask)
         self.flag.reset(mask)
+        if self.mu_observer is not None:
+            self.mu_observer.reset(mask)
 
     def step(self, theta: np.ndarray, torque: np.ndarray, dt: np.ndarray,
              active: np.ndarray | None = None) -> AxleOutput:
@@ -196,8 +251,25 @@ class AdhesionEstimator:
             active: np.ndarray | None = None) -> np.ndarray:
         """A block of samples, arrays of shape (m, n_axles) (motor angle [rad], motor torque
         [N m], dt [s], active); returns the outputs, shape (m, len(kernels.OUT_ROWS), n): the
-        Estimate fields, the peak flag (only on converged axles), diverged."""
-        return self.observer.run(theta, torque, dt, active, flag=self.flag, watch=self.watch)
+        Estimate fields, the peak flag (only on converged axles), diverged. The flag and
+        d(mu)/dt come from the observer at omega_o, mu and T_L from the encoder-matched one
+        once it has converged (gains rule 6)."""
+        out = self.observer.run(theta, torque, dt, active, flag=self.flag, watch=self.watch)
+        if self.mu_observer is None:
+            return out
+        shape = (len(out), self.n)
+        theta, torque, dt = (as_block(x, shape) for x in (theta, torque, dt))
+        active = np.ones(shape, bool) if active is None else as_block(active, shape, bool)
+        start = 0
+        while start < shape[0]:       # a learnt step applies from the sample after it
+            stop, changed = kn.encoder_steps(self.steps, theta, dt, active, start)
+            kn.take_matched(out[start:stop], self.mu_observer.run(
+                theta[start:stop], torque[start:stop], dt[start:stop], active[start:stop],
+                watch=self.mu_watch))
+            if changed:
+                self.match_encoder()
+            start = stop
+        return out
 
 
 def _flag_physics(axle: AxleParameters, gains: SmoGains) -> tuple[float, float, float]:

@@ -29,6 +29,13 @@ Rule (README "Gain design"):
    relay (16) at the current operating point (l2 inside a small error, less at high load); the
    cascade adds lag_compensation * tau * dT_L/dt from the derivative observer, so ramps are
    tracked without offset.
+6. The published mu (our addition): mu differentiates the angle twice, d(mu)/dt three times, so
+   they bear different bandwidths. The flag and d(mu)/dt run on omega_o above; mu and T_L come
+   from a second observer of the same design whose bandwidth w_mu is matched to the encoder: its
+   quantisation q [rad] (learnt from the angles, ``kernels.encoder_steps``) gives a mu noise of
+   about N(w) = (R_g / (W g r)) J_m q sqrt(h) w^2.5 (within a factor of 3 on steady runs), and
+   w_mu solves N(w_mu) = 0.001, within [35 rad/s, min(150 rad/s, 0.2 / h)]: a fine encoder
+   buys a fast mu (less lag at torque cuts), a coarse one a quiet mu.
 """
 
 from __future__ import annotations
@@ -44,6 +51,8 @@ DEFAULT_MARGIN = 3.0           # rho
 LOAD_BANDWIDTH_FACTOR = 2.0    # load-torque observer bandwidth / omega_o
 MAX_MU = 0.6                   # mu bound behind the default max_load_torque
 MAX_MU_RATE = 5.0              # [1/s] bound behind the default max_load_torque_rate
+MATCHED_NOISE = 1e-3           # N(w_mu) of rule 6 [-]
+MATCHED_RANGE = (35.0, 150.0)  # [rad/s] limits of w_mu (rule 6), the upper also <= 0.2 / h
 
 
 @dataclass(frozen=True)
@@ -101,6 +110,16 @@ class SmoGains:
 def default_bandwidth(sample_period: float) -> float:
     """omega_o [rad/s]: 50 rad/s, lowered to 0.2 / h at slow sample rates (rule 3)."""
     return min(DEFAULT_BANDWIDTH, 0.2 / sample_period)
+
+
+def matched_bandwidth(params: AxleParameters, encoder_step: float,
+                      sample_period: float) -> float:
+    """w_mu [rad/s] of rule 6 for an encoder step q [rad] at sample period h [s]."""
+    noise_per_bandwidth = (params.mu_per_load_torque * params.motor_inertia * encoder_step
+                           * math.sqrt(sample_period))          # N(w) / w^2.5
+    low, high = MATCHED_RANGE
+    return min(max((MATCHED_NOISE / noise_per_bandwidth) ** 0.4, low), high,
+               0.2 / sample_period)
 
 
 def design_gains(params: AxleParameters, sample_period: float,

@@ -142,7 +142,7 @@ class ObserverBase:
         out = np.empty((shape[0], len(kn.OUT_ROWS), self.n))
         over, bound, needed = (np.zeros(self.n), 0.0, 0) if watch is None else \
             (watch.over, self.gains.delta3, watch.samples)
-        flag_state = _NO_FLAG if flag is None else flag.state
+        flag_state = np.zeros((len(kn.FLAG_ROWS), self.n)) if flag is None else flag.state
         for k in range(shape[0]):
             est = self.step(theta[k], torque[k], dt[k], active[k])
             peak = np.zeros(self.n, bool) if flag is None else flag.update(

@@ -65,13 +65,17 @@ def _copy(dst, dst_start, src, src_start, count):
 @jit
 def lane_step(raw, layout, template, message, float_rows, bool_rows, inputs, input_bytes,
               active, out, out_bytes, last_joint_stamp, last_stamp, gap_threshold,
-              max_abs_torque, s, base, g, f, c, over, bound, needed, implicit):
+              max_abs_torque, s, base, g, f, c, over, bound, needed, implicit, matched,
+              steps, ms, mbase, mg, mover, mbound, mout):
     """Estimate the serialised JointState ``raw`` (bytes) if it is the learnt usual message:
-    returns (code, stamp [s]); code 0: not taken, nothing changed; 1: estimated, ``message``
-    holds the AdhesionEstimate; 2: so, and an axle diverged (its row DIVERGED is set).
+    returns (code, stamp [s]); code 0: not taken, nothing changed; else bit 1: estimated,
+    ``message`` holds the AdhesionEstimate; bit 2: an axle diverged (its row DIVERGED is set).
     ``inputs`` (3, n) float64 scratch with ``input_bytes`` its bytes; ``out`` (1, R, n) the
     sample's output rows with ``out_bytes`` its bytes; the gate's ``last_joint_stamp`` and the
-    estimator's arrays as ``CascadedSMO.run`` passes them to ``kernels.smo_run``."""
+    estimator's arrays as ``CascadedSMO.run`` passes them to ``kernels.smo_run``; with
+    ``matched``, the encoder-step watch ``steps`` and the mu observer's arrays (``ms`` ...,
+    ``mout`` its output rows) as ``AdhesionEstimator.run`` uses them; bit 4: the encoder steps
+    ask for ``AdhesionEstimator.match_encoder``."""
     size = layout[L_SIZE]
     n = last_joint_stamp.shape[0]
     position, velocity, effort = layout[L_POSITION], layout[L_VELOCITY], layout[L_EFFORT]
@@ -94,10 +98,16 @@ def lane_step(raw, layout, template, message, float_rows, bool_rows, inputs, inp
     kn.smo_run(s, base, g, f, c, over, bound, needed, inputs[0:1], inputs[1:2], inputs[2:3],
                active, True, implicit, out)
     code = 1
+    if matched:
+        kn.smo_run(ms, mbase, mg, f, c, mover, mbound, needed, inputs[0:1], inputs[1:2],
+                   inputs[2:3], active, False, implicit, mout)
+        kn.take_matched(out, mout)
+        if kn.encoder_steps(steps, inputs[0:1], inputs[2:3], active, 0)[1]:
+            code |= 4
     for i in range(n):
         last_joint_stamp[i] = stamp
         if out[0, kn.DIVERGED, i] == 1.0:
-            code = 2
+            code |= 2
     _copy(message, 4, raw, 4, 8)
     for k in range(len(float_rows)):
         _copy(message, layout[L_FLOATS + k], out_bytes, 8 * n * float_rows[k], 8 * n)
@@ -141,6 +151,7 @@ class MessageLane:
         self.input_bytes = self.inputs.reshape(-1).view(np.uint8)
         self.active = np.ones((1, n), bool)
         self.out = np.zeros((1, len(kn.OUT_ROWS), n))
+        self.matched_out = np.zeros_like(self.out)
         self.out_bytes = self.out.reshape(-1).view(np.uint8)
         self.layout = np.array([len(raw), position, velocity, n_velocity, effort,
                                 *(offsets[name] for name in LAYOUT[L_FLOATS:])], np.int64)
@@ -154,16 +165,22 @@ class MessageLane:
         if self.layout is None or gate.config.unwrap_period != 0.0:
             return None
         observer, watch = estimator.observer, estimator.watch
+        mu = estimator.mu_observer
+        matched = (mu.state, mu.base, mu.gain_vector, estimator.mu_watch.over,
+                   mu.gains.delta3) if mu is not None else \
+            (observer.state, observer.base, observer.gain_vector, watch.over, 0.0)
         code, stamp = lane_step(
             raw, self.layout, self.template, self.message, FLOAT_ROWS, BOOL_ROWS, self.inputs,
             self.input_bytes, self.active, self.out, self.out_bytes, gate.last_joint_stamp,
             gate.last_stamp, gate.config.gap_threshold, gate.config.max_abs_torque,
             observer.state, observer.base, observer.gain_vector, estimator.flag.state,
             estimator.flag.config_vector, watch.over, observer.gains.delta3, watch.samples,
-            observer.IMPLICIT)
+            observer.IMPLICIT, mu is not None, estimator.steps, *matched, self.matched_out)
         if code == 0:
             return None
-        p.advanced(stamp, self.out[0], code == 2)
+        if code & 4:
+            estimator.match_encoder()
+        p.advanced(stamp, self.out[0], bool(code & 2))
         return self.message.tobytes(), stamp
 
 
