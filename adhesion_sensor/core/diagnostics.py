@@ -11,6 +11,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from adhesion_sensor.core.metrics import LatencyHistogram
 from adhesion_sensor.core.pipeline import AdhesionPipeline
 
@@ -60,7 +62,10 @@ class HealthReporter:
         statuses = [Status(f"{self.node_name}: input", self.node_name,
                            OK if rate > 0 else WARN,
                            "receiving" if rate > 0 else "no joint_states", values)]
-        for joint, h in self.pipeline.health.items():
+        est = self.pipeline.estimator
+        steps = est.encoder_step if est is not None else np.full(len(self.pipeline.health),
+                                                                  np.nan)
+        for i, (joint, h) in enumerate(self.pipeline.health.items()):
             samples = h.samples - self._samples.get(joint, 0)
             self._samples[joint] = h.samples
             seen, at = self._divergence.get(joint, (0, None))
@@ -87,6 +92,9 @@ class HealthReporter:
                 ("last_reset_stamp", "" if h.last_reset_stamp is None
                  else f"{h.last_reset_stamp:.6f}"),
                 ("last_reset_reason", h.last_reset_reason),
+                # gains rule 6: the learnt encoder step, the bandwidth mu is estimated at
+                ("encoder_step_rad", "" if np.isnan(steps[i]) else f"{steps[i]:.4e}"),
+                ("mu_bandwidth_rad_s", "" if est is None else f"{est.mu_bandwidth:.1f}"),
                 *((f"rejected.{k}", str(v)) for k, v in sorted(rejections.items())),
             ]
             statuses.append(Status(f"{self.node_name}: {joint}", joint, level, message, values))

@@ -3,6 +3,7 @@ content, the paper-style plot, and the series of a live recording."""
 
 from __future__ import annotations
 
+import math
 import traceback
 from pathlib import Path
 
@@ -89,6 +90,12 @@ def build_report(result: ReplayResult, bag: str | Path, settings: ObserverSettin
         "messages_per_second": round(result.messages / result.seconds, 1)
         if result.seconds > 0 else None,
         "gains": vars(result.pipeline.estimator.observer.gains)
+        if result.pipeline.estimator else None,
+        # gains rule 6: the bandwidth mu came at in the end, from the learnt encoder steps
+        "mu_bandwidth": result.pipeline.estimator.mu_bandwidth
+        if result.pipeline.estimator else None,
+        "encoder_step": {j: None if math.isnan(q) else float(q) for j, q in
+                         zip(gate.joints, result.pipeline.estimator.encoder_step)}
         if result.pipeline.estimator else None,
         "gain_warnings": settings.estimator.gain_warnings(settings.nominal_period),
         "metrics": build_metrics(result.series, result.truth),
