@@ -33,7 +33,7 @@ Rule (README "Gain design"):
    they bear different bandwidths. The flag and d(mu)/dt run on omega_o above; mu and T_L come
    from a second observer of the same design whose bandwidth w_mu is matched to the encoder: its
    quantisation q [rad] (learnt from the angles, ``kernels.encoder_steps``) gives a mu noise of
-   about N(w) = (R_g / (W g r)) J_m q sqrt(h) w^2.5 (within a factor of 3 on steady runs), and
+   about N(w) = (R_g / (W g r)) J_m q sqrt(h) w^2.5 (0.3-1.1 N measured on steady runs), and
    w_mu solves N(w_mu) = 0.001, within [35 rad/s, min(150 rad/s, 0.2 / h)]: a fine encoder
    buys a fast mu (less lag at torque cuts), a coarse one a quiet mu.
 """
