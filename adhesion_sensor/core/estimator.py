@@ -203,7 +203,7 @@ class AdhesionEstimator:
         step = self.encoder_step
         bandwidth = self.observer.gains.filter_bandwidth if np.isnan(step).any() else \
             matched_bandwidth(self.config.axle, float(step.max()),
-                              float(self.steps[kn.PERIOD].max()))
+                              float(self.steps[kn.PERIOD].max()) or self.sample_period)
         if abs(bandwidth - self.mu_bandwidth) > 1e-3 * self.mu_bandwidth:
             self.mu_bandwidth = bandwidth
             self.mu_observer.retune(self.config.axle,
