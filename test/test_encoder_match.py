@@ -85,16 +85,23 @@ def test_the_matched_bandwidth_solves_the_noise_rule_within_its_limits():
 
 
 @pytest.mark.parametrize("rate, counts", [(1000.0, 1024), (5000.0, 4096), (2000.0, 65536)])
-def test_mu_noise_on_a_steady_run_is_about_the_rule(rate, counts):
-    """Constant speed and torque: the mu noise of the matched observer is within the factor
-    the rule states of N = 0.001 (or below it where w_mu is at its upper limit)."""
+def test_mu_noise_on_a_steady_run_is_about_the_rule_and_the_blend_keeps_the_quieter(rate,
+                                                                                   counts):
+    """Constant speed and torque: an observer at w_mu has a mu noise within the factor the
+    rule states of N = 0.001 (or below it where w_mu is at its upper limit); the published mu
+    (the blend, ``kernels.take_matched``) is as quiet as the quieter of the two observers."""
     m = int(6 * rate)
     theta = lattice(60.0 * np.arange(m) / rate + 0.123, counts)[:, None]
-    est, out = run(config(), theta, np.full((m, 1), 3000.0), rate)
-    noise = out[m // 2:, kn.MU, 0].std()
-    at_limit = est.mu_bandwidth == min(MATCHED_RANGE[1], 0.2 * rate)
+    torque = np.full((m, 1), 3000.0)
+    est, out = run(config(), theta, torque, rate)
     assert est.mu_bandwidth != 50.0
+    _, at_matched = run(config(observer_bandwidth=est.mu_bandwidth), theta, torque, rate)
+    _, at_omega_o = run(config(observer_bandwidth=50.0), theta, torque, rate)
+    noise = at_matched[m // 2:, kn.MU, 0].std()
+    at_limit = est.mu_bandwidth == min(MATCHED_RANGE[1], 0.2 * rate)
     assert noise < 2.0 * MATCHED_NOISE and (at_limit or noise > 0.2 * MATCHED_NOISE)
+    published = out[m // 2:, kn.MU, 0].std()
+    assert published <= 1.1 * min(noise, at_omega_o[m // 2:, kn.MU, 0].std())
 
 
 def test_the_flag_and_mu_dot_stay_those_of_the_omega_o_observer():

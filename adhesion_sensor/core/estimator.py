@@ -180,6 +180,7 @@ class AdhesionEstimator:
         self.n = n_axles
         self.watch = DivergenceWatch(np.zeros(n_axles), divergence_samples)
         self.steps = np.zeros((len(kn.STEP_ROWS), n_axles))
+        self.blend = np.zeros((len(kn.BLEND_ROWS), n_axles))
         self.mu_bandwidth = gains.filter_bandwidth
         self.mu_observer = None
         if config.matches_encoder:
@@ -194,6 +195,11 @@ class AdhesionEstimator:
         w = self.steps
         trusted = (w[kn.NONZERO] >= kn.STEPS_TRUSTED) & (w[kn.OFF_LATTICE] <= 0.05 * w[kn.NONZERO])
         return np.where(trusted, w[kn.STEP], np.nan)
+
+    @property
+    def matched_is_faster(self) -> bool:
+        """The encoder-matched observer runs above omega_o (a fine encoder)."""
+        return self.mu_bandwidth > self.observer.gains.filter_bandwidth
 
     def match_encoder(self) -> None:
         """Retune the mu observer (bumpless) to w_mu of the coarsest learnt encoder step, or to
@@ -252,8 +258,8 @@ class AdhesionEstimator:
         """A block of samples, arrays of shape (m, n_axles) (motor angle [rad], motor torque
         [N m], dt [s], active); returns the outputs, shape (m, len(kernels.OUT_ROWS), n): the
         Estimate fields, the peak flag (only on converged axles), diverged. The flag and
-        d(mu)/dt come from the observer at omega_o, mu and T_L from the encoder-matched one
-        once it has converged (gains rule 6)."""
+        d(mu)/dt come from the observer at omega_o, mu and T_L from it blended with the
+        encoder-matched one (gains rule 6, ``kernels.take_matched``)."""
         out = self.observer.run(theta, torque, dt, active, flag=self.flag, watch=self.watch)
         if self.mu_observer is None:
             return out
@@ -265,7 +271,7 @@ class AdhesionEstimator:
             stop, changed = kn.encoder_steps(self.steps, theta, dt, active, start)
             kn.take_matched(out[start:stop], self.mu_observer.run(
                 theta[start:stop], torque[start:stop], dt[start:stop], active[start:stop],
-                watch=self.mu_watch))
+                watch=self.mu_watch), self.blend, dt[start:stop], self.matched_is_faster)
             if changed:
                 self.match_encoder()
             start = stop

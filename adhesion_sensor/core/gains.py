@@ -30,12 +30,14 @@ Rule (README "Gain design"):
    cascade adds lag_compensation * tau * dT_L/dt from the derivative observer, so ramps are
    tracked without offset.
 6. The published mu (our addition): mu differentiates the angle twice, d(mu)/dt three times, so
-   they bear different bandwidths. The flag and d(mu)/dt run on omega_o above; mu and T_L come
-   from a second observer of the same design whose bandwidth w_mu is matched to the encoder: its
+   they bear different bandwidths. The flag and d(mu)/dt run on omega_o above; beside it runs
+   a second observer of the same design whose bandwidth w_mu is matched to the encoder: its
    quantisation q [rad] (learnt from the angles, ``kernels.encoder_steps``) gives a mu noise of
    about N(w) = (R_g / (W g r)) J_m q sqrt(h) w^2.5 (0.3-1.1 N measured on steady runs), and
-   w_mu solves N(w_mu) = 0.001, within [35 rad/s, min(150 rad/s, 0.2 / h)]: a fine encoder
-   buys a fast mu (less lag at torque cuts), a coarse one a quiet mu.
+   w_mu solves N(w_mu) = 0.001, within [35 rad/s, min(150 rad/s, 0.2 / h)]. The published mu
+   and T_L are the slower (quieter) of the two estimates plus the lead of the faster one where
+   that lead exceeds its usual size (``kernels.take_matched``): steady running gets the quiet
+   estimate, a torque cut on a fine encoder the fast one.
 """
 
 from __future__ import annotations

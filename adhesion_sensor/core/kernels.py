@@ -752,12 +752,41 @@ def encoder_steps(w, theta, dt, active, start):
     return theta.shape[0], False
 
 
+#: Blend of the two observers' mu (``take_matched``): rows, the band in RMS differences, the
+#: time constant [s] of that RMS
+BLEND_ROWS = ("blend_started", "blend_variance")
+BLEND_STARTED, BLEND_VARIANCE = range(2)
+BLEND_BAND = 3.0
+BLEND_TIME = 1.0
+
+
 @jit
-def take_matched(out, matched):
-    """The noise-matched observer's mu and T_L (rows MU, OUT_LOAD of ``matched``) into the
-    outputs ``out`` (both (m, len(OUT_ROWS), n)) wherever that observer has converged."""
+def take_matched(out, matched, blend, dt, faster):
+    """Blend the encoder-matched observer's mu and T_L (rows MU, OUT_LOAD of ``matched``) with
+    the outputs ``out`` of the omega_o observer (both (m, len(OUT_ROWS), n); dt (m, n) [s])
+    into ``out`` where both have converged. Of the two, the slower (the matched one unless
+    ``faster``) is the quieter: the output is it plus w d, d = faster mu - slower mu, w = 0
+    while |d| is within BLEND_BAND RMS differences (steady running: the quiet estimate), rising
+    to 1 at twice that (a transient: the fast one). The RMS difference is an exponential mean
+    over BLEND_TIME of d^2 clipped at 9 times itself, so transients barely raise it."""
     for k in range(out.shape[0]):
         for i in range(out.shape[2]):
-            if matched[k, CONVERGED, i] == 1.0:
-                out[k, MU, i] = matched[k, MU, i]
-                out[k, OUT_LOAD, i] = matched[k, OUT_LOAD, i]
+            if matched[k, CONVERGED, i] != 1.0 or out[k, CONVERGED, i] != 1.0:
+                continue
+            if not faster:               # the matched observer is the quiet one
+                for row in (MU, OUT_LOAD):
+                    value = out[k, row, i]
+                    out[k, row, i] = matched[k, row, i]
+                    matched[k, row, i] = value
+            d = matched[k, MU, i] - out[k, MU, i]
+            if blend[BLEND_STARTED, i] == 0.0:
+                blend[BLEND_STARTED, i] = 1.0
+                blend[BLEND_VARIANCE, i] = d * d
+            else:
+                var = blend[BLEND_VARIANCE, i]
+                blend[BLEND_VARIANCE, i] = var + min(dt[k, i] / BLEND_TIME, 1.0) * (
+                    min(d * d, 9.0 * var) - var)
+            band = BLEND_BAND * math.sqrt(blend[BLEND_VARIANCE, i])
+            w = 1.0 if band == 0.0 else min(max((abs(d) - band) / band, 0.0), 1.0)
+            out[k, MU, i] += w * d
+            out[k, OUT_LOAD, i] += w * (matched[k, OUT_LOAD, i] - out[k, OUT_LOAD, i])

@@ -66,16 +66,16 @@ def _copy(dst, dst_start, src, src_start, count):
 def lane_step(raw, layout, template, message, float_rows, bool_rows, inputs, input_bytes,
               active, out, out_bytes, last_joint_stamp, last_stamp, gap_threshold,
               max_abs_torque, s, base, g, f, c, over, bound, needed, implicit, matched,
-              steps, ms, mbase, mg, mover, mbound, mout):
+              steps, blend, faster, ms, mbase, mg, mover, mbound, mout):
     """Estimate the serialised JointState ``raw`` (bytes) if it is the learnt usual message:
     returns (code, stamp [s]); code 0: not taken, nothing changed; else bit 1: estimated,
     ``message`` holds the AdhesionEstimate; bit 2: an axle diverged (its row DIVERGED is set).
     ``inputs`` (3, n) float64 scratch with ``input_bytes`` its bytes; ``out`` (1, R, n) the
     sample's output rows with ``out_bytes`` its bytes; the gate's ``last_joint_stamp`` and the
     estimator's arrays as ``CascadedSMO.run`` passes them to ``kernels.smo_run``; with
-    ``matched``, the encoder-step watch ``steps`` and the mu observer's arrays (``ms`` ...,
-    ``mout`` its output rows) as ``AdhesionEstimator.run`` uses them; bit 4: the encoder steps
-    ask for ``AdhesionEstimator.match_encoder``."""
+    ``matched``, the encoder-step watch ``steps``, the blend state and the mu observer's
+    arrays (``ms`` ..., ``mout`` its output rows) as ``AdhesionEstimator.run`` uses them; bit
+    4: the encoder steps ask for ``AdhesionEstimator.match_encoder``."""
     size = layout[L_SIZE]
     n = last_joint_stamp.shape[0]
     position, velocity, effort = layout[L_POSITION], layout[L_VELOCITY], layout[L_EFFORT]
@@ -101,7 +101,7 @@ def lane_step(raw, layout, template, message, float_rows, bool_rows, inputs, inp
     if matched:
         kn.smo_run(ms, mbase, mg, f, c, mover, mbound, needed, inputs[0:1], inputs[1:2],
                    inputs[2:3], active, False, implicit, mout)
-        kn.take_matched(out, mout)
+        kn.take_matched(out, mout, blend, inputs[2:3], faster)
         if kn.encoder_steps(steps, inputs[0:1], inputs[2:3], active, 0)[1]:
             code |= 4
     for i in range(n):
@@ -175,7 +175,8 @@ class MessageLane:
             gate.last_stamp, gate.config.gap_threshold, gate.config.max_abs_torque,
             observer.state, observer.base, observer.gain_vector, estimator.flag.state,
             estimator.flag.config_vector, watch.over, observer.gains.delta3, watch.samples,
-            observer.IMPLICIT, mu is not None, estimator.steps, *matched, self.matched_out)
+            observer.IMPLICIT, mu is not None, estimator.steps, estimator.blend,
+            estimator.matched_is_faster, *matched, self.matched_out)
         if code == 0:
             return None
         if code & 4:
