@@ -214,22 +214,15 @@ def test_block_outputs_equal_message_outputs(tmp_path, bags, params_file, monkey
         assert len(a) == 5000 and a == b
 
 
-@pytest.mark.parametrize("in_the_way, reason", [("estimates", "exists already"),
-                                                 ("estimates.csv", "Is a directory")])
-def test_a_failing_output_process_is_an_error(tmp_path, bags, params_file, in_the_way,
-                                              reason):
-    """The estimate bag and the CSV are written by a second process; when it cannot write
-    either, the replay reports it (OSError with that process's reason) instead of leaving a
-    short file behind."""
+def test_a_failing_bag_process_is_an_error(tmp_path, bags, params_file):
+    """The estimate bag is written by a second process; when it cannot write, the replay
+    reports it (OSError with that process's reason) instead of leaving a short bag behind."""
     from adhesion_sensor.io.replay_outputs import BackgroundWriter
     from adhesion_sensor.tools.replay_run import replay
 
-    if in_the_way == "estimates":
-        (tmp_path / in_the_way).write_text("in the way")   # the bag directory cannot be made
-    else:
-        (tmp_path / in_the_way).mkdir()                    # nor the CSV file
+    (tmp_path / "estimates").write_text("in the way")    # the bag directory cannot be made
     writer = BackgroundWriter(tmp_path, "sqlite3")
-    with pytest.raises(OSError, match=rf"(?s)estimates failed: .*{reason}"):
+    with pytest.raises(OSError, match=r"(?s)estimates bag failed: .*exists already"):
         try:
             replay(bags / "case1_dry_to_wet", settings_from(load_params_file(params_file)),
                    keep_outputs=False, sink=writer)

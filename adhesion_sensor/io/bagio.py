@@ -6,7 +6,6 @@ installed share directory (venv or ROS prefix) or, in a source tree, in ``msg_de
 
 from __future__ import annotations
 
-import itertools
 import struct
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
@@ -418,17 +417,15 @@ def _raw_messages(path: str | Path, topics: list[str]) -> Iterator[tuple]:
     """(topic, log time [ns], raw CDR bytes, deserialise) of ``topics`` in log-time order,
     ``deserialise(raw)`` being rosbags' for that topic; BagError if a topic is absent or the
     bag is corrupt (naming the file and listing the topics that exist)."""
-    for (names, stamps, raws), decoders in _raw_chunks(path, topics):
-        names = itertools.repeat(names) if isinstance(names, str) else names
-        for topic, timestamp, raw in zip(names, stamps, raws):
+    for rows, decoders in _raw_chunks(path, topics):
+        for topic, timestamp, raw in rows:
             yield topic, timestamp, raw, decoders[topic]
 
 
-def _raw_chunks(path: str | Path, topics: list[str]) -> Iterator[tuple[tuple, dict]]:
-    """``_raw_messages`` in chunks: ((topics, log times [ns], raw CDR buffers), deserialisers
-    by topic), ``topics`` one name when the whole chunk is of that topic, else one per message
-    (``_columns``); straight from the sqlite3 file of a plain sqlite3 bag (``_plain_sqlite``),
-    else from rosbags' reader."""
+def _raw_chunks(path: str | Path, topics: list[str]) -> Iterator[tuple[list, dict]]:
+    """``_raw_messages`` in chunks: (rows of (topic, log time [ns], raw CDR), deserialisers by
+    topic); straight from the sqlite3 file of a plain sqlite3 bag (``_plain_sqlite``), else
+    from rosbags' reader one message per chunk."""
     plain = _plain_sqlite(path)
     reader = None if plain is not None else open_reader(path)
     try:
@@ -444,10 +441,8 @@ def _raw_chunks(path: str | Path, topics: list[str]) -> Iterator[tuple[tuple, di
             connections = [c for c in reader.connections if c.topic in topics]
             decoders = {c.topic: _decoding(path, lambda raw, t=c.msgtype:
                                            reader.deserialize(raw, t)) for c in connections}
-            messages = ((c.topic, t, raw) for c, t, raw in
-                        reader.messages(connections=connections))
-            chunks = (_columns(rows, None) for rows in iter(
-                lambda: list(itertools.islice(messages, CHUNK_ROWS)), []))
+            chunks = ([(c.topic, t, raw)] for c, t, raw in
+                      reader.messages(connections=connections))
         try:
             for rows in chunks:
                 yield rows, decoders
@@ -482,23 +477,11 @@ def _plain_sqlite(path: str | Path) -> tuple[Path, dict[str, tuple[str, int]]] |
     return (db, topics) if db.is_file() else None
 
 
-CHUNK_ROWS = 8192       # messages per chunk read from a bag
-
-
-def _columns(rows: list[tuple], names: dict | None) -> tuple:
-    """(topics, log times, raw buffers) of rows (topic, log time, raw), the topic given by
-    ``names[topic id]`` when ``names``; ``topics`` is one name when every row has it."""
-    ids, stamps, raws = zip(*rows)
-    first = ids[0]
-    if ids.count(first) == len(ids):
-        return (names[first] if names else first), stamps, raws
-    return (tuple(names[i] for i in ids) if names else ids), stamps, raws
-
-
-def _sqlite_chunks(db: Path, topics: list[str], chunk: int = CHUNK_ROWS) -> Iterator[tuple]:
-    """``_columns`` of ``topics``' messages in log-time order, fetched from the bag's sqlite3
-    file ``chunk`` rows at a time (the query rosbags' reader runs, without its per-message
-    generator layers and the whole-table counts it makes on opening)."""
+def _sqlite_chunks(db: Path, topics: list[str], chunk: int = 8192
+                   ) -> Iterator[list[tuple[str, int, bytes]]]:
+    """(topic, log time [ns], raw CDR) rows of ``topics`` in log-time order, fetched from the
+    bag's sqlite3 file ``chunk`` rows at a time (the query rosbags' reader runs, without its
+    per-message generator layers and the whole-table counts it makes on opening)."""
     import sqlite3
     connection = sqlite3.connect(f"file:{db}?immutable=1", uri=True)
     try:
@@ -508,7 +491,7 @@ def _sqlite_chunks(db: Path, topics: list[str], chunk: int = CHUNK_ROWS) -> Iter
             "SELECT topic_id, timestamp, data FROM messages WHERE topic_id IN "
             f"({','.join('?' * len(ids))}) ORDER BY timestamp, id", ids)
         while rows := cursor.fetchmany(chunk):
-            yield _columns(rows, names)
+            yield [(names[i], t, data) for i, t, data in rows]
     finally:
         connection.close()
 
@@ -674,13 +657,12 @@ def read_joint_state_blocks(path: str | Path, topic: str, extra_topics: list[str
         except ValueError as exc:
             raise _corrupt(path, exc) from exc
 
-    for (names, stamps, chunk), decoders in _raw_chunks(path, [topic, *extra_topics]):
-        if names == topic:                                # the usual chunk: joint states only
-            times.extend(stamps)
-            raws.extend(chunk)
+    for rows, decoders in _raw_chunks(path, [topic, *extra_topics]):
+        if all(row[0] == topic for row in rows):         # the usual chunk: joint states only
+            times.extend(row[1] for row in rows)
+            raws.extend(row[2] for row in rows)
         else:
-            names = itertools.repeat(names) if isinstance(names, str) else names
-            for name, timestamp, raw in zip(names, stamps, chunk):
+            for name, timestamp, raw in rows:
                 if name != topic:
                     yield BagMessage(name, timestamp, decoders[name](raw))
                     continue

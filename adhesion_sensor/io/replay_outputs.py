@@ -2,9 +2,10 @@
 
 Every writer is an ``EstimateSink`` (the replay loop's output interface; the survey's Parquet
 sink is another). ``OutputWriter`` writes both in this process. ``BackgroundWriter`` (the
-replay tool's default) writes both in a second process fed through a bounded queue, so the
-bag's sqlite inserts and the CSV's text overlap with reading, estimating and the plot (two
-cores); both write the same bytes (a test compares them).
+replay tool's default) writes the CSV here and the bag in a second process fed through a
+bounded queue, so the bag's sqlite inserts (the costliest output) overlap with reading,
+estimating, the CSV and the plot (two cores); both write the same bytes (a test compares
+them).
 """
 
 from __future__ import annotations
@@ -85,17 +86,12 @@ class CsvWriter:
             self._flush()
 
     def block(self, block: BlockOutput) -> None:
-        self.table(block.stamp, block.joints, block_values(block))
-
-    def table(self, stamp: np.ndarray, joints: list[str], values: dict) -> None:
-        """Rows of a block: stamps (m,) [s], its joints, ``csv_values`` (or ``block_values``)
-        arrays (m, n)."""
         self._flush()
-        m, n = len(stamp), len(joints)
-        columns = {"stamp": np.repeat(stamp, n), "joint": joints * m}
+        values, m, n = block_values(block), len(block.stamp), len(block.joints)
+        columns = {"stamp": np.repeat(block.stamp, n), "joint": block.joints * m}
         columns.update({name: values[name].reshape(-1) for name in _CSV_FLOATS})
         columns.update({name: values[name].reshape(-1) for name in ("peak", "valid")})
-        self._write(columns, joints)
+        self._write(columns, block.joints)
 
     def _flush(self) -> None:
         if self._rows["stamp"]:
@@ -142,13 +138,11 @@ class EstimateBagWriter:
         self._bag.__exit__(None, None, None)
 
 
-def encode_block(block: BlockOutput, values: dict | None = None
-                 ) -> tuple[bytes, int, np.ndarray]:
+def encode_block(block: BlockOutput) -> tuple[bytes, int, np.ndarray]:
     """(CDR bytes of the block's AdhesionEstimate messages, one message's size, log times
-    [ns]) for ``EstimateBagWriter.encoded``; ``values``: its ``block_values`` if at hand."""
+    [ns]) for ``EstimateBagWriter.encoded``."""
     stamp_ns = np.rint(block.stamp * 1e9).astype(np.int64)
-    table, size = encode_estimates(stamp_ns, block.joints,
-                                   block_values(block) if values is None else values)
+    table, size = encode_estimates(stamp_ns, block.joints, block_values(block))
     return table.tobytes(), size, stamp_ns
 
 
@@ -156,18 +150,18 @@ class OutputWriter:
     """Both outputs, in this process."""
 
     def __init__(self, directory: Path, storage: str):
-        self.writers = (CsvWriter(directory), EstimateBagWriter(directory, storage))
+        self._writers = (CsvWriter(directory), EstimateBagWriter(directory, storage))
 
     def __call__(self, out: SensorOutput) -> None:
-        for writer in self.writers:
+        for writer in self._writers:
             writer(out)
 
     def block(self, block: BlockOutput) -> None:
-        for writer in self.writers:
+        for writer in self._writers:
             writer.block(block)
 
     def close(self, abort: bool = False) -> None:
-        for writer in self.writers:
+        for writer in self._writers:
             writer.close(abort)
 
 
@@ -183,34 +177,33 @@ def process_context():
 
 
 class BackgroundWriter:
-    """The CSV and the estimate bag in a second process (forked; spawned where fork is
-    missing) fed through a bounded queue, so the sqlite inserts and the CSV text overlap with
-    reading, estimating and the plot. A block travels as its encoded messages and its CSV
-    columns; outputs of the message path are batched and handed over before the next block;
-    ``close`` waits for both files and raises OSError with that process's error if it
-    failed."""
+    """The CSV in this process, the estimate bag in a second one (forked; spawned where fork
+    is missing) fed through a bounded queue, so its sqlite inserts (the costliest output)
+    overlap with reading, estimating, the CSV and the plot. Outputs of the message path are
+    batched and handed over before the next block; ``close`` waits for the bag and raises
+    OSError with the bag process's error if it failed."""
 
     def __init__(self, directory: Path, storage: str):
         context = process_context()
         self._queue = context.Queue(QUEUE_BLOCKS)
         self._errors = context.Queue()
-        self._process = context.Process(target=_write_outputs, name="adhesion-replay-out",
+        self._process = context.Process(target=_write_bag, name="adhesion-replay-bag",
                                         args=(self._queue, self._errors, str(directory),
                                               storage), daemon=True)
         self._process.start()
+        self._csv = CsvWriter(directory)
         self._pending: list[SensorOutput] = []
 
     def __call__(self, out: SensorOutput) -> None:
+        self._csv(out)
         self._pending.append(out)
         if len(self._pending) >= 4096:
             self._flush()
 
     def block(self, block: BlockOutput) -> None:
         self._flush()
-        values = block_values(block)
-        csv = {name: values[name] for name in (*_CSV_FLOATS, "peak", "valid")}
-        # bytes and bare arrays travel faster than the block
-        self._hand_over((encode_block(block, values), block.stamp, block.joints, csv))
+        self._hand_over(encode_block(block))     # bytes travel faster than the block
+        self._csv.block(block)
 
     def _flush(self) -> None:
         if self._pending:
@@ -232,10 +225,11 @@ class BackgroundWriter:
             reason = self._errors.get(timeout=1.0)
         except queue.Empty:
             reason = f"the bag process ended with exit code {self._process.exitcode}"
-        raise OSError(f"writing the estimates failed: {reason}")
+        raise OSError(f"writing the estimates bag failed: {reason}")
 
     def close(self, abort: bool = False) -> None:
-        """Finish both outputs (``abort``: stop their process without waiting)."""
+        """Finish both outputs (``abort``: stop the bag process without waiting)."""
+        self._csv.close(abort)
         if abort:
             self._process.kill()
             self._process.join()
@@ -248,19 +242,16 @@ class BackgroundWriter:
             self._raise()
 
 
-def _write_outputs(items, errors, directory: str, storage: str) -> None:
-    """The output process: an OutputWriter's two writers fed from ``items`` until None."""
+def _write_bag(items, errors, directory: str, storage: str) -> None:
+    """The bag process: an EstimateBagWriter fed from ``items`` until None."""
     try:
-        writer = OutputWriter(Path(directory), storage)
-        csv, bag = writer.writers
+        writer = EstimateBagWriter(Path(directory), storage)
         for item in iter(items.get, None):
             if isinstance(item, list):
                 for out in item:
                     writer(out)
             else:
-                encoded, stamp, joints, columns = item
-                bag.encoded(*encoded)
-                csv.table(stamp, joints, columns)
+                writer.encoded(*item)
         writer.close()
     except BaseException:
         errors.put(traceback.format_exc(limit=3))
