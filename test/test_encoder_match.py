@@ -1,6 +1,7 @@
 """The encoder-matched mu (gains rule 6): the encoder step learnt from the angles
-(``kernels.encoder_steps``), the bandwidth rule (``gains.matched_bandwidth``), and what it buys:
-a quieter mu on a coarse encoder, less lag on a fine one, the flag and d(mu)/dt untouched."""
+(``kernels.encoder_steps``), the bandwidth rule (``gains.matched_bandwidth``), the blend of the
+two observers (``kernels.take_matched``), and what it buys: a quieter mu on a coarse encoder,
+less lag on a fine one, the flag and d(mu)/dt untouched."""
 
 from __future__ import annotations
 
