@@ -86,6 +86,8 @@ class ObserverBase:
     def __init__(self, params: AxleParameters, gains: SmoGains, n_axles: int):
         self.params, self.gains, self.n = params, gains, n_axles
         self.base = np.zeros((len(kn.BASE_ROWS), n_axles))
+        # the flag state the divergence watch resets when ``run`` is given no flag
+        self._no_flag = np.zeros((len(kn.FLAG_ROWS), n_axles))
         self.settle_time = 8.0 / gains.filter_bandwidth
 
     @property
@@ -142,7 +144,7 @@ class ObserverBase:
         out = np.empty((shape[0], len(kn.OUT_ROWS), self.n))
         over, bound, needed = (np.zeros(self.n), 0.0, 0) if watch is None else \
             (watch.over, self.gains.delta3, watch.samples)
-        flag_state = np.zeros((len(kn.FLAG_ROWS), self.n)) if flag is None else flag.state
+        flag_state = self._no_flag if flag is None else flag.state
         for k in range(shape[0]):
             est = self.step(theta[k], torque[k], dt[k], active[k])
             peak = np.zeros(self.n, bool) if flag is None else flag.update(
