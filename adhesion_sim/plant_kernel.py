@@ -9,8 +9,12 @@ from __future__ import annotations
 
 import math
 
-from adhesion_sensor.core.kernels import jit
+from adhesion_sensor.core.kernels import jit_calling
+from adhesion_sim import adhesion_curves
 from adhesion_sim.adhesion_curves import ADHESION_MODELS, exponential_mu, magic_mu, polach_mu
+
+#: the kernels below call the adhesion formulas: their cache follows that file too
+jit = jit_calling(adhesion_curves)
 
 #: Model ids of the kernel (``axle_mu``), by registry name.
 MODEL_IDS = {name: model.kernel_id for name, model in ADHESION_MODELS.items()}

@@ -82,3 +82,42 @@ def test_step_equals_block(bags, settings, name):
         assert np.array_equal(out.peak, block[k, kn.PEAK] == 1.0)
         assert np.array_equal(out.valid, block[k, kn.CONVERGED] == 1.0)
         assert np.array_equal(out.diverged, block[k, kn.DIVERGED] == 1.0)
+
+
+CALLEE = "from adhesion_sensor.core.kernels import jit\n\n\n@jit\ndef value():\n    return {}\n"
+CALLER = """import callee
+from adhesion_sensor.core.kernels import jit, jit_calling  # noqa: F401
+
+
+@{decorator}
+def twice():
+    return 2.0 * callee.value()
+"""
+
+
+def cached_twice(folder, callee_value: float, decorator: str) -> str:
+    """Write callee.py returning ``callee_value`` (caller.py once), run caller.twice() in a
+    fresh process with numba's cache in ``folder``; its output."""
+    (folder / "callee.py").write_text(CALLEE.format(callee_value))
+    if not (folder / "caller.py").exists():
+        (folder / "caller.py").write_text(CALLER.format(decorator=decorator))
+    env = dict(os.environ, PYTHONPATH=f"{folder}{os.pathsep}{os.environ.get('PYTHONPATH', '')}",
+               NUMBA_CACHE_DIR=str(folder / "cache"))
+    return subprocess.run([sys.executable, "-c", "import caller; print(caller.twice())"],
+                          env=env, capture_output=True, text=True, check=True).stdout.strip()
+
+
+@pytest.mark.skipif(not kn.COMPILED, reason="numba not installed or ADHESION_NO_JIT set")
+def test_a_cached_caller_runs_its_callees_as_they_are_now(tmp_path):
+    """numba keys a cache by the caller's own file: a plain ``jit`` caller keeps the callee it
+    was compiled with after the callee's file changes; ``jit_calling`` (the node's message
+    lane, the plant kernels) compiles it again."""
+    plain, fresh = tmp_path / "plain", tmp_path / "fresh"
+    for folder in (plain, fresh):
+        folder.mkdir()
+    assert cached_twice(plain, 1.0, "jit") == "2.0"
+    assert cached_twice(plain, 3.0, "jit") == "2.0", "numba no longer serves a stale caller"
+    caller = "jit_calling(callee)"
+    assert cached_twice(fresh, 1.0, caller) == "2.0"
+    assert cached_twice(fresh, 3.0, caller) == "6.0"
+    assert cached_twice(fresh, 3.0, caller) == "6.0"

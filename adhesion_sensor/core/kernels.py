@@ -10,8 +10,11 @@ blocks, 2-12 times per sample). State lives in 2-D float arrays, one row per var
 
 from __future__ import annotations
 
+import hashlib
 import math
 import os
+from pathlib import Path
+from types import ModuleType
 
 import numpy as np
 
@@ -27,6 +30,29 @@ except ImportError:
         return function
 
     COMPILED = False
+
+
+def jit_calling(*modules: ModuleType):
+    """``jit`` for a function that calls compiled functions of other ``modules``. numba keys
+    a function's cache by the source of its own file only, and the cached machine code holds
+    its callees as they were compiled: after a change of a callee's file alone (an upgrade, a
+    checkout) the caller would run the old callee. The cache key here also takes the source
+    of each of ``modules``; where numba's cache is not laid out as this expects (as in
+    numba 0.68: ``Dispatcher._cache._cache_file._source_stamp``), the caller is not cached
+    (compiled in each process: slower start, never stale)."""
+    digests = tuple(hashlib.sha256(Path(m.__file__).read_bytes()).digest() for m in modules)
+
+    def decorate(function):
+        dispatcher = jit(function)
+        if COMPILED:
+            try:
+                cache_file = dispatcher._cache._cache_file
+                cache_file._source_stamp = (cache_file._source_stamp, digests)
+            except AttributeError:
+                from numba.core.caching import NullCache
+                dispatcher._cache = NullCache()
+        return dispatcher
+    return decorate
 
 #: ObserverBase state rows: start-up and the peak flag's input signals.
 BASE_ROWS = ("started", "primed", "age", "first_theta", "wheel_accel", "accel_matched",

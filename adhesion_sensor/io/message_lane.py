@@ -20,7 +20,7 @@ import numpy as np
 
 from adhesion_sensor.core import kernels as kn
 from adhesion_sensor.core.interfaces import ESTIMATE_BOOLS, ESTIMATE_FLOATS
-from adhesion_sensor.core.kernels import jit
+from adhesion_sensor.core.kernels import jit, jit_calling
 from adhesion_sensor.core.observer import CascadedSMO
 from adhesion_sensor.core.parameters import ObserverSettings
 from adhesion_sensor.core.pipeline import AdhesionPipeline
@@ -62,7 +62,7 @@ def _copy(dst, dst_start, src, src_start, count):
         dst[dst_start + k] = src[src_start + k]
 
 
-@jit
+@jit_calling(kn)
 def lane_step(raw, layout, template, message, float_rows, bool_rows, inputs, input_bytes,
               active, out, out_bytes, last_joint_stamp, last_stamp, gap_threshold,
               max_abs_torque, s, base, g, f, c, over, bound, needed, implicit, matched,
