@@ -105,6 +105,55 @@ def test_mu_noise_on_a_steady_run_is_about_the_rule_and_the_blend_keeps_the_quie
     assert published <= 1.1 * min(noise, at_omega_o[m // 2:, kn.MU, 0].std())
 
 
+def test_after_a_standstill_start_the_blend_still_keeps_the_quieter():
+    """Standing still the encoder step is not known and both observers are the same; the blend
+    learns the noise of their difference only once they part (a noise level learnt as 0 from
+    identical observers had left the published mu on the faster, noisier one for good)."""
+    rate, m = 1000.0, 7000
+    speed = np.clip(np.arange(m) / rate - 1.0, 0.0, 0.5) * 120.0          # 0 -> 60 rad/s
+    theta = lattice(np.cumsum(speed) / rate + 0.123, 65536)[:, None]
+    torque = np.full((m, 1), 3000.0)
+    est, out = run(config(), theta, torque, rate)
+    assert est.mu_bandwidth > 50.0 and est.matched_is_faster
+    _, at_omega_o = run(config(observer_bandwidth=50.0), theta, torque, rate)
+    _, at_matched = run(config(observer_bandwidth=est.mu_bandwidth), theta, torque, rate)
+    steady = slice(3 * m // 5, m)
+    quiet, loud = (x[steady, kn.MU, 0].std() for x in (at_omega_o, at_matched))
+    assert loud > 1.5 * quiet
+    assert out[steady, kn.MU, 0].std() <= 1.1 * quiet
+
+
+def blended(slow, fast, rate):
+    """``kernels.take_matched`` of two converged estimates of mu, the matched one faster."""
+    m, rows = len(slow), len(kn.OUT_ROWS)
+    out, matched = np.zeros((m, rows, 1)), np.zeros((m, rows, 1))
+    out[:, kn.MU, 0], matched[:, kn.MU, 0] = slow, fast
+    out[:, kn.CONVERGED] = matched[:, kn.CONVERGED] = 1.0
+    kn.take_matched(out, matched, np.zeros((len(kn.BLEND_ROWS), 1)), np.full((m, 1), 1 / rate),
+                    True)
+    return out[:, kn.MU, 0]
+
+
+def test_the_blend_takes_a_lead_that_stands_out_of_the_noise_and_nothing_else():
+    """Steady: the quiet estimate. A lead of the fast one of 3 RMS of the noise of their
+    difference, built up over 50 ms (within the raw band: the low-passed test takes it), and
+    a sudden one of 10 RMS (the raw test takes it at once): the fast one."""
+    rate, m = 1000.0, 4000
+    rng = np.random.default_rng(5)
+    slow = 0.1 + rng.normal(0.0, 2e-4, m)
+    noise = rng.normal(0.0, 3e-4, m)
+    sigma = np.hypot(2e-4, 3e-4)                   # RMS of the difference
+    lead = np.zeros(m)
+    lead[2000:2200] = 3.0 * sigma * np.minimum(np.arange(200) / 50.0, 1.0)
+    lead[3000:3100] = 10.0 * sigma
+    fast = slow + noise + lead
+    published = blended(slow, fast, rate)
+    steady = slice(1000, 2000)
+    assert np.abs(published[steady] - slow[steady]).mean() < 0.1 * sigma
+    for window in (slice(2080, 2200), slice(3002, 3100)):
+        assert np.abs(published[window] - fast[window]).mean() < 0.25 * sigma, window
+
+
 def test_the_flag_and_mu_dot_stay_those_of_the_omega_o_observer():
     theta, torque, _, _ = cut(1000.0, 65536)
     _, matched = run(config(), theta, torque, 1000.0)
