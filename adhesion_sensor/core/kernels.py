@@ -39,16 +39,17 @@ def jit_calling(*modules: ModuleType):
     checkout) the caller would run the old callee. The cache key here also takes the source
     of each of ``modules``; where numba's cache is not laid out as this expects (as in
     numba 0.68: ``Dispatcher._cache._cache_file._source_stamp``), the caller is not cached
-    (compiled in each process: slower start, never stale)."""
-    digests = tuple(hashlib.sha256(Path(m.__file__).read_bytes()).digest() for m in modules)
-
+    (compiled in each process: slower start, never stale); so too where a module's source
+    cannot be read."""
     def decorate(function):
         dispatcher = jit(function)
         if COMPILED:
             try:
+                digests = tuple(hashlib.sha256(Path(m.__file__).read_bytes()).digest()
+                                for m in modules)
                 cache_file = dispatcher._cache._cache_file
                 cache_file._source_stamp = (cache_file._source_stamp, digests)
-            except AttributeError:
+            except (AttributeError, OSError, TypeError):
                 from numba.core.caching import NullCache
                 dispatcher._cache = NullCache()
         return dispatcher
