@@ -186,7 +186,7 @@ class Plant:
         self.omega = np.full(self.n, initial_speed / self.k_speed)
         self._curve = track.curve(self.axle_positions())
         self.last_torque = np.zeros(self.n)
-        self._peak_cache: tuple | None = None
+        self._peak_cache: dict[tuple, float] = {}
         self._padded_cache: dict[int, tuple[CurveParams, np.ndarray]] = {}
 
     def axle_positions(self) -> np.ndarray:
@@ -300,10 +300,29 @@ class Plant:
         return self.peak_at(curve, round(v_t * 2.0) / 2.0)
 
     def peak_at(self, curve: BlendedCurve, speed: float) -> np.ndarray:
-        """``_mu_max`` at a train speed already rounded to 0.5 m/s."""
-        weight = np.round(np.asarray(curve.weight, float), 2)
-        key = (id(curve.params_from), id(curve.params_to), weight.tobytes(), speed)
-        if self._peak_cache is None or self._peak_cache[0] != key:
-            rounded = BlendedCurve(curve.params_from, curve.params_to, weight)
-            self._peak_cache = (key, rounded.peak(max(speed, 0.1))[1])
-        return self._peak_cache[1]
+        """``_mu_max`` at a train speed already rounded to 0.5 m/s. Cached per axle (while a
+        patch passes under one axle the others' peaks stay put); the axles not cached are
+        searched together, with the same numbers as all at once."""
+        weight = np.round(np.asarray(curve.weight, float), 2) * np.ones(self.n)
+        source, target = curve.params_from, curve.params_to
+        keys = [(source.model, source.values[:, i].tobytes(), target.model,
+                 target.values[:, i].tobytes(), w, speed) for i, w in enumerate(weight.tolist())]
+        cache = self._peak_cache
+        missing = [i for i, key in enumerate(keys) if key not in cache]
+        if missing and len(cache) > PEAK_CACHE_SIZE:
+            cache.clear()
+            missing = list(range(self.n))
+        if missing:
+            rounded = BlendedCurve(_columns(source, missing), _columns(target, missing),
+                                   weight[missing])
+            for i, value in zip(missing, rounded.peak(max(speed, 0.1))[1].tolist()):
+                cache[keys[i]] = value
+        return np.array([cache[key] for key in keys])
+
+
+PEAK_CACHE_SIZE = 4096      # peaks kept (curves, weight, speed) before starting afresh
+
+
+def _columns(params: CurveParams, axles: list[int]) -> CurveParams:
+    """The parameters of some axles only."""
+    return CurveParams(params.model, params.values[:, axles])

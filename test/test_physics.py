@@ -142,3 +142,29 @@ def test_block_stepping_gives_the_numbers_of_single_steps(scenario):
             block_sample.truth.time, block_sample.truth.train_speed,
             block_sample.truth.rail_condition)
     assert single.done and count == single.index - round(sc.publish_from * sc.publish_rate)
+
+
+def test_peak_cache_gives_the_peaks_of_a_search_over_all_axles():
+    """``Plant.peak_at`` keeps peaks per axle; whatever it finds cached, it returns the numbers
+    of one grid search over every axle (weights rounded to 0.01), also as axles change
+    curve one at a time and when the cache starts afresh."""
+    from adhesion_sim import physics
+    from adhesion_sim.adhesion_curves import BlendedCurve, CurveParams
+    sc = load_scenario("six_axles")
+    plant = Simulation(sc).plant
+    conditions = ["dry", "wet", "contaminated"]
+    rng = np.random.default_rng(5)
+    for call in range(40):
+        before = [conditions[j] for j in rng.integers(0, 3, sc.n_axles)]
+        after = [conditions[j] for j in rng.integers(0, 3, sc.n_axles)]
+        weight = np.where(rng.random(sc.n_axles) < 0.5, 1.0, rng.random(sc.n_axles))
+        curve = BlendedCurve(CurveParams.for_conditions(sc.adhesion_model, before),
+                             CurveParams.for_conditions(sc.adhesion_model, after), weight)
+        speed = float(rng.choice([0.0, 5.0, 12.5]))
+        if call == 30:
+            physics.PEAK_CACHE_SIZE, size = 8, physics.PEAK_CACHE_SIZE
+        expected = BlendedCurve(curve.params_from, curve.params_to,
+                                np.round(weight, 2)).peak(max(speed, 0.1))[1]
+        np.testing.assert_array_equal(plant.peak_at(curve, speed), expected)
+    physics.PEAK_CACHE_SIZE = size
+    assert len(plant._peak_cache) <= 8 + sc.n_axles
