@@ -192,14 +192,21 @@ def draw_panels(path: Path | str, panels: list[dict], title: str) -> None:
         for a, label in zip(ax, ("mu [-]", "dmu/dt [1/s]", "theta [rad]", "omega [rad/s]")):
             a.set_ylabel(label)
             a.grid(alpha=0.3)
-        ax[0].legend(fontsize=7)
         ax[-1].set_xlabel("stamp [s]")
+    # one legend for the figure, placed, not searched for ("best" scans every line's points)
+    entries = {}
+    for a in axes[0]:
+        for handle, label in zip(*a.get_legend_handles_labels()):
+            entries.setdefault(label, handle)
+    fig.legend(list(entries.values()), list(entries), loc="upper right", fontsize=7,
+               ncols=len(entries))
     fig.suptitle(title)
     # fixed margins: tight_layout would draw the whole figure once more to measure it
     width = fig.get_figwidth()
     fig.subplots_adjust(left=0.9 / width, right=1 - 0.2 / width, top=0.93, bottom=0.06,
                         wspace=0.9 / 4.2, hspace=0.12)
-    fig.savefig(path, dpi=90)
+    # zlib level 1: a third of the default's encoding time for a slightly larger file
+    fig.savefig(path, dpi=90, pil_kwargs={"compress_level": 1})
 
 
 def plot_report(path: Path, series: dict[str, Series], truth: dict, title: str,
