@@ -230,6 +230,21 @@ def test_a_failing_bag_process_is_an_error(tmp_path, bags, params_file):
             writer.close()
 
 
+def test_a_failing_csv_write_is_an_error(tmp_path, bags, params_file, monkeypatch):
+    """estimates.csv is formatted and written by a thread; a write that fails there (here: a
+    full disk) fails the replay with that error, and no output directory is left behind."""
+    import pyarrow.csv
+
+    def full_disk(*args, **kwargs):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(pyarrow.csv, "write_csv", full_disk)
+    out = tmp_path / "out"
+    with pytest.raises(OSError, match="No space left"):
+        run_replay(bags / "case1_dry_to_wet", params_file, out, plot=False)
+    assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
 def test_background_plot_equals_the_plot_drawn_in_process(tmp_path, bags, params_file):
     """report.png from the plot process is the very picture ``plot_report`` draws."""
     from adhesion_sensor.tools.replay_report import plot_report

@@ -13,6 +13,9 @@ from __future__ import annotations
 import multiprocessing
 import queue
 import traceback
+from collections import deque
+from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import wait as concurrent_wait
 from pathlib import Path
 from typing import Protocol
 
@@ -46,6 +49,7 @@ CSV_COLUMNS = ("stamp", "joint", "mu", "mu_dot", "load_torque", "load_torque_dot
 _CSV_FLOATS = ("mu", "mu_dot", "load_torque", "load_torque_dot")
 _QUOTED = (",", '"', "\n", "\r")
 ROWS_PER_WRITE = 4096       # message-path rows gathered before they are written
+CSV_IN_FLIGHT = 4           # tables handed to the CSV thread and not yet written
 
 
 def block_values(block: BlockOutput) -> dict[str, np.ndarray]:
@@ -63,16 +67,21 @@ class CsvWriter:
     pyarrow's CSV writer (compiled; floats in the shortest text that reads back to the same
     float64, as Python's repr; stamp [s] likewise; peak and valid 0/1; a joint name is quoted
     only if it holds a comma, quote or line break). Rows of single messages are gathered and
-    written in order before the next block."""
+    written in order before the next block. The text is formatted and written by a thread
+    (pyarrow releases the GIL), at most CSV_IN_FLIGHT tables behind, so it overlaps with the
+    replay's reading and estimating; a failed write is raised by the next call or ``close``."""
 
     def __init__(self, directory: Path):
         try:
-            import pyarrow.csv  # noqa: F401  (a dependency of the package; checked up front)
+            import pyarrow as pa
+            import pyarrow.csv  # a dependency of the package; checked up front
         except ImportError as exc:
             raise OSError("writing estimates.csv needs pyarrow: pip install pyarrow") from exc
-        self._file = (directory / "estimates.csv").open("wb")
+        self._file = pa.OSFile(str(directory / "estimates.csv"), "wb")   # no GIL to write
         self._file.write((",".join(CSV_COLUMNS) + "\n").encode())
         self._rows: dict[str, list] = {name: [] for name in CSV_COLUMNS}
+        self._thread = ThreadPoolExecutor(1, thread_name_prefix="adhesion-replay-csv")
+        self._in_flight: deque[Future] = deque()
 
     def __call__(self, out: SensorOutput) -> None:
         e, rows, n = out.output.estimate, self._rows, len(out.joints)
@@ -89,7 +98,8 @@ class CsvWriter:
         self._flush()
         values, m, n = block_values(block), len(block.stamp), len(block.joints)
         columns = {"stamp": np.repeat(block.stamp, n), "joint": block.joints * m}
-        columns.update({name: values[name].reshape(-1) for name in _CSV_FLOATS})
+        # copies: the thread formats them after the replay has reused the block's buffers
+        columns.update({name: values[name].reshape(-1).copy() for name in _CSV_FLOATS})
         columns.update({name: values[name].reshape(-1) for name in ("peak", "valid")})
         self._write(columns, block.joints)
 
@@ -105,13 +115,27 @@ class CsvWriter:
                           if name in ("peak", "valid") else columns[name]
                           for name in CSV_COLUMNS})
         quoting = "needed" if any(c in j for j in set(joints) for c in _QUOTED) else "none"
-        pa_csv.write_csv(table, self._file, pa_csv.WriteOptions(include_header=False,
-                                                                quoting_style=quoting))
+        options = pa_csv.WriteOptions(include_header=False, quoting_style=quoting)
+        while len(self._in_flight) >= CSV_IN_FLIGHT or (
+                self._in_flight and self._in_flight[0].done()):
+            self._in_flight.popleft().result()
+        self._in_flight.append(self._thread.submit(pa_csv.write_csv, table, self._file,
+                                                   options))
 
     def close(self, abort: bool = False) -> None:
-        if not abort:
-            self._flush()
-        self._file.close()
+        try:
+            if not abort:
+                self._flush()
+            while self._in_flight:
+                future = self._in_flight.popleft()
+                if abort:
+                    future.cancel()
+                    concurrent_wait([future])
+                else:
+                    future.result()
+        finally:
+            self._thread.shutdown(wait=True, cancel_futures=True)
+            self._file.close()
 
 
 class EstimateBagWriter:
