@@ -4,6 +4,7 @@ content, the paper-style plot, and the series of a live recording."""
 from __future__ import annotations
 
 import math
+import textwrap
 import traceback
 from pathlib import Path
 
@@ -193,17 +194,21 @@ def draw_panels(path: Path | str, panels: list[dict], title: str) -> None:
             a.set_ylabel(label)
             a.grid(alpha=0.3)
         ax[-1].set_xlabel("stamp [s]")
-    # one legend for the figure, placed, not searched for ("best" scans every line's points)
+    # one legend for the figure, placed below the axes, not searched for ("best" scans every
+    # line's points)
     entries = {}
     for a in axes[0]:
         for handle, label in zip(*a.get_legend_handles_labels()):
             entries.setdefault(label, handle)
-    fig.legend(list(entries.values()), list(entries), loc="upper right", fontsize=7,
-               ncols=len(entries))
-    fig.suptitle(title)
-    # fixed margins: tight_layout would draw the whole figure once more to measure it
+    fig.legend(list(entries.values()), list(entries), loc="lower center", fontsize=8,
+               ncols=len(entries), frameon=False)
     width = fig.get_figwidth()
-    fig.subplots_adjust(left=0.9 / width, right=1 - 0.2 / width, top=0.93, bottom=0.06,
+    # wrapped to the figure's width (a long bag name on one axle would be cut off)
+    title = textwrap.fill(title, int(11 * width))
+    fig.suptitle(title, fontsize=10)
+    # fixed margins: tight_layout would draw the whole figure once more to measure it
+    top = 0.95 - 0.02 * (title.count("\n") + 1)
+    fig.subplots_adjust(left=0.9 / width, right=1 - 0.2 / width, top=top, bottom=0.085,
                         wspace=0.9 / 4.2, hspace=0.12)
     # zlib level 1: a third of the default's encoding time for a slightly larger file
     fig.savefig(path, dpi=90, pil_kwargs={"compress_level": 1})
