@@ -144,6 +144,11 @@ class Sensors:
         return angle, torque
 
 
+#: [N m] a measured torque this far from zero is one whose relative noise is certainly drawn
+#: (``Simulation.step_block``): far beyond the rounding of the integrated torque.
+TORQUE_ZERO_MARGIN = 1e-3
+
+
 class Simulation:
     """Runs a scenario sample by sample; torque from the scenario or from a command."""
 
@@ -215,33 +220,39 @@ class Simulation:
         """Up to ``max_samples`` open-loop ``step`` calls at once, with the same numbers: the
         periods go through one compiled call (``Plant.advance_periods``) and the sensors as
         arrays. The block ends where the per-sample path decides (a timed rail change due, a
-        rail patch reached); single steps with stamp jitter and torque noise relative to |T_m|
-        only (whether a sample draws noise then depends on the integrated torque)."""
+        rail patch reached). With stamp jitter and torque noise relative to |T_m| only, whether
+        a sample draws noise depends on its measured torque, and the jitter draws interleave
+        with the noise draws: the block assumes every sample draws noise and is taken only if
+        each sample's measured (delayed) torque is clearly away from zero on some axle
+        (``TORQUE_ZERO_MARGIN``), else one single step."""
         k = min(max_samples, self.n_samples - self.index)
         sensors, model, n = self.sensors, self.sensors.model, self.scenario.n_axles
         jitter = bool(model.stamp_jitter)
         noise_always = model.torque_noise_rms > 0.0
         noise_never = not noise_always and not model.torque_noise_relative
-        if k < 2 or (jitter and not (noise_always or noise_never)):
+        # jitter and relative noise: every sample assumed to draw noise (checked below)
+        noise_drawn = noise_always or (jitter and not noise_never)
+        if k < 2:
             return SampleBlock.of([self.step()])
-        per_sample = (1 + n * noise_always) if jitter else 0     # draws per sample, in order
+        per_sample = (1 + n * noise_drawn) if jitter else 0     # draws per sample, in order
         saved = sensors.rng.bit_generator.state
         t1 = np.arange(self.index + 1, self.index + k + 1) * self.period
         if jitter:
             t1 = t1 + sensors.jitters(sensors.rng.standard_normal((k, per_sample))[:, 0])
         if self._timed:
             t1 = t1[:int(np.count_nonzero(t1 < self._timed[0][0]))]
-        if len(t1) == 0:
+        ends = np.column_stack([np.interp(t1, p.times, p.values) for p in self.scenario.torque])
+        if len(t1) == 0 or (noise_drawn and not noise_always
+                            and not self._measured_torque_clear_of_zero(ends)):
             sensors.rng.bit_generator.state = saved
             return SampleBlock.of([self.step()])
-        ends = np.column_stack([np.interp(t1, p.times, p.values) for p in self.scenario.torque])
         segment = self.plant.track._lookup(self.plant.axle_positions())   # the block's rail
         m, finished, rec = self.plant.advance_periods(t1, ends, self._torque)
         noise = None
         if jitter:         # take from the generator exactly what the single steps would have
             sensors.rng.bit_generator.state = saved
             used = sensors.rng.standard_normal(m * per_sample + finished)
-            noise = used[:m * per_sample].reshape(m, per_sample)[:, 1:] if noise_always \
+            noise = used[:m * per_sample].reshape(m, per_sample)[:, 1:] if noise_drawn \
                 else None
         blocks = []
         if m:
@@ -252,6 +263,17 @@ class Simulation:
         if not blocks:
             return SampleBlock.of([self.step()])
         return SampleBlock.join(blocks)
+
+    def _measured_torque_clear_of_zero(self, ends: np.ndarray) -> bool:
+        """Whether every sample of a block whose periods end at the torques ``ends`` (m, n)
+        [N m] measures a torque (delayed as ``Sensors.measure_block`` delays it) beyond
+        TORQUE_ZERO_MARGIN on some axle: then each one draws torque noise relative to it. The
+        integrated torque differs from ``ends`` by rounding only."""
+        past = [torque for _, torque in self.sensors.history]
+        lag, first = self.sensors.lag, len(past)
+        measured = [past[j] if j < first else ends[j - first]
+                    for j in (max(0, first + i - lag) for i in range(len(ends)))]
+        return bool((np.abs(np.array(measured)) > TORQUE_ZERO_MARGIN).any(axis=1).all())
 
     def _recorded(self, m: int, t1: np.ndarray, rec: dict, noise, segment) -> SampleBlock:
         """The block of the m periods ``advance_periods`` recorded on the rail ``segment``

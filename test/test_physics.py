@@ -117,7 +117,16 @@ def _variant(name: str, **changes):
         id="jitter, rms noise, delay"),
     pytest.param(lambda: _variant("case2_torque_ramp", duration=1.5, sensors={
         "stamp_jitter": 1e-4, "torque_noise_relative": 0.01, "seed": 4}),
-        id="jitter, relative noise: single steps"),
+        id="jitter, relative noise, a ramp from zero torque"),
+    pytest.param(lambda: _variant("braking_onto_wet", duration=3.0, sensors={
+        "stamp_jitter": 2e-4, "torque_noise_relative": 0.02, "delay": 0.003, "seed": 5}),
+        id="jitter, relative noise, delay, braking from zero torque"),
+    pytest.param(lambda: parse_scenario({
+        "duration": 1.0, "initial_speed": 5.0,
+        "torque": {"type": "steps", "initial": 0.0, "steps": [[0.3, 5000.0], [0.6, 0.0]]},
+        "sensors": {"stamp_jitter": 1e-4, "torque_noise_relative": 0.01, "delay": 0.002,
+                    "seed": 6}}),
+        id="jitter, relative noise, delay, coasting at zero torque (no noise drawn)"),
 ])
 def test_block_stepping_gives_the_numbers_of_single_steps(scenario):
     """``Simulation.run`` (open loop: ``step_block``, the offline bags' and the plant node's
