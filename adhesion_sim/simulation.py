@@ -115,11 +115,9 @@ class Sensors:
         """``measure`` for m consecutive samples (arrays (m, n)) with the same numbers; the
         torque noise's standard normal draws (one row per sample that gets noise) are taken from
         the generator unless given in ``noise``."""
-        past = list(self.history)
-        first = len(past)
-        past.extend(zip(angle, torque))
-        delayed = [past[max(0, first + j - self.lag)] for j in range(len(angle))]
-        self.history.extend(past[first:])
+        samples = list(zip(angle, torque))
+        delayed = self.delayed(samples)
+        self.history.extend(samples)
         angle = np.array([a for a, _ in delayed])
         torque = np.array([t for _, t in delayed])
         if self.quantum:
@@ -131,6 +129,13 @@ class Sensors:
                 noise = self.rng.standard_normal((int(noisy.sum()), self.n))
             torque[noisy] = torque[noisy] + sigma[noisy] * noise
         return angle, torque
+
+    def delayed(self, samples: list) -> list:
+        """What each of these next samples (after those in the history) measures: the sample
+        ``lag`` periods before it (the oldest kept for the first ones)."""
+        past = [*self.history, *samples]
+        first = len(self.history)
+        return [past[max(0, first + j - self.lag)] for j in range(len(samples))]
 
     def measure(self, angle: np.ndarray, torque: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Measured (theta [rad], T_m [N m]) for the true values at this sample."""
@@ -230,8 +235,9 @@ class Simulation:
         jitter = bool(model.stamp_jitter)
         noise_always = model.torque_noise_rms > 0.0
         noise_never = not noise_always and not model.torque_noise_relative
+        relative_only = not (noise_always or noise_never)
         # jitter and relative noise: every sample assumed to draw noise (checked below)
-        noise_drawn = noise_always or (jitter and not noise_never)
+        noise_drawn = noise_always or (jitter and relative_only)
         if k < 2:
             return SampleBlock.of([self.step()])
         per_sample = (1 + n * noise_drawn) if jitter else 0     # draws per sample, in order
@@ -242,7 +248,7 @@ class Simulation:
         if self._timed:
             t1 = t1[:int(np.count_nonzero(t1 < self._timed[0][0]))]
         ends = np.column_stack([np.interp(t1, p.times, p.values) for p in self.scenario.torque])
-        if len(t1) == 0 or (noise_drawn and not noise_always
+        if len(t1) == 0 or (jitter and relative_only
                             and not self._measured_torque_clear_of_zero(ends)):
             sensors.rng.bit_generator.state = saved
             return SampleBlock.of([self.step()])
@@ -269,10 +275,7 @@ class Simulation:
         [N m] measures a torque (delayed as ``Sensors.measure_block`` delays it) beyond
         TORQUE_ZERO_MARGIN on some axle: then each one draws torque noise relative to it. The
         integrated torque differs from ``ends`` by rounding only."""
-        past = [torque for _, torque in self.sensors.history]
-        lag, first = self.sensors.lag, len(past)
-        measured = [past[j] if j < first else ends[j - first]
-                    for j in (max(0, first + i - lag) for i in range(len(ends)))]
+        measured = [torque for _, torque in self.sensors.delayed([(None, t) for t in ends])]
         return bool((np.abs(np.array(measured)) > TORQUE_ZERO_MARGIN).any(axis=1).all())
 
     def _recorded(self, m: int, t1: np.ndarray, rec: dict, noise, segment) -> SampleBlock:

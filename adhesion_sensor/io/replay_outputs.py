@@ -15,7 +15,6 @@ import queue
 import traceback
 from collections import deque
 from concurrent.futures import Future, ThreadPoolExecutor
-from concurrent.futures import wait as concurrent_wait
 from pathlib import Path
 from typing import Protocol
 
@@ -126,14 +125,9 @@ class CsvWriter:
         try:
             if not abort:
                 self._flush()
-            while self._in_flight:
-                future = self._in_flight.popleft()
-                if abort:
-                    future.cancel()
-                    concurrent_wait([future])
-                else:
-                    future.result()
-        finally:
+                while self._in_flight:
+                    self._in_flight.popleft().result()
+        finally:        # (after an abort: what is queued is dropped, a running write waited for)
             self._thread.shutdown(wait=True, cancel_futures=True)
             self._file.close()
 
