@@ -13,12 +13,11 @@ from dataclasses import fields
 import numpy as np
 from adhesion_msgs.msg import AdhesionEstimate
 from rclpy.node import Node
-from rclpy.qos import qos_profile_sensor_data
 from rclpy.qos_overriding_options import QoSOverridingOptions
 from sensor_msgs.msg import JointState
 
 from adhesion_sensor.core.traction_control import ControllerConfig, ReadhesionController
-from adhesion_sensor.nodes.node_main import NodeParam, declare, run_node, usage
+from adhesion_sensor.nodes.node_main import NodeParam, declare, run_node, sensor_data_qos, usage
 from adhesion_sim.scenario import ScenarioError, load_scenario
 
 _DOCS = {
@@ -61,7 +60,7 @@ class ControllerNode(Node):
         self.publisher = self.create_publisher(JointState, "plant/torque_command", 10,
                                                qos_overriding_options=qos)
         self.create_subscription(AdhesionEstimate, "adhesion/estimate", self._on_estimate,
-                                 qos_profile_sensor_data, qos_overriding_options=qos)
+                                 sensor_data_qos(), qos_overriding_options=qos)
         self.get_logger().info(f"traction controller ready: {self.config}")
 
     def _demand(self, stamp: float, joints: list[str]) -> np.ndarray:

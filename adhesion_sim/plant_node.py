@@ -17,7 +17,7 @@ import numpy as np
 from adhesion_msgs.msg import PlantState
 from rclpy.duration import Duration
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.qos_overriding_options import QoSOverridingOptions
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState, NavSatFix, NavSatStatus
@@ -30,7 +30,14 @@ from adhesion_sensor.io.bagio import (
     encode_plant_states,
     typestore,
 )
-from adhesion_sensor.nodes.node_main import NodeParam, declare, run_node, serve_until, usage
+from adhesion_sensor.nodes.node_main import (
+    NodeParam,
+    declare,
+    run_node,
+    sensor_data_qos,
+    serve_until,
+    usage,
+)
 from adhesion_sim.scenario import ScenarioError, load_scenario
 from adhesion_sim.simulation import Sample, SampleBlock, Simulation
 
@@ -89,7 +96,7 @@ class PlantNode(Node):
         self.sim = Simulation(self.scenario)
         qos = QoSOverridingOptions.with_default_policies()
         self.pub_joints = self.create_publisher(JointState, "joint_states",
-                                                qos_profile_sensor_data,
+                                                sensor_data_qos(),
                                                 qos_overriding_options=qos)
         self.pub_truth = self.create_publisher(PlantState, "plant/truth",
                                                QoSProfile(depth=2000,
@@ -97,7 +104,7 @@ class PlantNode(Node):
                                                qos_overriding_options=qos)
         self.pub_clock = self.create_publisher(Clock, "/clock", 10) if p["publish_clock"] \
             else None
-        self.pub_fix = self.create_publisher(NavSatFix, "gnss/fix", qos_profile_sensor_data,
+        self.pub_fix = self.create_publisher(NavSatFix, "gnss/fix", sensor_data_qos(),
                                              qos_overriding_options=qos) \
             if self.scenario.route else None
         self.command = None
@@ -108,7 +115,9 @@ class PlantNode(Node):
         # load the compiled kernels and the message encoders now, not inside the timed run
         Simulation(self.scenario).step_block(2)
         typestore()
-        self.wall_offset = time.time()
+        # publish_clock false: stamp = wall_offset + scenario time, the offset taken when the
+        # first sample leaves (``run``), so a stamp is the wall time it is sent at speed 1
+        self.wall_offset = time.time() - self.scenario.publish_from
         self.get_logger().info(
             f"scenario {self.scenario.name}: {self.scenario.n_axles} axle(s), "
             f"{self.scenario.duration} s at {self.scenario.publish_rate} Hz, speed factor "
@@ -237,6 +246,7 @@ class PlantNode(Node):
             return None
         if self.pub_clock:
             self.pub_clock.publish(Clock(clock=_time_msg(0.0)))
+        self.wall_offset = time.time() - self.scenario.publish_from
         speed = self.params["speed_factor"]
         start = time.perf_counter()
         served = start

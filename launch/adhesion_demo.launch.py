@@ -1,16 +1,18 @@
 """Plant + observer (+ traction controller) for full ROS 2 installs.
 
 ros2 launch adhesion_sensor adhesion_demo.launch.py [scenario:=NAME] [closed_loop:=true]
-    [managed:=true] [params_file:=PATH] [use_sim_time:=false]
+    [managed:=true] [params_file:=PATH] [use_sim_time:=false] [profile:=production]
 (`ros2 launch adhesion_sensor adhesion_demo.launch.py --show-args` describes each argument.)
-The launch ends, stopping every node, when the plant's scenario ends.
+The launch ends, stopping every node, when the plant's scenario ends (exit code 0), or when any
+node exits with a non-zero code: then the launch exits 1 with a one-line reason naming the
+node and its code (e.g. a parameter file that does not exist, an unknown scenario).
 """
 
 import os
 
 import lifecycle_msgs.msg
 from ament_index_python.packages import get_package_share_directory
-from launch.actions import DeclareLaunchArgument, EmitEvent, RegisterEventHandler
+from launch.actions import DeclareLaunchArgument, EmitEvent, LogInfo, RegisterEventHandler
 from launch.conditions import IfCondition, UnlessCondition
 from launch.event_handlers import OnProcessExit
 from launch.events import Shutdown, matches_action
@@ -22,6 +24,30 @@ from launch_ros.events.lifecycle import ChangeState
 from launch import LaunchDescription
 
 
+class NodeExitError(RuntimeError):
+    """A node of the launch exited with a non-zero code (the launch then exits 1)."""
+
+
+def _on_exit(event, context, success=()):
+    """Fail the launch when a node exits non-zero: an exception in an event handler ends
+    ``ros2 launch`` with code 1, its message the one-line reason (launch's LaunchService).
+    ``success``: the actions of a node's normal (code 0) exit. Exits forced by the launch's
+    own shutdown (signals: negative codes) are not failures."""
+    code = event.returncode
+    if code == 0:
+        return list(success)
+    if code < 0 and context.is_shutdown:
+        return None
+    raise NodeExitError(f"{event.process_name} exited with code {code}: see its output above")
+
+
+def _fail_on_error(node, success=()):
+    """The handler that ends the launch when ``node`` exits non-zero (``_on_exit``)."""
+    return RegisterEventHandler(OnProcessExit(
+        target_action=node,
+        on_exit=lambda event, context: _on_exit(event, context, success)))
+
+
 def generate_launch_description() -> LaunchDescription:
     share = get_package_share_directory("adhesion_sensor")
     scenario = LaunchConfiguration("scenario")
@@ -31,7 +57,10 @@ def generate_launch_description() -> LaunchDescription:
     managed = LaunchConfiguration("managed")
     torque_source = PythonExpression(["'command' if '", closed_loop, "' == 'true' else "
                                       "'scenario'"])
-    observer_parameters = [params_file, {"use_sim_time": use_sim_time}]
+    lock_parameters = PythonExpression(["'", LaunchConfiguration("profile"),
+                                        "' == 'production'"])
+    observer_parameters = [params_file, {"use_sim_time": use_sim_time,
+                                         "lock_parameters": lock_parameters}]
     observer = Node(package="adhesion_sensor", executable="adhesion_observer",
                     name="adhesion_observer", output="screen", parameters=observer_parameters,
                     condition=UnlessCondition(managed))
@@ -49,10 +78,17 @@ def generate_launch_description() -> LaunchDescription:
             lifecycle_node_matcher=matches_action(managed_observer),
             transition_id=lifecycle_msgs.msg.Transition.TRANSITION_ACTIVATE))]),
         condition=IfCondition(managed))
+    # on wall time the plant stamps with wall time and publishes no /clock (else the
+    # observer's latency would compare scenario stamps with the system clock)
     plant = Node(package="adhesion_sensor", executable="plant_node", name="adhesion_plant",
                  output="screen", parameters=[{"scenario": scenario,
                                                "torque_source": torque_source,
+                                               "publish_clock": use_sim_time,
                                                "wait_for_subscribers": 1}])
+    controller = Node(package="adhesion_sensor", executable="traction_controller",
+                      name="traction_controller", output="screen",
+                      condition=IfCondition(closed_loop),
+                      parameters=[{"demand_scenario": scenario, "use_sim_time": use_sim_time}])
     return LaunchDescription([
         DeclareLaunchArgument("scenario", default_value="case1_dry_to_wet", description=(
             "the plant's scenario: a shipped name (case1_dry_to_wet, wet_recovery, "
@@ -69,11 +105,13 @@ def generate_launch_description() -> LaunchDescription:
         DeclareLaunchArgument("managed", default_value="false", description=(
             "true: the lifecycle observer (adhesion_observer_managed), configured and "
             "activated by this launch")),
-        observer, managed_observer, configure, activate_when_configured,
-        Node(package="adhesion_sensor", executable="traction_controller",
-             name="traction_controller", output="screen", condition=IfCondition(closed_loop),
-             parameters=[{"demand_scenario": scenario, "use_sim_time": use_sim_time}]),
-        plant,
-        RegisterEventHandler(OnProcessExit(target_action=plant, on_exit=[EmitEvent(
-            event=Shutdown(reason="the plant's scenario ended"))])),
+        DeclareLaunchArgument(
+            "profile", default_value="development", choices=["development", "production"],
+            description="production: the observer refuses every runtime parameter change "
+                        "(lock_parameters); development: ros2 param set tunes it live"),
+        observer, managed_observer, configure, activate_when_configured, controller, plant,
+        *(_fail_on_error(node) for node in (observer, managed_observer, controller)),
+        _fail_on_error(plant, success=[
+            LogInfo(msg="the plant's scenario ended: stopping every node"),
+            EmitEvent(event=Shutdown(reason="the plant's scenario ended"))]),
     ])

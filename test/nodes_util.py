@@ -133,7 +133,7 @@ class Probe:
             self.spin(0.05)
             for array in self.diagnostics[seen:]:
                 status = self._as_dict(array)
-                values = status.get("adhesion_observer: input", (0, "", {}))[2]
+                values = status.get("/adhesion_observer: input", (0, "", {}))[2]
                 if values.get("messages_received") == str(self.sent):
                     published = int(values["estimates_published"])
                     while len(self.estimates) < published and time.monotonic() < deadline:

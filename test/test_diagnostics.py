@@ -4,8 +4,19 @@ messages and counts per period, the divergence hold."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
-from adhesion_sensor.core.diagnostics import DIVERGENCE_HOLD, ERROR, OK, WARN, HealthReporter
+from adhesion_sensor.core.diagnostics import (
+    DIVERGENCE_HOLD,
+    ERROR,
+    NOT_COMPARABLE,
+    OK,
+    SIMULATED,
+    SYSTEM_CLOCK,
+    WARN,
+    HealthReporter,
+)
+from adhesion_sensor.core.parameters import SPECS, validate_value
 from adhesion_sensor.core.pipeline import AdhesionPipeline
 
 JOINTS = ["axle_1_motor_joint", "axle_2_motor_joint"]
@@ -64,3 +75,33 @@ def test_a_divergence_is_held_as_error(settings):
     t += 1.5
     feed(pipeline, round(1000 * t), round(1000 * t) + 500)
     assert by_name(reporter.report(t))[JOINTS[0]].level == OK
+
+
+def test_latency_only_where_stamp_and_system_clock_agree(settings):
+    """Ages on simulated time, or beyond LATENCY_WINDOW (scenario stamps on a wall-time node),
+    give "n/a" and the reason; system-clock ages give figures."""
+    reporter = HealthReporter(AdhesionPipeline(settings), "/loco1/adhesion_observer", 0.0)
+
+    def latency():
+        values = dict(by_name(reporter.report(1.0))["input"].values)
+        return values["latency_basis"], values["latency_p99_ms"]
+
+    reporter.add_ages([1e-4, 2e-4], simulated=True)
+    assert latency() == (SIMULATED, "n/a")
+    reporter.add_ages([1.7e9, 1.7e9 + 1e-3], simulated=False)
+    assert latency() == (NOT_COMPARABLE, "n/a")
+    reporter.add_ages([1e-4] * 99 + [2e-3], simulated=False)
+    basis, p99 = latency()
+    assert basis == SYSTEM_CLOCK and float(p99) == pytest.approx(0.11, abs=0.02)
+    assert reporter.report(2.0)[0].name == "/loco1/adhesion_observer: input"
+
+
+def test_every_parameter_default_lies_in_its_range():
+    """Defaults are valid values, and the flag's times are bounded (no 5 s dwell)."""
+    for spec in SPECS:
+        if not spec.required:
+            assert validate_value(spec.name, spec.default) == spec.default
+    with pytest.raises(ValueError, match=r"peak\.dwell"):
+        validate_value("peak.dwell", 5.0)
+    with pytest.raises(ValueError, match=r"peak\.stall_time"):
+        validate_value("peak.stall_time", 2.0)

@@ -48,7 +48,7 @@ def test_nan_and_inf_skip_the_joint_and_keep_its_state(observer):
     probe.send(T0 + 0.501, JOINTS, [angle(501, 0), angle(501, 1)], [math.inf, 2000.0])
     clean(probe, 502, 800)
     diag = probe.latest_diagnostics()
-    _, _, values = diag["adhesion_observer: axle_1_motor_joint"]
+    _, _, values = diag["/adhesion_observer: axle_1_motor_joint"]
     assert values["rejected.non_finite"] == "2" and values["resets"] == "0"
     last = probe.estimates[-1]
     assert list(last.joint_names) == JOINTS and all(last.valid)
@@ -62,7 +62,7 @@ def test_mismatched_arrays_rejected_and_counted(observer):
     clean(probe, 0, 100)
     probe.send(T0 + 0.1, JOINTS, [angle(100)], [2000.0, 2000.0])
     clean(probe, 101, 200)
-    _, _, values = probe.latest_diagnostics()["adhesion_observer: input"]
+    _, _, values = probe.latest_diagnostics()["/adhesion_observer: input"]
     assert values["rejected.mismatched_arrays"] == "1"
     assert len(probe.estimates) == 199
 
@@ -73,8 +73,8 @@ def test_unknown_and_missing_joints(observer):
     probe.send(T0 + 0.1, [JOINTS[0], "pantograph_joint"], [angle(100), 0.0], [2000.0, 0.0])
     clean(probe, 101, 200)
     diag = probe.latest_diagnostics()
-    assert diag["adhesion_observer: input"][2]["rejected.unknown_joint"] == "1"
-    assert diag["adhesion_observer: axle_2_motor_joint"][2]["rejected.missing_joint"] == "1"
+    assert diag["/adhesion_observer: input"][2]["rejected.unknown_joint"] == "1"
+    assert diag["/adhesion_observer: axle_2_motor_joint"][2]["rejected.missing_joint"] == "1"
 
 
 def test_duplicate_and_out_of_order_stamps_dropped(observer):
@@ -83,7 +83,7 @@ def test_duplicate_and_out_of_order_stamps_dropped(observer):
     probe.send(T0 + 0.099, JOINTS, [angle(99), angle(99, 1)], [2000.0, 2000.0])
     probe.send(T0 + 0.0985, JOINTS, [angle(99), angle(99, 1)], [2000.0, 2000.0])
     clean(probe, 100, 200)
-    values = probe.latest_diagnostics()["adhesion_observer: input"][2]
+    values = probe.latest_diagnostics()["/adhesion_observer: input"][2]
     assert values["rejected.duplicate_stamp"] == "1" and values["rejected.out_of_order"] == "1"
     stamps = [m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in probe.estimates]
     assert np.all(np.diff(stamps) > 0)
@@ -95,9 +95,9 @@ def test_time_going_backwards_resets_with_reason(observer):
     for k in range(0, 300):  # a bag loop: time starts again at T0
         probe.send(T0 - 10.0 + k * 1e-3, JOINTS, [angle(k), angle(k, 1)], [2000.0, 2000.0])
     diag = probe.latest_diagnostics()
-    _, _, values = diag["adhesion_observer: axle_1_motor_joint"]
+    _, _, values = diag["/adhesion_observer: axle_1_motor_joint"]
     assert values["last_reset_reason"] == "time_reset" and values["resets"] == "1"
-    assert diag["adhesion_observer: input"][2]["rejected.time_reset"] == "1"
+    assert diag["/adhesion_observer: input"][2]["rejected.time_reset"] == "1"
     assert probe.estimates[-1].valid[0], "re-converged after the reset"
 
 
@@ -105,7 +105,7 @@ def test_gap_reinitialises_and_reconverges(observer):
     probe, _, _ = observer
     clean(probe, 0, 300)
     clean(probe, 800, 1300)  # 0.5 s of silence
-    values = probe.latest_diagnostics()["adhesion_observer: axle_2_motor_joint"][2]
+    values = probe.latest_diagnostics()["/adhesion_observer: axle_2_motor_joint"][2]
     assert values["last_reset_reason"] == "gap"
     assert values["last_reset_stamp"] == f"{T0 + 0.8:.6f}"
     first_after = next(m for m in probe.estimates
@@ -119,7 +119,7 @@ def test_implausible_torque_rejected(observer):
     clean(probe, 0, 100)
     probe.send(T0 + 0.1, JOINTS, [angle(100), angle(100, 1)], [5e7, 2000.0])
     clean(probe, 101, 200)
-    values = probe.latest_diagnostics()["adhesion_observer: axle_1_motor_joint"][2]
+    values = probe.latest_diagnostics()["/adhesion_observer: axle_1_motor_joint"][2]
     assert values["rejected.implausible_torque"] == "1"
 
 
@@ -142,10 +142,10 @@ def test_encoder_fault_is_detected_as_divergence(observer):
     for k in range(400, 700):  # the axle-1 encoder sticks at a wrong value
         probe.send(T0 + k * 1e-3, JOINTS, [angle(400) + 50.0, angle(k, 1)], [2000.0, 2000.0])
     diag = probe.latest_diagnostics()
-    level, message, values = diag["adhesion_observer: axle_1_motor_joint"]
+    level, message, values = diag["/adhesion_observer: axle_1_motor_joint"]
     assert values["last_reset_reason"] == "divergence"
     assert level == DiagnosticStatus.ERROR and "diverged" in message
-    assert diag["adhesion_observer: axle_2_motor_joint"][0] == DiagnosticStatus.OK
+    assert diag["/adhesion_observer: axle_2_motor_joint"][0] == DiagnosticStatus.OK
     invalid = [m for m in probe.estimates[400:] if not m.valid[0]]
     assert invalid, "valid must drop after a divergence"
 
@@ -213,7 +213,7 @@ def test_random_malformed_messages_are_all_accounted_for(tmp_path_factory, param
         assert proc.poll() is None, log.read_text()[-3000:]
     finally:
         stop(proc)
-    values = diag["adhesion_observer: input"][2]
+    values = diag["/adhesion_observer: input"][2]
     received = int(values["messages_received"])
     published = int(values["estimates_published"])
     rejected = sum(int(values.get(f"rejected.{r}", 0)) for r in MESSAGE_REASONS)

@@ -209,7 +209,12 @@ def test_observer_takes_integers_for_float_parameters(tmp_path, params_file):
         wait_for_text(log, "observing", proc)
     finally:
         stop(proc)
-    proc, log = start_observer(tmp_path, params_file, ["-p", "axle_load:=heavy"], "bad")
+    # without the params file: rcl drops a command-line value whose type differs from the
+    # same '/**' key's value in a params file, so the shipped file would hide it
+    log = tmp_path / "bad.log"
+    proc = start([executable("adhesion_observer"), "--ros-args", "-p", "motor_inertia:=40.0",
+                  "-p", "gear_ratio:=2.6", "-p", "wheel_radius:=0.625",
+                  "-p", "axle_load:=heavy"], log, ros_env())
     assert proc.wait(timeout=30) == 2
     assert "axle_load must be a finite number" in log.read_text()
 

@@ -4,7 +4,15 @@ period, as plain statuses the node only copies into diagnostic_msgs/DiagnosticAr
 Policy (README "What happens when"): the input status is OK while messages arrive, WARN
 ("no joint_states") in a period without any; an axle is ERROR for DIVERGENCE_HOLD seconds after
 a divergence reset ("observer diverged and was reset") or in a period without samples ("no
-samples"), WARN while its estimate converges, else OK ("ok" or "at adhesion peak").
+samples"), WARN while its estimate converges, else OK ("ok" or "at adhesion peak"). Status
+names start with the node's fully qualified name (``/loco1/adhesion_observer: input``), so the
+observers of several locomotives stay apart.
+
+Latency (``latency_*_ms``) is the system time at which an estimate is published minus its
+input stamp, and is reported only where the two share a clock: not while the node runs on
+simulated time (/clock, where "now" is the time source's own last stamp), and not for stamps
+beyond LATENCY_WINDOW of the system clock (a simulator's scenario time, a bag's recording
+time); ``latency_basis`` says which.
 """
 
 from __future__ import annotations
@@ -18,6 +26,10 @@ from adhesion_sensor.core.pipeline import AdhesionPipeline
 
 OK, WARN, ERROR = 0, 1, 2      # diagnostic_msgs/DiagnosticStatus levels
 DIVERGENCE_HOLD = 5.0          # [s] an axle's status stays ERROR this long after a divergence
+LATENCY_WINDOW = (-1.0, 10.0)  # [s] input ages taken as latencies (the stamp on the system clock)
+SYSTEM_CLOCK = "system clock"
+NOT_COMPARABLE = "none: the input stamps are not on this node's system clock"
+SIMULATED = "none: the node runs on simulated time (/clock)"
 
 
 @dataclass
@@ -35,15 +47,32 @@ class Status:
 class HealthReporter:
     """Turns the pipeline's running counters into per-period statuses. ``report(now)``
     [s, on the node's clock] covers the time since the previous call (the first: since
-    ``since``). ``latency``: input stamp to estimate published, filled by the node."""
+    ``since``). ``node_name``: the node's fully qualified name. ``add_ages`` takes the
+    period's input ages."""
 
     pipeline: AdhesionPipeline
     node_name: str
     since: float
     latency: LatencyHistogram = field(default_factory=LatencyHistogram)
+    latency_basis: str = NOT_COMPARABLE
+    last_change: str = ""          # the last accepted parameter change, as the node logged it
     _received: int = 0
     _samples: dict = field(default_factory=dict)
     _divergence: dict = field(default_factory=dict)   # joint -> (events seen, time of last)
+
+    def add_ages(self, ages: list[float], simulated: bool) -> None:
+        """One period's input ages [s] (system time at publication minus the input stamp);
+        ``simulated``: the node's clock is /clock (then no age is a latency)."""
+        if simulated:
+            self.latency_basis = SIMULATED
+            return
+        ages = np.asarray(ages, float)
+        comparable = ages[(ages >= LATENCY_WINDOW[0]) & (ages <= LATENCY_WINDOW[1])]
+        self.latency.add(comparable)
+        if comparable.size:
+            self.latency_basis = SYSTEM_CLOCK
+        elif ages.size and self.latency.total == 0:
+            self.latency_basis = NOT_COMPARABLE
 
     def report(self, now: float) -> list[Status]:
         """The input status, then one per observed axle."""
@@ -55,9 +84,9 @@ class HealthReporter:
         values = [("messages_received", str(gate.received)),
                   ("estimates_published", str(self.pipeline.published)),
                   ("input_rate_hz", f"{rate:.1f}"),
-                  ("latency_p50_ms", f"{1e3 * lat.percentile(50):.2f}"),
-                  ("latency_p99_ms", f"{1e3 * lat.percentile(99):.2f}"),
-                  ("latency_max_ms", f"{1e3 * lat.maximum:.2f}")]
+                  *latency_values(lat, self.latency_basis == SYSTEM_CLOCK),
+                  ("latency_basis", self.latency_basis),
+                  ("last_parameter_change", self.last_change)]
         values += [(f"rejected.{k}", str(v)) for k, v in sorted(self.pipeline.counts.items())]
         statuses = [Status(f"{self.node_name}: input", self.node_name,
                            OK if rate > 0 else WARN,
@@ -99,3 +128,12 @@ class HealthReporter:
             ]
             statuses.append(Status(f"{self.node_name}: {joint}", joint, level, message, values))
         return statuses
+
+
+def latency_values(latency: LatencyHistogram, comparable: bool) -> list[tuple[str, str]]:
+    """p50, p99 and maximum [ms] of ``latency`` since start; "n/a" when not ``comparable``."""
+    keys = ("latency_p50_ms", "latency_p99_ms", "latency_max_ms")
+    if not comparable or latency.total == 0:
+        return [(k, "n/a") for k in keys]
+    figures = (latency.percentile(50), latency.percentile(99), latency.maximum)
+    return [(k, f"{1e3 * v:.2f}") for k, v in zip(keys, figures)]

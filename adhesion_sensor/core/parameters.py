@@ -51,6 +51,18 @@ _FLAG_DOCS = {
                     "creep acceleration (0: fixed thresholds only)",
 }
 
+#: [low, high] of each flag setting: a factor of about 5 around its default on times and
+#: thresholds, so that no accepted runtime change can hold the flag back by more than its
+#: detection bar (campaign p95 ~0.1 s) or keep it from ever clearing.
+_FLAG_RANGES = {
+    "mu_rate_threshold": (0.0, 0.05), "creep_accel_threshold": (0.0, 2.0),
+    "dwell": (0.0, 0.05), "steady_clear_time": (0.05, 1.0),
+    "reference_time_constant": (0.005, 0.25), "torque_rate_blanking": (0.02, 2.0),
+    "relative_threshold": (0.0, 0.5), "envelope_time_constant": (0.05, 1.5),
+    "train_accel_margin": (0.0, 0.2), "direction_threshold": (0.005, 0.1),
+    "settle_time": (0.0, 1.0), "noise_factor": (0.0, 6.0), "stall_time": (0.01, 0.2),
+}
+
 SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("joints", [], "axle motor joints to observe (empty: those of the first message)"),
     ParamSpec("estimator", "smo", "; ".join(f"{e.name}: {e.summary}" for e in ESTIMATORS)),
@@ -78,8 +90,10 @@ SPECS: tuple[ParamSpec, ...] = (
               "angles); 0: off", 0.0, 1e9),
     *(ParamSpec(f"gains.{f.name}", 0.0, f"override of the designed {f.name} (0: designed)",
                 0.0, 1e15) for f in fields(SmoGains)),
-    *(ParamSpec(f"peak.{f.name}", f.default, _FLAG_DOCS[f.name], 0.0, 1e3)
+    *(ParamSpec(f"peak.{f.name}", f.default, _FLAG_DOCS[f.name], *_FLAG_RANGES[f.name])
       for f in fields(PeakFlagConfig)),
+    ParamSpec("lock_parameters", False, "(node, start-up only) true: every runtime parameter "
+              "change is refused (the launch file's production profile)"),
 )
 
 SPEC_BY_NAME = {s.name: s for s in SPECS}
@@ -103,6 +117,9 @@ _GAIN_UNITS = {"k1": "rad/s", "k2": "rad/s^2", "kappa1": "rad/s", "kappa2": "rad
                "kappa3": "N m/s", "delta1": "rad", "delta2": "rad/s", "delta3": "rad",
                "delta4": "rad/s", "delta5": "N m", "filter_bandwidth": "rad/s",
                "load_filter_bandwidth": "rad/s", "lag_compensation": "-"}
+
+#: the parameter that sets each effective.* value (the name itself where not listed)
+EFFECTIVE_SOURCE = {"sample_period": "expected_rate"}
 
 EFFECTIVE_DOCS = {
     "observer_bandwidth": "[rad/s] omega_o in use (designed when observer_bandwidth is 0)",
@@ -140,6 +157,10 @@ def validate_value(name: str, value: object) -> object:
         return list(value)
     if name == "estimator":
         return estimator_name(value)
+    if name == "lock_parameters":
+        if not isinstance(value, bool):
+            raise ValueError(f"lock_parameters must be true or false, got {value!r}")
+        return value
     value = checked_number(name, value)
     zero_means_default = spec.default == 0.0 and not spec.required
     if not (zero_means_default and value == 0.0):
@@ -156,6 +177,7 @@ def settings_from(values: dict) -> ObserverSettings:
     merged = {s.name: s.default for s in SPECS}
     for name, value in values.items():
         merged[name] = validate_value(name, value)
+    merged.pop("lock_parameters")       # the node's alone: nothing to estimate with
     for spec in SPECS:
         if spec.required and not merged[spec.name]:
             raise ValueError(f"parameter {spec.name} is required: {spec.description}")

@@ -10,6 +10,7 @@ as well.
 
 from __future__ import annotations
 
+import copy
 import functools
 import gc
 import importlib.metadata
@@ -25,6 +26,7 @@ import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import QoSProfile, qos_profile_sensor_data
 from rclpy.signals import SignalHandlerOptions
 
 from adhesion_sensor.core.checks import checked_number
@@ -76,6 +78,14 @@ def declare(node, params: Iterable[NodeParam], read_only: bool = False) -> dict:
         node.declare_parameter(p.name, p.default, p.descriptor(read_only))
         values[p.name] = p.check(node.get_parameter(p.name).value)
     return values
+
+
+def sensor_data_qos() -> QoSProfile:
+    """REP-2003's sensor-data profile (best effort, keep last 5), a new object for each
+    endpoint: rclpy applies a ``qos_overrides.<topic>.<publisher|subscription>.*`` parameter to
+    the profile object it is handed, in place, so one object shared by two endpoints would
+    carry the override of one to the other."""
+    return copy.copy(qos_profile_sensor_data)
 
 
 def usage(executable: str, summary: str, params: Iterable, example: str) -> str:

@@ -15,11 +15,10 @@ from adhesion_msgs.msg import AdhesionEstimate
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
 from rclpy.clock import ClockType
-from rclpy.exceptions import ParameterUninitializedException
+from rclpy.exceptions import InvalidParameterValueException, ParameterUninitializedException
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import qos_profile_sensor_data
 from rclpy.qos_overriding_options import QoSOverridingOptions
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
@@ -28,7 +27,9 @@ from adhesion_sensor.core.diagnostics import HealthReporter
 from adhesion_sensor.core.interfaces import estimate_fields
 from adhesion_sensor.core.parameters import (
     EFFECTIVE_DOCS,
+    EFFECTIVE_SOURCE,
     NODE_NAME,
+    SPEC_BY_NAME,
     SPECS,
     ObserverSettings,
     effective_values,
@@ -43,18 +44,34 @@ from adhesion_sensor.io.bagio import (
     typestore,
 )
 from adhesion_sensor.io.message_lane import MessageLane, warm_up_lane
-from adhesion_sensor.nodes.node_main import run_node, serve_stream, usage
+from adhesion_sensor.nodes.node_main import run_node, sensor_data_qos, serve_stream, usage
 
 
-def _descriptor(spec, dynamic: bool = False) -> ParameterDescriptor:
-    """``dynamic`` for numbers: ROS users write integers for floats (axle_load:=25000); the
-    value is type-checked and converted by ``parameters.validate_value``."""
-    d = ParameterDescriptor(description=spec.description, dynamic_typing=dynamic)
+def _descriptor(spec) -> ParameterDescriptor:
+    """The declaration of one ``parameters.SPECS`` entry. Numbers are dynamically typed (ROS
+    users write integers for floats, axle_load:=25000; the node stores them as floats) with
+    the range ``parameters.validate_value`` checks, so ``param describe`` states the real
+    bounds; ``lock_parameters`` is read-only."""
+    if spec.name == "joints" or isinstance(spec.default, str):
+        return ParameterDescriptor(description=spec.description)
+    if isinstance(spec.default, bool):
+        return ParameterDescriptor(description=spec.description, read_only=True)
+    d = ParameterDescriptor(description=spec.description, dynamic_typing=True)
     if spec.low is not None:
-        # a required parameter's default 0.0 means "unset": settings_from names it
-        low = 0.0 if spec.required else float(spec.low)
-        d.floating_point_range = [FloatingPointRange(from_value=low, to_value=float(spec.high))]
+        d.floating_point_range = [FloatingPointRange(from_value=float(spec.low),
+                                                     to_value=float(spec.high))]
     return d
+
+
+def _declared_value(spec):
+    """What a SPECS entry is declared with before overrides: a type for the joints, nothing
+    for a required number (unset until given), else its default."""
+    if spec.name == "joints":
+        return Parameter.Type.STRING_ARRAY
+    if spec.required:
+        return None
+    return float(spec.default) if isinstance(spec.default, (int, float)) \
+        and not isinstance(spec.default, bool) else spec.default
 
 
 EFFECTIVE = "effective."  # read-only parameters: the values in use (designed or overridden)
@@ -73,22 +90,29 @@ class ObserverMixin:
     ``adhesion_sensor.core.pipeline``."""
 
     def _declare_observer_parameters(self) -> None:
+        """Declare SPECS and the read-only effective.* parameters. An override rclpy refuses
+        (a float beyond its range) is kept as the reason ``_configure`` fails with, so the
+        managed node fails its configure transition rather than its start."""
+        self._declaration_errors: dict[str, str] = {}
         for spec in SPECS:
-            if spec.name == "joints":
-                self.declare_parameter(spec.name, Parameter.Type.STRING_ARRAY,
-                                       _descriptor(spec))
-            elif isinstance(spec.default, str):
-                self.declare_parameter(spec.name, spec.default,
-                                       ParameterDescriptor(description=spec.description))
-            else:
-                self.declare_parameter(spec.name, float(spec.default),
-                                       _descriptor(spec, dynamic=True))
+            try:
+                self.declare_parameter(spec.name, _declared_value(spec), _descriptor(spec))
+            except InvalidParameterValueException as exc:
+                self._declaration_errors[spec.name] = exc.args[0] if exc.args else str(exc)
+                self.declare_parameter(spec.name, _declared_value(spec), _descriptor(spec),
+                                       ignore_override=True)
         for name, description in EFFECTIVE_DOCS.items():
+            source = EFFECTIVE_SOURCE.get(name, name)
             self.declare_parameter(EFFECTIVE + name, 0.0, ParameterDescriptor(
-                description=f"(read-only, set by the node) {description}"))
-        self._writing_effective = False
+                description=f"(read-only: the value in use; set {source}) {description}",
+                read_only=True))
+        self._internal = False                  # the node writes its own parameters
+        self._floats_as_floats([self.get_parameter(s.name) for s in SPECS
+                                if s.name != "joints"])
+        self._locked = bool(self.get_parameter("lock_parameters").value)
         self._io = False                        # subscribed and publishing
         self._accepted: tuple | None = None     # validated change awaiting the post-set
+        self._last_change = ""
         self.settings: ObserverSettings | None = None
         self.pipeline: AdhesionPipeline | None = None
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -96,8 +120,16 @@ class ObserverMixin:
 
     def _configure(self) -> None:
         """Validate the parameters and design the gains (ValueError says which and why)."""
+        if self._declaration_errors:
+            raise ValueError(next(iter(self._declaration_errors.values())))
         values = {spec.name: self.get_parameter(spec.name).value for spec in SPECS
                   if spec.name != "joints"}
+        for spec in SPECS:
+            if spec.required and values[spec.name] is None:
+                raise ValueError(
+                    f"parameter {spec.name} is required ({spec.description}): no value reached "
+                    f"node {self.get_fully_qualified_name()}; a params file applies under a "
+                    f"section keyed by that name or by '/**'")
         try:
             values["joints"] = list(self.get_parameter("joints").value or [])
         except ParameterUninitializedException:
@@ -108,34 +140,54 @@ class ObserverMixin:
         warm_up_lane(self.settings)     # the estimator's kernels and the lane
         self._applied(self.settings)
 
+    def _write_own(self, params: list[Parameter]) -> None:
+        """Set parameters as the node itself (effective.* are read-only to everyone else):
+        rclpy's setter with their own descriptors, which skips the read-only check (rclpy 7's
+        ``Node._set_parameters_atomically_common``)."""
+        names = [p.name for p in params]
+        descriptors = dict(zip(names, self.describe_parameters(names)))
+        self._internal = True
+        try:
+            result = self._set_parameters_atomically_common(params, descriptors)
+        finally:
+            self._internal = False
+        if not result.successful:
+            raise RuntimeError(f"the node could not set {names}: {result.reason}")
+
+    def _floats_as_floats(self, params: list[Parameter]) -> None:
+        """Integers given for float parameters (``-p axle_load:=25000``, ``ros2 param set
+        ... observer_bandwidth 30``) stored as floats, so describe and dump show a double."""
+        ints = [Parameter(p.name, value=float(p.value)) for p in params
+                if p.name in SPEC_BY_NAME and isinstance(SPEC_BY_NAME[p.name].default, float)
+                and isinstance(p.value, int) and not isinstance(p.value, bool)]
+        if ints:
+            self._write_own(ints)
+
     def _applied(self, settings: ObserverSettings) -> None:
         """Log gain warnings and publish the effective parameters of ``settings``."""
         for warning in settings.estimator.gain_warnings(settings.nominal_period):
             self.get_logger().warning(warning)
-        self._writing_effective = True
-        try:
-            self.set_parameters([Parameter(EFFECTIVE + name, value=float(value))
-                                 for name, value in effective_values(settings).items()])
-        finally:
-            self._writing_effective = False
+        self._write_own([Parameter(EFFECTIVE + name, value=float(value))
+                         for name, value in effective_values(settings).items()])
 
     def _open(self, create_publisher) -> None:
         """Estimate publisher (``create_publisher``: plain or lifecycle), subscription,
         diagnostics."""
         qos = QoSOverridingOptions.with_default_policies()
         self.publisher = create_publisher(AdhesionEstimate, "adhesion/estimate",
-                                          qos_profile_sensor_data, qos_overriding_options=qos)
+                                          sensor_data_qos(), qos_overriding_options=qos)
         self.subscription = self.create_subscription(
-            JointState, "joint_states", self._on_joint_states, qos_profile_sensor_data,
+            JointState, "joint_states", self._on_joint_states, sensor_data_qos(),
             qos_overriding_options=qos, raw=True)
         self.diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.lane = MessageLane(self.pipeline)
         typestore()            # the estimate encoder's message definitions (0.1 s): not on
         #                        the first sample
-        self.reporter = HealthReporter(self.pipeline, NODE_NAME,
+        self.reporter = HealthReporter(self.pipeline, self.get_fully_qualified_name(),
                                      self.get_clock().now().nanoseconds * 1e-9)
-        # input stamp to estimate published, on this node's clock (wall or /clock)
+        # system time at publication minus input stamp (diagnostics.HealthReporter.add_ages)
         self._ages: list[float] = []
+        self._simulated = self._on_simulated_time()
         self.diagnostics_timer = self.create_timer(1.0, self._publish_diagnostics)
         bandwidth = self.get_parameter(EFFECTIVE + "observer_bandwidth").value
         self.get_logger().info(
@@ -145,13 +197,12 @@ class ObserverMixin:
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         """Runtime changes (``ros2 param set``): validated here as a whole, changing nothing;
         an accepted set is applied by ``_after_set_parameters`` right after, between two
-        samples, without a bump in the estimates."""
-        effective = [p.name for p in params if p.name.startswith(EFFECTIVE)]
-        if effective:
-            if self._writing_effective:
-                return SetParametersResult(successful=True)
-            reason = (f"{effective[0]} is read-only: it shows the value in use; set "
-                      f"{effective[0][len(EFFECTIVE):]} instead")
+        samples, without a bump in the estimates. All are refused under lock_parameters."""
+        if self._internal or all(p.name.startswith("qos_overrides.") for p in params):
+            return SetParametersResult(successful=True)   # declared read-only by rclpy
+        if self._locked:
+            reason = ("lock_parameters is true (production profile): runtime parameter "
+                      "changes are refused; restart the node with the new values")
             return SetParametersResult(successful=False, reason=reason)
         changes = {p.name: (list(p.value or []) if p.name == "joints" else p.value)
                    for p in params
@@ -171,21 +222,34 @@ class ObserverMixin:
         return SetParametersResult(successful=True)
 
     def _after_set_parameters(self, params: list[Parameter]) -> None:
-        """Apply the change ``_on_set_parameters`` accepted, then publish the effective
-        parameters (here: the on-set callback must not set parameters itself)."""
+        """Apply the change ``_on_set_parameters`` accepted, log it with the old and new
+        values (also the last one on /diagnostics), then publish the effective parameters
+        (here: the on-set callback must not set parameters itself)."""
+        if self._internal:
+            return
+        for p in params:
+            self._declaration_errors.pop(p.name, None)   # a refused override, now set
+        self._floats_as_floats(params)
         if self._accepted is None:
             return
+        old = self.values
         (self.values, self.settings, changes), self._accepted = self._accepted, None
         self.pipeline.reconfigure(self.settings)
-        self.get_logger().info(f"parameters applied: {changes}")
+        change = ", ".join(f"{name} {old.get(name)!r} -> {value!r}"
+                           for name, value in changes.items())
+        stamp = self.get_clock().now().nanoseconds * 1e-9
+        self._last_change = f"{change} (at {stamp:.3f} s)"
+        self.get_logger().info(f"parameters applied: {change}")
         self._applied(self.settings)
 
     def _publish_diagnostics(self) -> None:
         """diagnostic_msgs/DiagnosticArray on /diagnostics: the statuses of
         ``diagnostics.HealthReporter`` (one for the input, one per axle)."""
         now = self.get_clock().now()
-        self.reporter.latency.add(self._ages)
+        self.reporter.add_ages(self._ages, self._simulated)
+        self.reporter.last_change = self._last_change
         self._ages.clear()
+        self._simulated = self._on_simulated_time()
         array = DiagnosticArray()
         array.header.stamp = now.to_msg()
         for status in self.reporter.report(now.nanoseconds * 1e-9):
@@ -209,7 +273,8 @@ class ObserverMixin:
         if taken is not None:
             estimate, stamp = taken
             self.publisher.publish(estimate)
-            self._ages.append(self._now() - stamp)
+            if not self._simulated:
+                self._ages.append(time.time() - stamp)
             return
         msg = decode_input(raw)
         if msg is None:
@@ -220,16 +285,14 @@ class ObserverMixin:
             return
         self.publisher.publish(encode_estimate(msg.sec, msg.nanosec, out.joints,
                                                estimate_fields(out.output), msg.frame_id))
-        self._ages.append(self._now() - msg.stamp)
+        if not self._simulated:
+            self._ages.append(time.time() - msg.stamp)
         self.lane.learn(raw)
 
-    def _now(self) -> float:
-        """This node's time [s] (ROS time: /clock under use_sim_time), cheaply: the system
-        clock while simulated time is not active (then they are the same)."""
+    def _on_simulated_time(self) -> bool:
+        """True while this node's clock is /clock (use_sim_time with a time source)."""
         clock = self.get_clock()
-        if clock.clock_type == ClockType.ROS_TIME and not clock.ros_time_is_active:
-            return time.time()
-        return clock.now().nanoseconds * 1e-9
+        return clock.clock_type == ClockType.ROS_TIME and clock.ros_time_is_active
 
 
 def decode_input(raw: bytes) -> JointSample | None:

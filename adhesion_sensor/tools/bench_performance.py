@@ -328,9 +328,10 @@ def node_run(rate: float, seconds: float, n_axles: int = 6, reliable: bool = Fal
         while time.monotonic() < end and not own.get("messages_received", 0) >= n:
             executor.spin_once(timeout_sec=0.05)
             for status in (diagnostics[-1].status if diagnostics else []):
-                if status.name == "adhesion_observer: input":
+                if status.name.endswith("adhesion_observer: input"):
                     own = {kv.key: float(kv.value) for kv in status.values
-                           if kv.key.startswith(("latency_", "messages_", "estimates_"))}
+                           if kv.key.startswith(("latency_p", "latency_max", "messages_",
+                                                 "estimates_")) and kv.value != "n/a"}
         node.destroy_node()
         rclpy.try_shutdown(context=context)
         sink_out = json.loads(sink.communicate(timeout=seconds + 60)[0].strip().splitlines()[-1])
