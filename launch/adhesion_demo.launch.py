@@ -31,11 +31,11 @@ class NodeExitError(RuntimeError):
 def _on_exit(event, context, success=()):
     """Fail the launch when a node exits non-zero: an exception in an event handler ends
     ``ros2 launch`` with code 1, its message the one-line reason (launch's LaunchService).
-    ``success``: the actions of a node's normal (code 0) exit. Exits forced by the launch's
-    own shutdown (signals: negative codes) are not failures."""
+    ``success``: the actions of a node's normal (code 0) exit before any shutdown. Exits
+    forced by the launch's own shutdown (signals: negative codes) are not failures."""
     code = event.returncode
     if code == 0:
-        return list(success)
+        return None if context.is_shutdown else list(success)
     if code < 0 and context.is_shutdown:
         return None
     raise NodeExitError(f"{event.process_name} exited with code {code}: see its output above")
