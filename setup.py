@@ -39,6 +39,7 @@ setup(
             "adhesion-record = adhesion_sim.recorder:main",
             "adhesion-survey = adhesion_sensor.tools.survey:main",
             "adhesion-make-fleet = adhesion_sim.fleet:main",
+            "adhesion-params = adhesion_sensor.tools.params_file:main",
         ],
     },
 )

@@ -36,6 +36,16 @@ TYPES = {JOINT_STATES_TOPIC: (JOINT_STATE, "sensor_msgs.msg", "JointState"),
          POSITION_TOPIC: (NAVSATFIX, "sensor_msgs.msg", "NavSatFix")}
 
 
+def topic_type(topic: str) -> tuple[str, str, str]:
+    """The message type of ``topic``: one of TYPES's topics, or a name ending in one of them
+    (``/loco1/drive/joint_states`` is a JointState, ``/loco1/gnss/fix`` a NavSatFix)."""
+    for known, kind in TYPES.items():
+        if topic == known or topic.endswith(known):
+            return kind
+    raise ValueError(f"{topic}: unknown type (a topic name must end in one of "
+                     f"{', '.join(sorted(TYPES))})")
+
+
 class Recorder(Node):
     """Writes every received message of ``topics`` to ``bag``."""
 
@@ -47,7 +57,7 @@ class Recorder(Node):
         qos = QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE if reliable
                          else ReliabilityPolicy.BEST_EFFORT)
         for topic in topics:
-            msgtype, module, cls = TYPES[topic]
+            msgtype, module, cls = topic_type(topic)
             bag.open(topic, msgtype)
             msg_class = getattr(__import__(module, fromlist=[cls]), cls)
             self.create_subscription(msg_class, topic, self._callback(topic), qos, raw=True)
@@ -64,7 +74,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="adhesion-record", description=__doc__.split("\n")[0])
     parser.add_argument("out", type=Path, help="bag directory to create")
     parser.add_argument("--topics", nargs="+", default=[JOINT_STATES_TOPIC, TRUTH_TOPIC],
-                        choices=sorted(TYPES))
+                        help="absolute topic names ending in one of " + ", ".join(sorted(TYPES))
+                        + " (e.g. /loco1/drive/joint_states)")
     parser.add_argument("--storage", default="sqlite3", choices=("sqlite3", "mcap"))
     parser.add_argument("--reliability", default="best_effort",
                         choices=("best_effort", "reliable"),
@@ -75,6 +86,12 @@ def main(argv: list[str] | None = None) -> int:
     args, ros_args = parser.parse_known_args(argv)
     if args.out.exists():
         print(f"adhesion-record: error: {args.out} exists", file=sys.stderr)
+        return 2
+    try:
+        for topic in args.topics:
+            topic_type(topic)
+    except ValueError as exc:
+        print(f"adhesion-record: error: {exc}", file=sys.stderr)
         return 2
     rclpy.init(args=ros_args)
     stop = []

@@ -5,7 +5,7 @@ start of the run). A scenario's ``route`` places that track on the ground: the r
 ``start_distance`` metres along a polyline of (latitude, longitude) points, or along a straight
 line from ``start`` with ``heading`` [deg, clockwise from north]. The receiver reports the
 position of the leading axle at ``rate`` [Hz] with Gaussian horizontal noise ``noise`` [m],
-as sensor_msgs/NavSatFix (README "Positions").
+as sensor_msgs/NavSatFix (docs/simulator.md).
 """
 
 from __future__ import annotations

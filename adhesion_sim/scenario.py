@@ -1,7 +1,7 @@
 """Declarative YAML scenarios: vehicle, axles, torque profiles, rail schedule, sensors.
 
-A scenario file is plain data (see README "Scenario format"); ``load_scenario`` validates it and
-raises ``ScenarioError`` naming the file, the field and what is allowed.
+A scenario file is plain data (see docs/simulator.md "Scenario format"); ``load_scenario``
+validates it and raises ``ScenarioError`` naming the file, the field and what is allowed.
 """
 
 from __future__ import annotations

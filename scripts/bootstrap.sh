@@ -31,7 +31,7 @@ if ! stamp_ok deps "$lock_hash"; then
   echo "[bootstrap] installing pinned dependencies (requirements.lock)"
   "$py" -m pip install --quiet --disable-pip-version-check -r requirements.lock
   # The wheels' exported CMake files name the wheel build machine's Python and numpy include
-  # directories; point them at this interpreter's (see README "Set-up details").
+  # directories; point them at this interpreter's (see docs/setup.md "Set-up details").
   "$py" - <<'PY'
 import pathlib, sys, sysconfig
 import numpy

@@ -90,6 +90,7 @@ def run_direct(settings, name, rate, duration=None):
                         np.array(emd), np.array(flag), score_mask(t, [[x] for x in lab], 0))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name, duration", [("case2_torque_ramp", 3.0),
                                             ("case1_dry_to_wet", 3.5),
                                             ("wet_recovery", None)])

@@ -15,6 +15,7 @@ def settings_for(name):
                           "axle_load": 25000.0, "estimator": name})
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ESTIMATOR_NAMES)
 def test_constant_and_ramping_load(name):
     est = AdhesionEstimator(settings_for(name).estimator, 2, 1e-3)
@@ -58,6 +59,7 @@ def test_unknown_estimator_is_refused():
         settings_for("magic")
 
 
+@pytest.mark.ros
 def test_replay_selects_estimator(bags, params_file, tmp_path):
     from adhesion_sensor.tools.replay import run_replay
     report = run_replay(bags / "case2_torque_ramp", params_file, tmp_path / "k", plot=False,
@@ -106,6 +108,7 @@ def test_implicit_super_twisting_step_satisfies_its_implicit_equation():
             assert abs(observer.z2[0] - z2[0]) <= 1e-3 * height * (1 + 1e-12)
 
 
+@pytest.mark.slow
 def test_implicit_discretisation_removes_the_numerical_chattering_of_the_explicit_one():
     """On exact samples of a load ramping at 5200 N m/s the explicit super-twisting observer's
     rate estimate chatters (README: hundreds of % dmu/dt error at 1 kHz); the implicit one

@@ -16,6 +16,8 @@ from adhesion_sensor.tools.campaign import (
 )
 from adhesion_sim.scenario import parse_scenario
 
+pytestmark = pytest.mark.campaign
+
 
 def test_draws_are_reproducible_and_inside_the_ranges():
     kinds = set()

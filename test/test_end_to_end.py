@@ -5,7 +5,11 @@ from __future__ import annotations
 import json
 import subprocess
 
+import pytest
+
 from adhesion_sensor.nodes.processes import executable, ros_env
+
+pytestmark = pytest.mark.ros
 
 
 def test_live_demo_runs_and_reports(tmp_path):

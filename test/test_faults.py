@@ -14,6 +14,8 @@ from nodes_util import Probe, call, start_observer, stop, wait_for_text
 
 from adhesion_sensor.core.input_gate import MESSAGE_REASONS
 
+pytestmark = pytest.mark.ros
+
 JOINTS = ["axle_1_motor_joint", "axle_2_motor_joint"]
 T0 = 100.0
 

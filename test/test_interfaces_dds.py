@@ -11,6 +11,8 @@ import pytest
 
 from adhesion_sensor.nodes.processes import ros_env
 
+pytestmark = pytest.mark.ros
+
 PUBLISHER = textwrap.dedent("""
     import time, rclpy
     from rclpy.qos import QoSProfile, ReliabilityPolicy, DurabilityPolicy

@@ -38,6 +38,7 @@ def run_block(settings, bag) -> np.ndarray:
     return est.run(theta, torque, dt)
 
 
+@pytest.mark.ros
 @pytest.mark.skipif(not kn.COMPILED, reason="numba not installed: nothing to compare")
 @pytest.mark.parametrize("name", ["smo", "smo_implicit"])
 def test_compiled_equals_plain_python(bags, settings, params_file, tmp_path, name):
@@ -60,6 +61,7 @@ def test_compiled_equals_plain_python(bags, settings, params_file, tmp_path, nam
     assert np.array_equal(compiled[:, kn.PEAK], python[:, kn.PEAK])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["smo", "smo_implicit", "kalman"])
 def test_step_equals_block(bags, settings, name):
     """Sample for sample, with a stuck encoder from 9.5 s on (divergence reset) as well."""
@@ -107,6 +109,7 @@ def cached_twice(folder, callee_value: float, decorator: str) -> str:
                           env=env, capture_output=True, text=True, check=True).stdout.strip()
 
 
+@pytest.mark.ros
 @pytest.mark.skipif(not kn.COMPILED, reason="numba not installed or ADHESION_NO_JIT set")
 def test_a_cached_caller_runs_its_callees_as_they_are_now(tmp_path):
     """numba keys a cache by the caller's own file: a plain ``jit`` caller keeps the callee it

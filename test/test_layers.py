@@ -1,4 +1,4 @@
-"""The import rules of README "Architecture", checked on every import statement of every module
+"""The import rules of docs/architecture.md, checked on every import statement of every module
 (also those inside functions and under TYPE_CHECKING)."""
 
 from __future__ import annotations

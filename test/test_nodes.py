@@ -15,6 +15,8 @@ from adhesion_sensor.tools.replay_run import replay
 from adhesion_sim.offline import write_scenario_bag
 from adhesion_sim.scenario import load_scenario
 
+pytestmark = pytest.mark.ros
+
 
 def _reliable(depth=2000):
     from rclpy.qos import QoSProfile, ReliabilityPolicy

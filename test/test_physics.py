@@ -128,6 +128,7 @@ def _variant(name: str, **changes):
                     "seed": 6}}),
         id="jitter, relative noise, delay, coasting at zero torque (no noise drawn)"),
 ])
+@pytest.mark.slow
 def test_block_stepping_gives_the_numbers_of_single_steps(scenario):
     """``Simulation.run`` (open loop: ``step_block``, the offline bags' and the plant node's
     path) yields bit for bit the samples of ``step`` one period at a time: stamps, measured

@@ -16,6 +16,9 @@ from adhesion_sensor.io.bagio import ESTIMATE_TOPIC, BagError, bag_topics, read_
 from adhesion_sensor.io.replay_outputs import CSV_COLUMNS
 from adhesion_sensor.tools.replay import main, run_replay
 
+#: the replay writes its estimate bag and draws its plot in processes of its own
+pytestmark = pytest.mark.ros
+
 
 @pytest.fixture(scope="module")
 def six_axle_replay(tmp_path_factory, bags, params_file):
@@ -271,3 +274,27 @@ def test_a_failing_plot_process_is_an_error(tmp_path, bags, params_file, monkeyp
     with pytest.raises(OSError, match=r"(?s)drawing report\.png failed: .*no canvas today"):
         run_replay(bags / "case1_dry_to_wet", params_file, out)
     assert not out.exists()
+
+
+def test_report_plot_time_runs_from_the_bag_start(bags, params_file):
+    """report.png's time axis: seconds from the bag's first stamp, whatever the stamps are
+    (a wall-clock recording's 1.7e9 s would leave the axis unreadable)."""
+    from adhesion_sensor.tools.replay_report import plot_panels
+    from adhesion_sensor.tools.replay_run import replay
+
+    result = replay(bags / "case1_dry_to_wet", settings_from(load_params_file(params_file)))
+    offset = 1.7e9
+    for s in result.series.values():
+        s.stamp = [t + offset for t in s.stamp]
+    first = min(s.stamp[0] for s in result.series.values())
+    panel = plot_panels(result.series, {})[0]
+    t = panel["rows"][0][0][0]
+    assert panel["start"] == first and t.min() == 0.0 and t.max() < 60.0
+
+
+def test_the_last_line_names_the_report(bags, params_file, tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main([str(bags / "case1_dry_to_wet"), "--params-file", str(params_file),
+                 "--out", str(out)]) == 0
+    last = capsys.readouterr().out.strip().splitlines()[-1]
+    assert last.startswith("report: ") and str(out / "report.png") in last

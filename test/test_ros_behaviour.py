@@ -25,6 +25,8 @@ from nodes_util import (
     wait_for_text,
 )
 
+pytestmark = pytest.mark.ros
+
 NODE_EXECUTABLES = {
     "adhesion_observer": "observer_bandwidth",
     "adhesion_observer_managed": "observer_bandwidth",

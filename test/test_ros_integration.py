@@ -23,6 +23,8 @@ from nodes_util import (
 
 from adhesion_sensor.core.diagnostics import NOT_COMPARABLE, SIMULATED, SYSTEM_CLOCK
 
+pytestmark = pytest.mark.ros
+
 ROUTE_SCENARIO = ("duration: 60.0\nn_axles: 2\ntorque: {type: ramp, rate: 4000}\n"
                   "route: {start: [52.0, 5.0], heading: 30, rate: 10, noise: 2.0}\n")
 BEST_EFFORT, RELIABLE = "best_effort", "reliable"
@@ -255,9 +257,10 @@ def test_latency_is_reported_only_on_a_shared_clock(rclpy_context, tmp_path, par
     from diagnostic_msgs.msg import DiagnosticArray
     probe.node.create_subscription(DiagnosticArray, "/diagnostics", arrays.append, 10)
 
-    def basis(name):
-        return lambda s: f"{name}: input" in s and s[f"{name}: input"][1].get(
-            "messages_received") == str(probe.sent)
+    def counted(*names):
+        """Both observers' input statuses account for every message sent."""
+        return lambda s: all(f"{n}: input" in s and s[f"{n}: input"][1].get(
+            "messages_received") == str(probe.sent) for n in names)
 
     try:
         wait_for_text(tmp_path / "wall.log", "observing", wall)
@@ -273,7 +276,8 @@ def test_latency_is_reported_only_on_a_shared_clock(rclpy_context, tmp_path, par
             msg.clock.sec, msg.clock.nanosec = 1, k * 1_000_000
             clock.publish(msg)
             probe.send(stamp, ["axle_1_motor_joint"], [1e-2 * k], [1000.0])
-        statuses = _diagnostics_until(probe.node, probe.executor, arrays, basis("/sim_observer"))
+        statuses = _diagnostics_until(probe.node, probe.executor, arrays,
+                                      counted("/sim_observer", "/adhesion_observer"))
         assert statuses["/sim_observer: input"][1]["latency_basis"] == SIMULATED
         assert statuses["/sim_observer: input"][1]["latency_p99_ms"] == "n/a"
         values = statuses["/adhesion_observer: input"][1]
@@ -284,7 +288,7 @@ def test_latency_is_reported_only_on_a_shared_clock(rclpy_context, tmp_path, par
                        [1000.0])
             time.sleep(1e-3)
         statuses = _diagnostics_until(probe.node, probe.executor, arrays,
-                                      basis("/adhesion_observer"))
+                                      counted("/adhesion_observer"))
         values = statuses["/adhesion_observer: input"][1]
         assert values["latency_basis"] == SYSTEM_CLOCK
         assert 0.0 <= float(values["latency_p99_ms"]) < 1000.0
@@ -349,3 +353,4 @@ def test_launch_fails_when_a_node_fails(tmp_path, argument):
                          timeout=120)
     assert run.returncode != 0
     assert "exited with code 2" in run.stdout + run.stderr
+

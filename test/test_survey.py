@@ -194,6 +194,7 @@ def _rows(path: Path) -> list[dict]:
         return list(csv.DictReader(f))
 
 
+@pytest.mark.ros
 def test_survey_finds_the_patch_and_reports_the_bad_bags(surveyed):
     root, manifest, totals = surveyed
     out = root / "out"
@@ -214,6 +215,7 @@ def test_survey_finds_the_patch_and_reports_the_bad_bags(surveyed):
     assert (out / "map.png").stat().st_size > 10_000
 
 
+@pytest.mark.ros
 def test_survey_estimates_equal_the_replay_tool(surveyed, tmp_path):
     import pyarrow.dataset as ds
 
@@ -234,6 +236,7 @@ def test_survey_estimates_equal_the_replay_tool(surveyed, tmp_path):
                                                                          for r in rows]
 
 
+@pytest.mark.ros
 def test_survey_rerun_reuses_done_bags_unless_forced(surveyed):
     from dask.distributed import Client, LocalCluster
 
@@ -256,3 +259,11 @@ def test_survey_rerun_reuses_done_bags_unless_forced(surveyed):
                         options=SurveyOptions(params, events=event_settings(params),
                                               force=True), progress=_Quiet())
     assert (forced["reused"], forced["ok"], forced["messages"]) == (0, 1, 15_000)
+
+
+def test_bags_are_named_by_the_shortest_distinct_tail_of_their_path():
+    """Bags in folders of the same name (loco1/input, loco2/input) keep readable names."""
+    from adhesion_sensor.tools.survey import bag_keys
+    keys = bag_keys([Path("/r/loco1/input"), Path("/r/loco2/input"), Path("/r/depot/x/case1"),
+                     Path("/r/yard/x/case1"), Path("/r/solo")])
+    assert keys == ["loco1_input", "loco2_input", "depot_x_case1", "yard_x_case1", "solo"]

@@ -14,7 +14,7 @@ from adhesion_sensor.nodes.processes import executable, ros_env
 from adhesion_sensor.tools.closed_loop import run
 from adhesion_sim.scenario import load_scenario
 
-#: Stated bounds (README "Traction-controller integration").
+#: Stated bounds (docs/integration.md).
 MAX_CREEP = 2.0            # [m/s] peak creep speed in closed loop (the wet peak is at 1.0 m/s)
 MIN_UTILISATION = 0.8      # closed-loop mu / mu_max while the demand exceeds the adhesion
 
@@ -44,6 +44,7 @@ def test_bad_controller_parameters_are_refused():
         ControllerConfig(seek_rate=float("nan"))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["case1_dry_to_wet", "ramp_past_peak"])
 def test_closed_loop_bounds_creep_and_holds_utilisation(settings, name):
     sc = load_scenario(name)
@@ -56,6 +57,7 @@ def test_closed_loop_bounds_creep_and_holds_utilisation(settings, name):
     assert closed.time_past_peak < 0.2 * opened.time_past_peak
 
 
+@pytest.mark.ros
 def test_live_closed_loop_demo(tmp_path):
     """Live, over DDS. Known regression (session 3 note): with the new peak flag about one live
     run in three slips past the bounds (offline it holds, test_closed_loop_*); a second run is

@@ -1,1 +1,1 @@
-"""core layer of adhesion_sensor (README "Architecture")."""
+"""core layer of adhesion_sensor (docs/architecture.md)."""

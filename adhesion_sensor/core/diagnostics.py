@@ -1,7 +1,7 @@
 """The observer's health report (no ROS): what the node publishes on /diagnostics once per
 period, as plain statuses the node only copies into diagnostic_msgs/DiagnosticArray.
 
-Policy (README "What happens when"): the input status is OK while messages arrive, WARN
+Policy (docs/nodes.md "What happens when"): the input status is OK while messages arrive, WARN
 ("no joint_states") in a period without any; an axle is ERROR for DIVERGENCE_HOLD seconds after
 a divergence reset ("observer diverged and was reset") or in a period without samples ("no
 samples"), WARN while its estimate converges, else OK ("ok" or "at adhesion peak"). Status

@@ -1,6 +1,6 @@
 """Physical parameters of an observed axle and the default gain design of the cascaded SMO.
 
-Rule (README "Gain design"):
+Rule (docs/method.md "The method and the choices the paper leaves open"):
 
 1. The relay approximation sgn(e) ~ e / (|e| + delta) (paper, after eq. (53)) is linear with
    slope k / delta inside its boundary layer. Each stage's slope l_i = k_i / delta_i is placed so

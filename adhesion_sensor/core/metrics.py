@@ -1,6 +1,6 @@
 """Accuracy metrics of an estimate against the simulator's truth (pure numpy).
 
-Scoring convention (README "Accuracy"): samples from ``skip`` seconds after the first sample
+Scoring convention (docs/accuracy.md): samples from ``skip`` seconds after the first sample
 on, minus the ``settle`` seconds after each abrupt rail change (the start of a blend between two
 rail conditions), are scored.
 """

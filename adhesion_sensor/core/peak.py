@@ -1,7 +1,7 @@
 """Peak-adhesion flag: the sign of the adhesion slope d|mu|/d|v_s|, paper eqs. (7)-(8).
 
-By (7), d(mu)/dv_s = (d(mu)/dt) / (dv_s/dt). The flag (``kernels.peak_axle``, README "The peak
-flag: what it promises") reads it in the direction of the adhesion (traction and braking
+By (7), d(mu)/dv_s = (d(mu)/dt) / (dv_s/dt). The flag (``kernels.peak_axle``, docs/flag.md) reads
+it in the direction of the adhesion (traction and braking
 alike) from the estimated d(mu)/dt and a creep acceleration: the wheel's acceleration
 (T_m - T_L)/J_m r/R_g, delayed like d(mu)/dt, minus a reference of the train's acceleration
 that starts from the wheel's own, rises only as fast as g d|mu| allows and stays within

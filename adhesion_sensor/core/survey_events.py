@@ -2,7 +2,7 @@
 
 Two kinds of event per joint, both sign-symmetric (traction and braking alike):
 
-* ``flag``: an episode of the peak flag (README "The peak flag"): the axle at or past the
+* ``flag``: an episode of the peak flag (docs/flag.md): the axle at or past the
   adhesion peak, so its |mu| is the adhesion the rail offered there;
 * ``low_mu``: a span where the valid estimate has |mu| below a threshold while the motor asked
   for more: the demanded adhesion mu_d = mu + R_g J_m d(omega)/dt / (W g r) (paper eqs. (3) and
@@ -28,7 +28,7 @@ EVENT_COLUMNS = ("bag", "joint", "kind", "start", "end", "duration", "min_mu", "
 
 @dataclass(frozen=True)
 class EventSettings:
-    """Thresholds of the events (README "Fleet survey")."""
+    """Thresholds of the events (docs/replay.md "Fleet survey")."""
 
     low_mu: float = 0.1              # [-] |mu| below this is low adhesion
     demand_margin: float = 0.005     # [-] mu_d must exceed |mu| by this for a low_mu span

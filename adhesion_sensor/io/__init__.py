@@ -1,1 +1,1 @@
-"""io layer of adhesion_sensor (README "Architecture")."""
+"""io layer of adhesion_sensor (docs/architecture.md)."""

@@ -43,7 +43,7 @@ FLOAT_ROWS = np.array([kn.OUT_ROWS.index(name) for name in ESTIMATE_FLOATS], np.
 #: kernel output rows behind ESTIMATE_BOOLS: peak, valid (= converged)
 BOOL_ROWS = np.array([kn.PEAK, kn.CONVERGED], np.int64)
 assert ESTIMATE_BOOLS == ("peak", "valid")
-#: Environment variable: 0 keeps every message on the message path (README "Performance").
+#: Environment variable: 0 keeps every message on the message path (docs/performance.md).
 LANE_SWITCH = "ADHESION_MESSAGE_LANE"
 
 

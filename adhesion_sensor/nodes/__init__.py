@@ -1,1 +1,1 @@
-"""nodes layer of adhesion_sensor (README "Architecture")."""
+"""nodes layer of adhesion_sensor (docs/architecture.md)."""

@@ -1,11 +1,10 @@
 """The one ``main`` of every node of this package: help, init, construct, run, shut down.
 
-Shutdown (README "Stopping a node"): SIGINT (Ctrl-C, also to a whole process group as
-``ros2 run`` and ``ros2 launch`` send it) and SIGTERM only set a stop request. The node's loop
-sees it within ``POLL`` seconds, then the node is destroyed and ROS shut down in that order, so
-no publish, wait set or service meets a context that is already gone; the process exits 0
-without a traceback. A signal during start-up (imports, numba warm-up, construction) exits 0
-as well.
+Shutdown (docs/nodes.md): SIGINT (Ctrl-C, also to a whole process group as ``ros2 run`` and
+``ros2 launch`` send it) and SIGTERM only set a stop request. The node's loop sees it within
+``POLL`` seconds, then the node is destroyed and ROS shut down in that order, so no publish,
+wait set or service meets a context that is already gone; the process exits 0 without a
+traceback. A signal during start-up (imports, numba warm-up, construction) exits 0 as well.
 """
 
 from __future__ import annotations
@@ -157,7 +156,7 @@ def run_node(name: str, make: Callable, argv: list[str] | None,
 
 #: rclpy major versions whose internals ``SubscriptionWaiter`` was written against (Jazzy).
 RCLPY_MAJORS = ("7",)
-#: Environment variable: 0 makes every node use rclpy's normal delivery (README "Performance").
+#: Environment variable: 0 makes every node use rclpy's normal delivery (docs/performance.md).
 INTERNALS_SWITCH = "ADHESION_RCLPY_INTERNALS"
 SERVE_INTERVAL = 0.05  # [s] longest a node's other callbacks wait while data streams
 

@@ -33,11 +33,12 @@ def executable(name: str) -> str:
     return str(candidate) if candidate.exists() else name
 
 
-def start(args: list[str], log: Path, env: dict | None = None) -> subprocess.Popen:
-    """Start a process in its own process group, output to ``log``."""
+def start(args: list[str], log: Path, env: dict | None = None,
+          cwd: Path | None = None) -> subprocess.Popen:
+    """Start a process in its own process group (in ``cwd``), output to ``log``."""
     handle = log.open("w")
     return subprocess.Popen(args, stdout=handle, stderr=subprocess.STDOUT,
-                            env=env or ros_env(), start_new_session=True)
+                            env=env or ros_env(), start_new_session=True, cwd=cwd)
 
 
 def stop(proc: subprocess.Popen, timeout: float = 10.0) -> int:

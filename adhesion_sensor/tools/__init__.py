@@ -1,1 +1,1 @@
-"""tools layer of adhesion_sensor (README "Architecture")."""
+"""tools layer of adhesion_sensor (docs/architecture.md)."""

@@ -171,7 +171,7 @@ def score(run: AxleRun) -> dict:
     }
 
 
-#: Documented ranges of the campaign (README "Peak flag"); uniform unless stated.
+#: Documented ranges of the campaign (docs/flag.md); uniform unless stated.
 RANGES = {
     "axle_load": (16_000.0, 32_000.0),          # W [kg]
     "wheel_radius": (0.45, 0.65),               # r [m]

@@ -127,6 +127,8 @@ def main(argv: list[str] | None = None) -> int:
               f"{f['false_rises']} false rises, slips {f['episodes']} (missed {f['missed']}), "
               f"detection delay {'-' if delay is None else f'{1000 * delay:.0f} ms'}, "
               f"down past the peak {1000 * f['dropped_time']:.0f} ms")
+    outputs = ["report.json", "estimates.csv"] + ([] if args.no_plot else ["report.png"])
+    print("report: " + ", ".join(str(Path(args.out) / name) for name in reversed(outputs)))
     return 0
 
 

@@ -152,11 +152,14 @@ def plot_panels(series: dict[str, Series], truth: dict, max_axles: int = 6) -> l
     (t, y, style, width, label), truth first) and the peak flag, all as ``envelope`` (a 20 kHz
     half hour would otherwise draw tens of millions of points for the same picture)."""
     panels = []
+    starts = [s.stamp[0] for s in series.values() if s.stamp]
+    start = min(starts) if starts else 0.0        # the bag's first estimated stamp [s]
     for joint in list(series)[:max_axles]:
         s = series[joint]
-        t = np.array(s.stamp)
+        stamps = np.array(s.stamp)
+        t = stamps - start                        # drawn from the bag's start
         rows: list[list[tuple]] = [[], [], [], []]
-        tr = truth_series(truth, joint, t)
+        tr = truth_series(truth, joint, stamps)
         if tr is not None:
             tt = t[tr["matched"]]
             for row, name in zip(rows, ("mu", "mu_dot", "motor_angle", "motor_speed")):
@@ -165,7 +168,7 @@ def plot_panels(series: dict[str, Series], truth: dict, max_axles: int = 6) -> l
                 rows, (s.mu, s.mu_dot, s.theta, s.motor_speed), ("k--", "k--", "b:", "k--"),
                 ("observed", "observed", "measured", "observed")):
             row.append((*envelope(t, values), style, 1.0, label))
-        panels.append({"joint": joint, "rows": rows,
+        panels.append({"joint": joint, "rows": rows, "start": start,
                        "flag": envelope(t, np.array(s.peak, float))})
     return panels
 
@@ -193,7 +196,7 @@ def draw_panels(path: Path | str, panels: list[dict], title: str) -> None:
         for a, label in zip(ax, ("mu [-]", "dmu/dt [1/s]", "theta [rad]", "omega [rad/s]")):
             a.set_ylabel(label)
             a.grid(alpha=0.3)
-        ax[-1].set_xlabel("stamp [s]")
+        ax[-1].set_xlabel(f"time from the bag's start [s] (stamp {panel['start']:.3f} s)")
     # one legend for the figure, placed below the axes, not searched for ("best" scans every
     # line's points)
     entries = {}

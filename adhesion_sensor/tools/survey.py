@@ -6,7 +6,7 @@
 cluster: a local one started here, or the one at ``--scheduler``, used unchanged. A worker
 writes its bag's estimates straight into the Parquet dataset and returns the bag's summary,
 events and GNSS track; this process writes the tables, the spots and the map. Outputs
-(README "Fleet survey"):
+(docs/replay.md "Fleet survey"):
 
 * DIR/estimates/bag=<bag>/part-0.parquet: one row per input sample per joint;
 * DIR/summary.csv: one row per bag, ``status`` ok or failed with its ``reason``;
@@ -236,15 +236,29 @@ def find_bags(inputs: list[str]) -> list[Path]:
 
 
 def bag_keys(bags: list[Path]) -> list[str]:
-    """Partition names: the folder name (characters outside [A-Za-z0-9._-] as '_'), made
-    unique with a short hash of the path where two bags share a name."""
+    """Partition names: the shortest tail of each bag's path that no other bag shares, its
+    parts joined by '_' (``loco1/input`` and ``loco2/input`` become ``loco1_input`` and
+    ``loco2_input``; characters outside [A-Za-z0-9._-] as '_'); a short hash of the path only
+    where two paths are the same."""
     def clean(name: str) -> str:
         return "".join(c if c.isalnum() or c in "._-" else "_" for c in name)
 
-    names = [clean(b.name) for b in bags]
-    return [n if names.count(n) == 1 else
-            f"{n}-{hashlib.blake2b(str(b).encode(), digest_size=4).hexdigest()}"
-            for n, b in zip(names, bags)]
+    parts = [Path(b).resolve().parts[1:] or (str(b),) for b in bags]
+
+    def tail(k: int, i: int) -> str:
+        return "_".join(clean(p) for p in parts[i][-k:])
+
+    keys = []
+    for i in range(len(bags)):
+        for k in range(1, len(parts[i]) + 1):
+            key = tail(k, i)
+            if all(tail(k, j) != key for j in range(len(bags)) if j != i):
+                break
+        else:
+            key = f"{tail(len(parts[i]), i)}-" \
+                  f"{hashlib.blake2b(f'{bags[i]}#{i}'.encode(), digest_size=4).hexdigest()}"
+        keys.append(key)
+    return keys
 
 
 class SurveyProgress:

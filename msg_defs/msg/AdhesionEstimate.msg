@@ -20,7 +20,7 @@ float64[] load_torque_dot
 float64[] motor_speed
 
 # True while the axle is at or past the adhesion peak (estimated slope d(mu)/dv_s <= 0):
-# a traction controller should stop raising, or reduce, torque. See README "The peak flag: what it promises".
+# a traction controller should stop raising, or reduce, torque. See docs/flag.md.
 bool[] peak
 # True once the observer has converged and its residual is within bounds; when false the
 # numbers above must not be used for control.

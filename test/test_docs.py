@@ -1,0 +1,66 @@
+"""The documentation: the site builds with every internal link and heading anchor resolved,
+and what the code and message definitions point to exists."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).parent.parent
+
+
+@pytest.mark.ros
+def test_the_site_builds_without_a_warning(tmp_path):
+    """``scripts/docs.sh``'s build (Sphinx + MyST, -W): a broken link, a missing heading
+    anchor or a docstring autodoc cannot read fails it."""
+    pytest.importorskip("myst_parser")
+    run = subprocess.run([sys.executable, "-m", "sphinx", "-W", "--keep-going", "-q", "-b",
+                          "html", "-c", "docs", ".", str(tmp_path / "html")], cwd=ROOT,
+                         capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr[-4000:]
+    assert (tmp_path / "html" / "docs" / "locomotive.html").exists()
+
+
+@pytest.mark.ros
+def test_the_site_build_sees_a_broken_link(tmp_path):
+    """The check itself: a copy of the docs with one broken anchor fails the build."""
+    pytest.importorskip("myst_parser")
+    import shutil
+    copy = tmp_path / "src"
+    copy.mkdir()
+    for name in ("README.md", "CHANGELOG.rst", "LICENSE", "CITATION.cff"):
+        shutil.copy(ROOT / name, copy / name)
+    skip = shutil.ignore_patterns("__pycache__")
+    for folder in ("docs", "results", "adhesion_sensor", "adhesion_sim"):
+        shutil.copytree(ROOT / folder, copy / folder, ignore=skip)
+    page = copy / "docs" / "locomotive.md"
+    page.write_text(page.read_text() + "\nSee [the flag](flag.md#no-such-heading).\n")
+    run = subprocess.run([sys.executable, "-m", "sphinx", "-W", "-q", "-b", "html", "-c",
+                          "docs", ".", str(tmp_path / "html")], cwd=copy,
+                         capture_output=True, text=True, timeout=300)
+    assert run.returncode != 0 and "no-such-heading" in run.stderr
+
+
+def test_documentation_names_what_the_package_has():
+    """Drift: the executables count ``ros2 pkg executables`` lists (setup.py's entry points),
+    and every docs page (and quoted section) the code and message definitions point to."""
+    from pathlib import Path
+
+    root = Path(__file__).parent.parent
+    setup_page = (root / "docs" / "setup.md").read_text()
+    entry_points = re.findall(r'"([\w-]+) = [\w.]+:\w+"', (root / "setup.py").read_text())
+    words = {9: "nine", 10: "ten", 11: "eleven", 12: "twelve", 13: "thirteen"}
+    assert f"lists the {words[len(entry_points)]} executables" in setup_page
+    sources = [*(root / "msg_defs" / "msg").glob("*.msg"), *root.glob("adhesion_*/**/*.py")]
+    for source in sources:
+        text = " ".join(source.read_text().split())
+        for page, section in re.findall(r'(docs/[\w-]+\.md)(?: "([^"]+)")?', text):
+            assert (root / page).exists(), f"{source.name} points to a missing {page}"
+            headings = {line.lstrip("#").strip() for line in
+                        (root / page).read_text().splitlines() if line.startswith("#")}
+            assert not section or any(h.startswith(section) for h in headings), \
+                f"{source.name}: {page} \"{section}\""
