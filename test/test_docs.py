@@ -64,3 +64,11 @@ def test_documentation_names_what_the_package_has():
                         (root / page).read_text().splitlines() if line.startswith("#")}
             assert not section or any(h.startswith(section) for h in headings), \
                 f"{source.name}: {page} \"{section}\""
+
+
+def test_every_executable_has_its_line_in_the_cli_reference():
+    """docs/cli.md names every console script of setup.py (what ``ros2 pkg executables``
+    lists), and no other."""
+    entry_points = set(re.findall(r'"([\w-]+) = [\w.]+:\w+"', (ROOT / "setup.py").read_text()))
+    named = set(re.findall(r"^\| `([\w-]+)` \|", (ROOT / "docs" / "cli.md").read_text(), re.M))
+    assert named == entry_points

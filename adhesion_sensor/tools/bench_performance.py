@@ -49,10 +49,17 @@ def core_throughput(n_axles: int, rate: float, seconds: float = 1.0) -> tuple[fl
     return per_sample, (n - 1) * n_axles / (time.perf_counter() - t0)
 
 
+#: Recording kinds of the replay benchmark: as drives record them, beside the clean case.
+RECORDING_KINDS = ("clean", "wrapped", "faults")
+
+
 def write_long_bag(path: Path, seconds: float, n_axles: int = 6, rate: float = 1000.0,
-                   storage: str = "sqlite3") -> int:
+                   storage: str = "sqlite3", kind: str = "clean") -> int:
     """A synthetic JointState bag (constant-load axles) of ``seconds`` at ``rate``, written in
-    blocks of bulk-encoded messages."""
+    blocks of bulk-encoded messages; returns the number of messages. ``kind``: ``clean``;
+    ``wrapped``, the angles wrapped to [-pi, pi) as an absolute encoder reports them (replay
+    with ``unwrap_period`` 2 pi); ``faults``, 20 us of stamp jitter, one message in 1,000
+    sent twice and one NaN effort in 2,000."""
     from adhesion_sensor.io.bagio import (
         JOINT_STATE,
         JOINT_STATES_TOPIC,
@@ -63,14 +70,26 @@ def write_long_bag(path: Path, seconds: float, n_axles: int = 6, rate: float = 1
     n = int(seconds * rate)
     with BagWriter(path, storage) as bag:
         bag.open(JOINT_STATES_TOPIC, JOINT_STATE)
+        rng = np.random.default_rng(1)
+        written = 0
         for first in range(1, n + 1, 10_000):
-            t = np.arange(first, min(first + 10_000, n + 1)) / rate
+            k = np.arange(first, min(first + 10_000, n + 1))
+            t = k / rate
+            angle = 40.0 * t[:, None] + 0.01 * np.arange(n_axles)
+            effort = np.full((len(t), n_axles), 2000.0)
+            if kind == "wrapped":
+                angle = (angle + np.pi) % (2 * np.pi) - np.pi
+            elif kind == "faults":
+                t = t + rng.uniform(-20e-6, 20e-6, len(t))
+                effort[k % 2000 == 0, 0] = np.nan
+                again = np.flatnonzero(k % 1000 == 0)
+                t, angle, effort = (np.insert(x, again, x[again], axis=0)
+                                    for x in (t, angle, effort))
             stamps = np.round(t * 1e9).astype(np.int64)
-            table = encode_joint_states(stamps, names,
-                                        40.0 * t[:, None] + 0.01 * np.arange(n_axles),
-                                        np.full((len(t), n_axles), 2000.0))
+            table = encode_joint_states(stamps, names, angle, effort)
             bag.write_block(JOINT_STATES_TOPIC, table.tobytes(), table.shape[1], stamps)
-    return n
+            written += len(stamps)
+    return written
 
 
 def rosbags_reader_rate(bag: Path) -> float:
@@ -109,13 +128,19 @@ def replay_throughput(bag: Path) -> tuple[float, ...]:
     return (*rates, result.messages / result.seconds)
 
 
-def replay_command(bag: Path, reference: bool = False) -> tuple[float, float]:
+def replay_command(bag: Path, reference: bool = False,
+                   unwrap_period: float = 0.0) -> tuple[float, float]:
     """(wall [s], peak RSS [MB]) of the whole replay command on ``bag`` with its default
     outputs (CSV, estimate bag, report.json, report.png), as a separate process including its
-    start-up. ``reference``: the same outputs written message by message in one process (the
-    path before the bulk outputs)."""
+    start-up, with config/observer.yaml (plus ``unwrap_period`` [rad] when given).
+    ``reference``: the same outputs written message by message in one process (the path
+    before the bulk outputs)."""
     with tempfile.TemporaryDirectory() as tmp:
         params, out = str(config_path("observer.yaml")), tmp + "/out"
+        if unwrap_period:
+            params = tmp + "/params.yaml"
+            Path(params).write_text(config_path("observer.yaml").read_text()
+                                    + f"    unwrap_period: {unwrap_period!r}\n")
         if reference:
             code = ("from adhesion_sensor.tools.replay import run_replay; "
                     f"run_replay({str(bag)!r}, {params!r}, {out!r}, background=False, "
@@ -349,7 +374,7 @@ def node_run(rate: float, seconds: float, n_axles: int = 6, reliable: bool = Fal
             "send_late_p99_ms": float(np.percentile(lateness, 99)) * 1e3}
 
 
-SECTIONS = ("core", "replay", "memory", "plant", "node", "hold", "soak")
+SECTIONS = ("core", "replay", "kinds", "memory", "plant", "node", "hold", "soak")
 
 
 def plant_speed(scenario: str, truth_subscriber: bool, block_size: int = 64) -> float:
@@ -438,6 +463,31 @@ def run_performance(out: Path, soak_seconds: float, hold_seconds: float,
                     f"{n / wall / reader:.2f}x, {rss:.0f} MB | {ref_wall:.2f} s, "
                     f"{n / ref_wall:,.0f}/s, {ref_rss:.0f} MB |")
                 shutil.rmtree(cbag)
+        if "kinds" in sections:
+            say("\n## Replay command by recording kind (whole process, default outputs)\n")
+            say("`adhesion-replay` on 6 axles, 1 kHz, 100 s (sqlite3): clean; the angles "
+                "wrapped to [-pi, pi) (`unwrap_period: 2 pi`); 20 us stamp jitter, one message "
+                "in 1,000 sent twice and one NaN effort in 2,000. Target: <= 1.25x the clean "
+                "recording's wall time. Each command run three times, alternating; the "
+                "median.\n")
+            say("| recording | messages | wall (median of 3) | x clean |")
+            say("|---|---|---|---|")
+            walls = {}
+            bags_by_kind = {}
+            for kind in RECORDING_KINDS:
+                kbag = Path(tmp) / f"kind_{kind}"
+                bags_by_kind[kind] = (kbag, write_long_bag(kbag, 100.0, 6, 1000.0,
+                                                           kind=kind))
+            for _ in range(3):
+                for kind, (kbag, _) in bags_by_kind.items():
+                    period = 2 * np.pi if kind == "wrapped" else 0.0
+                    walls.setdefault(kind, []).append(replay_command(kbag,
+                                                                     unwrap_period=period)[0])
+            for kind, (kbag, n) in bags_by_kind.items():
+                wall = float(np.median(walls[kind]))
+                say(f"| {kind} | {n:,} | {wall:.2f} s | "
+                    f"{wall / float(np.median(walls['clean'])):.2f}x |")
+                shutil.rmtree(kbag)
         if "memory" in sections:
             say("\n## Replay memory (streaming, full tool incl. CSV and estimate bag)\n")
             for minutes in memory_minutes:
