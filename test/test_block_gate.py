@@ -99,8 +99,16 @@ def test_faulty_blocks_equal_the_message_path(tmp_path, params_file, monkeypatch
             assert np.array_equal(value, getattr(b.output.estimate, name)), name
         assert np.array_equal(a.output.peak, b.output.peak)
         assert np.array_equal(a.output.valid, b.output.valid)
-    mu = np.concatenate([o.output.estimate.mu for o in reference])
-    assert np.isfinite(mu).all() and np.abs(mu).max() < 1.0, "the unwrapped estimate is sane"
+    if wrap:          # unwrapped, the estimates are those of the continuous angles (within
+        #               the sliding-mode relays' sensitivity to the last bits of an angle)
+        faulty_recording(tmp_path / "continuous", wrap=False)
+        _, continuous = message_by_message(tmp_path / "continuous",
+                                           settings_from(load_params_file(params_file)))
+        assert len(continuous) == len(reference)
+        for a, b in zip(continuous, reference):
+            valid = a.output.valid & b.output.valid      # converged on both
+            np.testing.assert_allclose(a.output.estimate.mu[valid],
+                                       b.output.estimate.mu[valid], rtol=5e-3, atol=5e-3)
     health = {j: (h.samples, h.resets, h.last_reset_stamp, h.last_reset_reason, h.residual,
                   h.converged, h.peak) for j, h in pipeline.health.items()}
     assert health == {j: (h.samples, h.resets, h.last_reset_stamp, h.last_reset_reason,

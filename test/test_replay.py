@@ -130,8 +130,9 @@ def test_missing_bag_and_bad_params(bags, tmp_path, capsys):
 
 
 def test_block_replay_equals_message_by_message(tmp_path, settings, monkeypatch):
-    """Blocks with faults in them (NaN, gap, unknown joint, time going back) fall back to the
-    message path; the results and the counts equal a message-by-message run."""
+    """Blocks with faults in them (NaN, gap, time going back) are taken as blocks, a message
+    of another layout (an unknown joint) goes alone; the results and the counts equal a
+    message-by-message run."""
     import numpy as np
 
     from adhesion_sensor.core.pipeline import AdhesionPipeline
@@ -168,7 +169,7 @@ def test_block_replay_equals_message_by_message(tmp_path, settings, monkeypatch)
 
     monkeypatch.setattr(AdhesionPipeline, "process_block", counted)
     result = replay(tmp_path / "faults", settings)
-    assert any(taken) and not all(taken), "both paths are exercised"
+    assert taken and all(taken), "every block of the observed layout is taken"
     monkeypatch.undo()
     pipeline = AdhesionPipeline(settings)
     reference = []

@@ -15,6 +15,13 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from adhesion_sensor.core.checks import checked_number
+from adhesion_sensor.core.gate_kernel import (
+    AXLE_CODES,
+    DROPPED,
+    MESSAGE_FLAGS,
+    TIME_RESET,
+    gate_block,
+)
 from adhesion_sensor.core.kernels import clean_sample
 
 REASONS = {
@@ -66,6 +73,23 @@ class GateResult:
     active: np.ndarray                 # axles advanced by this message
     reset: np.ndarray                  # axles to re-initialise before the step
     events: list[str] = field(default_factory=list)   # reasons counted for this message
+
+
+@dataclass
+class GateBlock:
+    """What to feed the estimator for the k messages of a block that are estimated, in their
+    order: their positions in the block (k,), and per message and axle (k, n) the unwrapped
+    angle [rad], the torque [N m] (0 where the axle does not advance), dt [s], whether the
+    axle advances and whether it is re-initialised first; ``time_reset`` (k,): the message's
+    resets come from a time reset (else from gaps)."""
+
+    index: np.ndarray
+    theta: np.ndarray
+    torque: np.ndarray
+    dt: np.ndarray
+    active: np.ndarray
+    reset: np.ndarray
+    time_reset: np.ndarray
 
 
 class InputGate:
@@ -200,35 +224,44 @@ class InputGate:
                           np.zeros(n, bool))
 
     def process_block(self, stamp: np.ndarray, names: list[str], position: np.ndarray,
-                      effort: np.ndarray) -> GateResult | None:
-        """Validate m messages at once: stamps (m,) [s], the joint names shared by all of them,
-        positions and efforts (m, n). Only the clean case is taken: the observed joints in
-        order, every axle already started, stamps finite and increasing with no gap, values
-        finite and plausible, no unwrapping. Then it is exactly what ``process`` gives message
-        by message, as arrays (m, n), and the GateResult's stamp is the last one; otherwise
-        None and nothing changed (validate those messages one by one)."""
-        c = self.config
+                      effort: np.ndarray) -> GateBlock | None:
+        """Validate m messages of one layout at once: stamps (m,) [s], the joint names they
+        share, positions and efforts (m, n). Every decision ``process`` takes message by
+        message (stamps repeated, out of order or reset, gaps, NaN and implausible efforts,
+        unwrapping) is taken per sample by one compiled loop (``gate_kernel.gate_block``) and
+        counted as ``process`` counts it. None, with nothing changed, when the names are not
+        the observed joints in order (a layout with unknown, missing or repeated joints:
+        validate those messages one by one)."""
         n = len(self.joints)
-        if not (self.locked and list(names) == self.joints and c.unwrap_period == 0.0
-                and position.shape == effort.shape == (len(stamp), n) and len(stamp)):
+        m = len(stamp)
+        if not (self.locked and list(names) == self.joints and m
+                and position.shape == effort.shape == (m, n)):
             return None
-        first = stamp[0] - self.last_joint_stamp
-        steps = np.diff(stamp)
-        if not (np.isfinite(stamp).all() and stamp[0] > self.last_stamp
-                and (steps > 0).all() and (steps <= c.gap_threshold).all()
-                and np.isfinite(first).all() and (first <= c.gap_threshold).all()
-                and np.isfinite(position).all() and np.isfinite(effort).all()
-                and (np.abs(effort) <= c.max_abs_torque).all()):
-            return None
-        self.received += len(stamp)
-        dt = np.empty_like(position)
-        dt[0] = first
-        dt[1:] = steps[:, None]
-        self.last_stamp = float(stamp[-1])
-        self.last_joint_stamp[:] = stamp[-1]
-        shape = position.shape
-        return GateResult(float(stamp[-1]), position, effort, dt, np.ones(shape, bool),
-                          np.zeros(shape, bool))
+        c = self.config
+        theta, torque, dt = np.empty((m, n)), np.empty((m, n)), np.empty((m, n))
+        active, reset = np.empty((m, n), bool), np.empty((m, n), bool)
+        flags, codes = np.empty(m, np.int64), np.empty((m, n), np.int64)
+        state = np.stack([self.last_joint_stamp, self.last_raw, self.unwrapped])
+        self.last_stamp = gate_block(
+            np.ascontiguousarray(stamp, float), np.ascontiguousarray(position, float),
+            np.ascontiguousarray(effort, float), float(self.last_stamp), state,
+            c.gap_threshold, c.time_reset_threshold, c.max_abs_torque, c.unwrap_period,
+            self.nominal_period, theta, torque, dt, active, reset, flags, codes)
+        self.last_joint_stamp[:], self.last_raw[:], self.unwrapped[:] = state
+        self.received += m
+        if flags.any():
+            for reason, bit in MESSAGE_FLAGS.items():
+                count = int(np.count_nonzero(flags & bit))
+                if count:
+                    self._count(reason, None, n=count)
+        if codes.any():
+            for code, reason in enumerate(AXLE_CODES[1:], 1):
+                per_axle = np.count_nonzero(codes == code, axis=0)
+                for i in np.flatnonzero(per_axle):
+                    self._count(reason, None, self.joints[i], int(per_axle[i]))
+        taken = (flags & DROPPED) == 0
+        return GateBlock(np.flatnonzero(taken), theta[taken], torque[taken], dt[taken],
+                         active[taken], reset[taken], (flags[taken] & TIME_RESET) != 0)
 
     def _unwrap(self, i: int, raw: float, first: bool) -> float:
         period = self.config.unwrap_period

@@ -34,21 +34,58 @@ class SensorOutput:
 
 @dataclass
 class BlockOutput:
-    """Estimates of m messages that each advanced every axle: rows (m, len(OUT_ROWS), n)."""
+    """Estimates of the k messages of a block that were estimated: rows (k, len(OUT_ROWS), n).
+    ``index`` (k,): their positions in the block (None: every message); ``active`` (k, n):
+    the axles each advanced (None: every axle of every message)."""
 
     stamp: np.ndarray
     joints: list[str]
     rows: np.ndarray
+    index: np.ndarray | None = None
+    active: np.ndarray | None = None
 
     def column(self, name: str) -> np.ndarray:
-        """One output of every message and axle, (m, n), by its ``kernels.OUT_ROWS`` name;
-        the flags (peak, converged, diverged) as booleans."""
+        """One output of every estimated message and axle, (k, n), by its
+        ``kernels.OUT_ROWS`` name; the flags (peak, converged, diverged) as booleans. An axle a
+        message did not advance (``active``) holds the value of its last estimate."""
         values = self.rows[:, OUT_ROWS.index(name)]
         return values == 1.0 if name in FLAG_OUTPUTS else values
 
     def output(self, k: int) -> SensorOutput:
-        """Message k as ``process`` returns it."""
-        return SensorOutput(float(self.stamp[k]), self.joints, AxleOutput.from_rows(self.rows[k]))
+        """Message k as ``process`` returns it: the axles it advanced."""
+        full = SensorOutput(float(self.stamp[k]), self.joints,
+                            AxleOutput.from_rows(self.rows[k]))
+        if self.active is None or self.active[k].all():
+            return full
+        return _restricted(full, self.active[k])
+
+    def runs(self):
+        """The block as sub-blocks of consecutive messages that advanced every axle (for the
+        writers' bulk path) and single ``SensorOutput``s of the others, in order."""
+        if self.active is None:
+            yield self
+            return
+        full = self.active.all(axis=1)
+        k, m = 0, len(self.stamp)
+        while k < m:
+            if not full[k]:
+                yield self.output(k)
+                k += 1
+                continue
+            end = k + 1
+            while end < m and full[end]:
+                end += 1
+            yield BlockOutput(self.stamp[k:end], self.joints, self.rows[k:end])
+            k = end
+
+
+def _restricted(out: SensorOutput, active: np.ndarray) -> SensorOutput:
+    """``out`` restricted to the ``active`` axles."""
+    idx = np.flatnonzero(active)
+    o, e = out.output, out.output.estimate
+    sub = AxleOutput(estimate=type(e)(**{k: v[idx] for k, v in vars(e).items()}),
+                     peak=o.peak[idx], valid=o.valid[idx], diverged=o.diverged[idx])
+    return SensorOutput(out.stamp, [out.joints[i] for i in idx], sub)
 
 
 @dataclass
@@ -134,36 +171,61 @@ class AdhesionPipeline:
         out = self.estimator.step(result.theta, result.torque, result.dt, result.active)
         self._watch(out, result.active, stamp)
         self.published += 1
+        full = SensorOutput(stamp, list(self.gate.joints), out)
         if result.active.all():       # the usual case: every axle advanced, no subset to build
-            return SensorOutput(stamp, list(self.gate.joints), out)
-        idx = np.flatnonzero(result.active)
-        e = out.estimate
-        sub = AxleOutput(
-            estimate=type(e)(**{k: v[idx] for k, v in vars(e).items()}),
-            peak=out.peak[idx], valid=out.valid[idx], diverged=out.diverged[idx])
-        return SensorOutput(stamp, [self.gate.joints[i] for i in idx], sub)
+            return full
+        return _restricted(full, result.active)
 
     def process_block(self, stamp: np.ndarray, names: list[str], position: np.ndarray,
                       effort: np.ndarray) -> BlockOutput | None:
-        """m messages at once (stamps (m,), shared joint names, positions and efforts (m, n)):
-        the same results as ``process`` message by message when the gate takes the block
-        (``InputGate.process_block``); None (nothing done) when the messages need validating one
-        by one."""
+        """m messages of one layout at once (stamps (m,), shared joint names, positions and
+        efforts (m, n)), whatever they hold: the results and counts of ``process`` message by
+        message. The gate decides every message and axle (``InputGate.process_block``); the
+        estimator runs over the estimated messages, re-initialising axles where the gate says
+        (gaps, time resets: the block is cut there). None (nothing done) before the first
+        message or when the names are not the observed joints (then one by one)."""
         if self.estimator is None:
             return None
         self._tally()
-        result = self.gate.process_block(stamp, names, position, effort)
-        if result is None:
+        gated = self.gate.process_block(stamp, names, position, effort)
+        if gated is None:
             return None
-        block = BlockOutput(stamp, list(self.gate.joints),
-                            self.estimator.run(result.theta, result.torque, result.dt))
-        residual, converged = block.column("residual")[-1], block.column("converged")[-1]
-        peak, diverged = block.column("peak")[-1], block.column("diverged")
-        for i in range(len(self.gate.joints)):
-            self._update_health(i, len(stamp), residual[i], converged[i], peak[i],
-                                stamp[diverged[:, i]])
-        self.published += len(stamp)
+        k = len(gated.index)
+        every_axle = bool(gated.active.all())
+        stamps = np.asarray(stamp, float)[gated.index]
+        rows = np.empty((k, len(OUT_ROWS), len(self.gate.joints)))
+        cuts = [*np.flatnonzero(gated.reset.any(axis=1)), k]
+        start = 0
+        for cut in cuts:
+            if cut > start:
+                part = slice(start, cut)
+                rows[part] = self.estimator.run(
+                    gated.theta[part], gated.torque[part], gated.dt[part],
+                    None if every_axle else gated.active[part])
+            if cut < k:             # re-initialise before message ``cut``
+                self.estimator.reset(gated.reset[cut])
+                reason = "time_reset" if gated.time_reset[cut] else "gap"
+                for i in np.flatnonzero(gated.reset[cut]):
+                    self._note_reset(self.gate.joints[i], float(stamps[cut]), reason)
+            start = cut
+        block = BlockOutput(stamps, list(self.gate.joints), rows,
+                            None if k == len(stamp) else gated.index,
+                            None if every_axle else gated.active)
+        self._watch_block(block, gated.active)
+        self.published += k
         return block
+
+    def _watch_block(self, block: BlockOutput, active: np.ndarray) -> None:
+        """Health figures of a block: per axle, its samples, and the residual, converged and
+        peak of the last message that advanced it; the divergence resets."""
+        residual, converged = block.column("residual"), block.column("converged")
+        peak, diverged = block.column("peak"), block.column("diverged") & active
+        for i in range(len(self.gate.joints)):
+            advanced = np.flatnonzero(active[:, i])
+            if len(advanced):
+                last = advanced[-1]
+                self._update_health(i, len(advanced), residual[last, i], converged[last, i],
+                                    peak[last, i], block.stamp[diverged[:, i]])
 
     def advanced(self, stamp: float, rows: np.ndarray, diverged: bool) -> None:
         """Account one message estimated outside ``process``, in what ``process`` does for a

@@ -110,8 +110,11 @@ def estimate(rec: Recording, settings: ObserverSettings) -> list[AxleRun]:
         _fill(rows, 0, first.joints, joints, first.output)
     block = pipeline.process_block(stamp[1:], joints, theta[1:], torque[1:]) if m > 1 else None
     if block is not None:
+        index = 1 + (np.arange(m - 1) if block.index is None else block.index)
         for r, name in enumerate(("mu", "mu_dot", "peak", "converged")):
-            rows[1:, r] = block.column(name)
+            values = block.column(name).astype(float)
+            rows[index, r] = values if block.active is None else \
+                np.where(block.active, values, np.nan)
     else:
         for k in range(1, m):
             out = pipeline.process(stamp[k], joints, theta[k], torque[k])

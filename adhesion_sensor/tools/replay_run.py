@@ -150,8 +150,9 @@ class _Run:
             s.theta.append(positions[joint])
 
     def block(self, msg: JointBlock) -> None:
-        """Messages of one layout: at once when the pipeline takes them as a block (the first
-        message of a bag, which sets up the joints, goes alone), else one by one."""
+        """Messages of one layout: at once when the pipeline takes them as a block (any content;
+        the first message of a bag, which sets up the joints, goes alone), else one by one (a
+        layout that is not the observed joints)."""
         samples = msg.samples()
         start = 0
         if self.pipeline.estimator is None:
@@ -166,26 +167,34 @@ class _Run:
             return
         m = len(stamp)
         if self.sink is not None and hasattr(self.sink, "block") and not self.keep_outputs:
-            self.sink.block(block)
+            for part in block.runs():
+                if isinstance(part, BlockOutput):
+                    self.sink.block(part)
+                else:
+                    self.sink(part)
         elif self.sink is not None or self.keep_outputs:
-            for k in range(m):
+            for k in range(len(block.stamp)):
                 self._emit(block.output(k))
-        kept = np.flatnonzero((self.count + 1 + np.arange(m)) % self.every == 0)
+        index = np.arange(m) if block.index is None else block.index
+        kept = np.flatnonzero((self.count + 1 + index) % self.every == 0)
         self.count += m
         self.bar.update(self.count)
+        theta = position[index[kept]]
         for i, joint in enumerate(block.joints):
-            _extend(self.series.setdefault(joint, Series()), stamp[kept], block, kept, i,
-                    position[kept, i])
+            rows = kept if block.active is None else kept[block.active[kept, i]]
+            if len(rows):
+                _extend(self.series.setdefault(joint, Series()), block, rows, i,
+                        theta[np.searchsorted(kept, rows), i])
 
 
-def _extend(s: Series, stamp: np.ndarray, block: BlockOutput, kept: np.ndarray, axle: int,
+def _extend(s: Series, block: BlockOutput, rows: np.ndarray, axle: int,
             theta: np.ndarray) -> None:
-    """Append the ``kept`` messages of one axle of a block: stamps, estimates, measured
-    angles."""
-    s.stamp.extend(stamp.tolist())
+    """Append the messages ``rows`` of the block's estimates for one axle: stamps, estimates,
+    measured angles."""
+    s.stamp.extend(block.stamp[rows].tolist())
     for name, column in (("mu", "mu"), ("mu_dot", "mu_dot"), ("motor_speed", "motor_speed"),
                          ("peak", "peak"), ("valid", "converged")):
-        getattr(s, name).extend(block.column(column)[kept, axle].tolist())
+        getattr(s, name).extend(block.column(column)[rows, axle].tolist())
     s.theta.extend(theta.tolist())
 
 
