@@ -260,6 +260,9 @@ class InputGate:
                 for i in np.flatnonzero(per_axle):
                     self._count(reason, None, self.joints[i], int(per_axle[i]))
         taken = (flags & DROPPED) == 0
+        if taken.all():                     # the usual block: no copies
+            return GateBlock(np.arange(m), theta, torque, dt, active, reset,
+                             (flags & TIME_RESET) != 0)
         return GateBlock(np.flatnonzero(taken), theta[taken], torque[taken], dt[taken],
                          active[taken], reset[taken], (flags[taken] & TIME_RESET) != 0)
 

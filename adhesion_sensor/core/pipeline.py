@@ -219,12 +219,15 @@ class AdhesionPipeline:
         """Health figures of a block: per axle, its samples, and the residual, converged and
         peak of the last message that advanced it; the divergence resets."""
         residual, converged = block.column("residual"), block.column("converged")
-        peak, diverged = block.column("peak"), block.column("diverged") & active
+        peak, diverged = block.column("peak"), block.column("diverged")
+        every_axle = block.active is None
+        if not every_axle:
+            diverged = diverged & active
         for i in range(len(self.gate.joints)):
-            advanced = np.flatnonzero(active[:, i])
-            if len(advanced):
-                last = advanced[-1]
-                self._update_health(i, len(advanced), residual[last, i], converged[last, i],
+            advanced = len(active) if every_axle else np.count_nonzero(active[:, i])
+            if advanced:
+                last = len(active) - 1 if every_axle else np.flatnonzero(active[:, i])[-1]
+                self._update_health(i, advanced, residual[last, i], converged[last, i],
                                     peak[last, i], block.stamp[diverged[:, i]])
 
     def advanced(self, stamp: float, rows: np.ndarray, diverged: bool) -> None:
