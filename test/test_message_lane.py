@@ -204,9 +204,29 @@ def test_baselines_stay_on_the_message_path(estimator):
     assert compare(observer_settings(estimator), stream(300)) == 0
 
 
-def test_unwrapping_stays_on_the_message_path():
-    unwrap = observer_settings(unwrap_period=2 * np.pi)
-    assert compare(unwrap, stream(300)) == 0
+def wrapped(raws: list[bytes]) -> list[bytes]:
+    """``raws`` with their angles wrapped to [-pi, pi), as an absolute encoder reports them."""
+    out = []
+    for raw in raws:
+        try:
+            s = decode_joint_state(raw)
+        except ValueError:                         # a truncated message stays as it is
+            out.append(raw)
+            continue
+        out.append(serialised(s.stamp, s.name, (s.position + np.pi) % (2 * np.pi) - np.pi,
+                              s.effort, s.frame_id, s.velocity))
+    return out
+
+
+@pytest.mark.parametrize("estimator", ["smo", "smo_implicit"])
+def test_lane_unwraps_as_the_message_path_does(estimator):
+    """A wrapped encoder (``unwrap_period`` 2 pi) takes the lane, faults and all; the
+    estimates are the message path's, byte for byte."""
+    unwrap = observer_settings(estimator, unwrap_period=2 * np.pi)
+    clean = wrapped(stream())
+    assert compare(unwrap, clean) >= len(clean) - 2
+    raws = wrapped(faulty(stream()))
+    assert compare(unwrap, raws) > 0.8 * len(raws)
 
 
 @hyp_settings(max_examples=25, deadline=None)
