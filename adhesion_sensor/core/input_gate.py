@@ -18,8 +18,11 @@ from adhesion_sensor.core.checks import checked_number
 from adhesion_sensor.core.gate_kernel import (
     AXLE_CODES,
     DROPPED,
+    LAST_JOINT_STAMP,
+    LAST_RAW,
     MESSAGE_FLAGS,
     TIME_RESET,
+    UNWRAPPED,
     gate_block,
 )
 from adhesion_sensor.core.kernels import clean_sample
@@ -113,9 +116,13 @@ class InputGate:
     def _init_axles(self) -> None:
         n = len(self.joints)
         self.index = {name: i for i, name in enumerate(self.joints)}
-        self.last_joint_stamp = np.full(n, -np.inf)
-        self.last_raw = np.zeros(n)
-        self.unwrapped = np.zeros(n)
+        # per axle (``gate_kernel`` rows): last stamp heard, last raw and unwrapped angle;
+        # the three attributes are views of ``state``, which the compiled gates update
+        self.state = np.zeros((3, n))
+        self.state[LAST_JOINT_STAMP] = -np.inf
+        self.last_joint_stamp = self.state[LAST_JOINT_STAMP]
+        self.last_raw = self.state[LAST_RAW]
+        self.unwrapped = self.state[UNWRAPPED]
         self.axle_counts = {name: Counter() for name in self.joints}
 
     @property
@@ -241,13 +248,11 @@ class InputGate:
         theta, torque, dt = np.empty((m, n)), np.empty((m, n)), np.empty((m, n))
         active, reset = np.empty((m, n), bool), np.empty((m, n), bool)
         flags, codes = np.empty(m, np.int64), np.empty((m, n), np.int64)
-        state = np.stack([self.last_joint_stamp, self.last_raw, self.unwrapped])
         self.last_stamp = gate_block(
             np.ascontiguousarray(stamp, float), np.ascontiguousarray(position, float),
-            np.ascontiguousarray(effort, float), float(self.last_stamp), state,
+            np.ascontiguousarray(effort, float), float(self.last_stamp), self.state,
             c.gap_threshold, c.time_reset_threshold, c.max_abs_torque, c.unwrap_period,
             self.nominal_period, theta, torque, dt, active, reset, flags, codes)
-        self.last_joint_stamp[:], self.last_raw[:], self.unwrapped[:] = state
         self.received += m
         if flags.any():
             for reason, bit in MESSAGE_FLAGS.items():

@@ -1,10 +1,11 @@
 """The observer node's compiled path for the usual message (issue #13): one serialised
 sensor_msgs/JointState in, one serialised adhesion_msgs/AdhesionEstimate out, in a single numba
-call: layout check, decode, the input gate's clean-sample test (``kernels.clean_sample``), the
-SMO and peak flag (``kernels.smo_run``), encode. It does for such a message exactly what
-``decode_joint_state``, ``AdhesionPipeline.process`` and ``encode_estimate`` do (the same
-numbers, the same bytes, the same counts); anything else (another layout, a rejection, a gap,
-unwrapping, a baseline estimator) it leaves to that path, having changed nothing.
+call: layout check, decode, the input gate (``gate_kernel.gate_block`` on the one message,
+unwrapping included), the SMO and peak flag (``kernels.smo_run``), encode. It does for such a
+message exactly what ``decode_joint_state``, ``AdhesionPipeline.process`` and
+``encode_estimate`` do (the same numbers, the same bytes, the same counts); anything else
+(another layout, a rejection, a gap or reset, a baseline estimator) it leaves to that path,
+having changed nothing.
 
 The usual message is learnt from one the path estimated (``learn``): the same size and the
 same bytes but for the stamp and the float64 data (frame_id, joint names and array lengths
@@ -18,6 +19,7 @@ import os
 
 import numpy as np
 
+from adhesion_sensor.core import gate_kernel
 from adhesion_sensor.core import kernels as kn
 from adhesion_sensor.core.interfaces import ESTIMATE_BOOLS, ESTIMATE_FLOATS
 from adhesion_sensor.core.kernels import jit, jit_calling
@@ -62,22 +64,52 @@ def _copy(dst, dst_start, src, src_start, count):
         dst[dst_start + k] = src[src_start + k]
 
 
-@jit_calling(kn)
+@jit_calling(gate_kernel)
+def lane_gate(stamp, last_stamp, inputs, gate, scratch, config):
+    """The input gate on one decoded message (``inputs`` rows 0, 1: position [rad], effort
+    [N m]) as ``gate_kernel.gate_block`` decides it, on a copy of the gate's ``state``: True
+    when the message advances every axle with nothing to count and no re-initialisation (then
+    the copy becomes the state, ``inputs`` row 0 holds the unwrapped angles and row 2 dt
+    [s]); False, nothing changed, for anything the message path must count or reset.
+    ``scratch``: (state copy (3, n), outputs (4, n), flags (1,), codes (1, n), active and
+    reset (1, n) bools, stamp (1,)); ``config``: gap and time-reset thresholds [s],
+    max_abs_torque [N m], unwrap_period [rad], nominal period [s]."""
+    state, out, flags, codes, active, reset, stamps = scratch
+    n = gate.shape[1]
+    state[:, :] = gate
+    stamps[0] = stamp
+    gate_kernel.gate_block(stamps, inputs[0:1], inputs[1:2], last_stamp, state, config[0],
+                           config[1], config[2], config[3], config[4], out[0:1], out[1:2],
+                           out[2:3], active, reset, flags, codes)
+    if flags[0] != 0:
+        return False
+    for i in range(n):
+        if codes[0, i] != 0 or reset[0, i] or not active[0, i]:
+            return False
+    gate[:, :] = state
+    for i in range(n):
+        inputs[0, i] = out[0, i]
+        inputs[2, i] = out[2, i]
+    return True
+
+
+@jit_calling(kn, gate_kernel)
 def lane_step(raw, layout, template, message, float_rows, bool_rows, inputs, input_bytes,
-              active, out, out_bytes, last_joint_stamp, last_stamp, gap_threshold,
-              max_abs_torque, s, base, g, f, c, over, bound, needed, implicit, matched,
-              steps, blend, faster, ms, mbase, mg, mover, mbound, mout):
+              active, out, out_bytes, gate, last_stamp, gate_scratch, gate_config, s, base, g,
+              f, c, over, bound, needed, implicit, matched, steps, blend, faster, ms, mbase,
+              mg, mover, mbound, mout):
     """Estimate the serialised JointState ``raw`` (bytes) if it is the learnt usual message:
     returns (code, stamp [s]); code 0: not taken, nothing changed; else bit 1: estimated,
-    ``message`` holds the AdhesionEstimate; bit 2: an axle diverged (its row DIVERGED is set).
-    ``inputs`` (3, n) float64 scratch with ``input_bytes`` its bytes; ``out`` (1, R, n) the
-    sample's output rows with ``out_bytes`` its bytes; the gate's ``last_joint_stamp`` and the
-    estimator's arrays as ``CascadedSMO.run`` passes them to ``kernels.smo_run``; with
-    ``matched``, the encoder-step watch ``steps``, the blend state and the mu observer's
-    arrays (``ms`` ..., ``mout`` its output rows) as ``AdhesionEstimator.run`` uses them; bit
-    4: the encoder steps ask for ``AdhesionEstimator.match_encoder``."""
+    ``message`` holds the AdhesionEstimate; bit 2: an axle diverged (its row DIVERGED is
+    set). ``inputs`` (3, n) float64 scratch with ``input_bytes`` its bytes; ``out`` (1, R,
+    n) the sample's output rows with ``out_bytes`` its bytes; the gate's ``state``, last
+    stamp, scratch and configuration (``lane_gate``) and the estimator's arrays as
+    ``CascadedSMO.run`` passes them to ``kernels.smo_run``; with ``matched``, the encoder-
+    step watch ``steps``, the blend state and the mu observer's arrays (``ms`` ...,
+    ``mout`` its output rows) as ``AdhesionEstimator.run`` uses them; bit 4: the encoder
+    steps ask for ``AdhesionEstimator.match_encoder``."""
     size = layout[L_SIZE]
-    n = last_joint_stamp.shape[0]
+    n = gate.shape[1]
     position, velocity, effort = layout[L_POSITION], layout[L_VELOCITY], layout[L_EFFORT]
     velocity_end = velocity + 8 * layout[L_VELOCITY_COUNT]
     if not (len(raw) == size and _same(raw, template, 0, 4) and _same(raw, template, 12, position)
@@ -92,8 +124,7 @@ def lane_step(raw, layout, template, message, float_rows, bool_rows, inputs, inp
     stamp = sec + nanosec * 1e-9
     _copy(input_bytes, 0, raw, position, 8 * n)
     _copy(input_bytes, 8 * n, raw, effort, 8 * n)
-    if not kn.clean_sample(stamp, last_stamp, last_joint_stamp, inputs[0], inputs[1],
-                           gap_threshold, max_abs_torque, inputs[2]):
+    if not lane_gate(stamp, last_stamp, inputs, gate, gate_scratch, gate_config):
         return 0, math.nan
     kn.smo_run(s, base, g, f, c, over, bound, needed, inputs[0:1], inputs[1:2], inputs[2:3],
                active, True, implicit, out)
@@ -105,7 +136,6 @@ def lane_step(raw, layout, template, message, float_rows, bool_rows, inputs, inp
         if kn.encoder_steps(steps, inputs[0:1], inputs[2:3], active, 0)[1]:
             code |= 4
     for i in range(n):
-        last_joint_stamp[i] = stamp
         if out[0, kn.DIVERGED, i] == 1.0:
             code |= 2
     _copy(message, 4, raw, 4, 8)
@@ -133,7 +163,7 @@ class MessageLane:
         learnt."""
         self.layout = None
         p = self.pipeline
-        if not (self.enabled and p.estimator is not None and p.gate.config.unwrap_period == 0.0
+        if not (self.enabled and p.estimator is not None
                 and isinstance(p.estimator.observer, CascadedSMO)):
             return
         try:
@@ -153,6 +183,9 @@ class MessageLane:
         self.out = np.zeros((1, len(kn.OUT_ROWS), n))
         self.matched_out = np.zeros_like(self.out)
         self.out_bytes = self.out.reshape(-1).view(np.uint8)
+        self.gate_scratch = (np.zeros((3, n)), np.zeros((4, n)), np.zeros(1, np.int64),
+                             np.zeros((1, n), np.int64), np.zeros((1, n), bool),
+                             np.zeros((1, n), bool), np.zeros(1))
         self.layout = np.array([len(raw), position, velocity, n_velocity, effort,
                                 *(offsets[name] for name in LAYOUT[L_FLOATS:])], np.int64)
 
@@ -162,8 +195,9 @@ class MessageLane:
         changed, when it is not (give it to the message path, then ``learn``)."""
         p = self.pipeline
         gate, estimator = p.gate, p.estimator
-        if self.layout is None or gate.config.unwrap_period != 0.0:
+        if self.layout is None:
             return None
+        c = gate.config
         observer, watch = estimator.observer, estimator.watch
         mu = estimator.mu_observer
         matched = (mu.state, mu.base, mu.gain_vector, estimator.mu_watch.over,
@@ -171,8 +205,10 @@ class MessageLane:
             (observer.state, observer.base, observer.gain_vector, watch.over, 0.0)
         code, stamp = lane_step(
             raw, self.layout, self.template, self.message, FLOAT_ROWS, BOOL_ROWS, self.inputs,
-            self.input_bytes, self.active, self.out, self.out_bytes, gate.last_joint_stamp,
-            gate.last_stamp, gate.config.gap_threshold, gate.config.max_abs_torque,
+            self.input_bytes, self.active, self.out, self.out_bytes, gate.state,
+            gate.last_stamp, self.gate_scratch,
+            np.array([c.gap_threshold, c.time_reset_threshold, c.max_abs_torque,
+                      c.unwrap_period, gate.nominal_period]),
             observer.state, observer.base, observer.gain_vector, estimator.flag.state,
             estimator.flag.config_vector, watch.over, observer.gains.delta3, watch.samples,
             observer.IMPLICIT, mu is not None, estimator.steps, estimator.blend,
