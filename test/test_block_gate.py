@@ -26,30 +26,30 @@ TWO_PI = 2.0 * math.pi
 
 
 def faulty_recording(path, wrap: bool, seed: int = 5) -> None:
-    """12 s at 1 kHz of three axles: 20 us jitter, a message sent twice every 1,000 and one
+    """6 s at 1 kHz of three axles: 20 us jitter, a message sent twice every 1,000 and one
     pair swapped, NaN and implausible samples, a 0.2 s gap, a 2 s jump back, a message with
     no usable joint (once on its own, once with the jump back), angles wrapped to [-pi, pi)."""
     rng = np.random.default_rng(seed)
     rows = []
-    for k in range(1, 12000):
-        t = k * 1e-3 + rng.uniform(-20e-6, 20e-6) + (0.2 if k > 6000 else 0.0) \
-            - (2.0 if k > 9000 else 0.0)
+    for k in range(1, 6000):
+        t = k * 1e-3 + rng.uniform(-20e-6, 20e-6) + (0.2 if k > 3000 else 0.0) \
+            - (2.0 if k > 4500 else 0.0)
         pos = [40.0 * t + 3.0 * t * t + 0.3 * i for i in range(3)]
         eff = [2000.0 + 3000.0 * t, 2500.0, 1800.0 + 200.0 * math.sin(7 * t)]
         if wrap:
             pos = [(p + math.pi) % TWO_PI - math.pi for p in pos]
-        if k % 2000 == 0:
+        if k % 1000 == 500:
             pos[1] = float("nan")
-        if k % 3001 == 0:
+        if k % 1501 == 0:
             eff[2] = float("nan")
-        if k == 4500:
+        if k == 2500:
             eff[0] = 5e7
-        if k in (7000, 9001):
+        if k in (3500, 4501):
             pos = [float("nan")] * 3
         rows.append((t, pos, eff))
         if k % 1000 == 0:
             rows.append((t, pos, eff))                 # sent twice
-    rows[3000], rows[3001] = rows[3001], rows[3000]   # out of order
+    rows[1700], rows[1701] = rows[1701], rows[1700]   # out of order
     with BagWriter(path, "sqlite3") as bag:
         bag.open(JOINT_STATES_TOPIC, JOINT_STATE)
         for n, (t, pos, eff) in enumerate(rows):

@@ -27,22 +27,22 @@ def test_the_site_builds_without_a_warning(tmp_path):
 
 @pytest.mark.ros
 def test_the_site_build_sees_a_broken_link(tmp_path):
-    """The check itself: a copy of the docs with one broken anchor fails the build."""
+    """The check itself: with the site's configuration, a page with a broken heading anchor
+    and one with a link to a missing page fail the build (a two-page copy)."""
     pytest.importorskip("myst_parser")
     import shutil
     copy = tmp_path / "src"
-    copy.mkdir()
-    for name in ("README.md", "CHANGELOG.rst", "LICENSE", "CITATION.cff"):
-        shutil.copy(ROOT / name, copy / name)
-    skip = shutil.ignore_patterns("__pycache__")
-    for folder in ("docs", "results", "adhesion_sensor", "adhesion_sim"):
-        shutil.copytree(ROOT / folder, copy / folder, ignore=skip)
-    page = copy / "docs" / "locomotive.md"
-    page.write_text(page.read_text() + "\nSee [the flag](flag.md#no-such-heading).\n")
-    run = subprocess.run([sys.executable, "-m", "sphinx", "-W", "-q", "-b", "html", "-c",
-                          "docs", ".", str(tmp_path / "html")], cwd=copy,
+    (copy / "docs").mkdir(parents=True)
+    shutil.copy(ROOT / "docs" / "conf.py", copy / "docs" / "conf.py")
+    (copy / "docs" / "index.md").write_text("# Start\n\n```{toctree}\npage\n```\n\n"
+                                            "See [the page](page.md#no-such-heading).\n")
+    (copy / "docs" / "page.md").write_text("# Page\n\n## A heading\n\n"
+                                           "See [a page](missing.md).\n")
+    run = subprocess.run([sys.executable, "-m", "sphinx", "-W", "--keep-going", "-q", "-b",
+                          "html", "-c", "docs", ".", str(tmp_path / "html")], cwd=copy,
                          capture_output=True, text=True, timeout=300)
-    assert run.returncode != 0 and "no-such-heading" in run.stderr
+    assert run.returncode != 0
+    assert "no-such-heading" in run.stderr and "missing.md" in run.stderr
 
 
 def test_documentation_names_what_the_package_has():

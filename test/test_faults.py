@@ -192,8 +192,10 @@ message_strategy = st.tuples(
     st.lists(st.floats(allow_nan=True, allow_infinity=True), max_size=4))  # efforts
 
 
+# 50-70 malformed messages, each after a good one: a list of 150+ drawn messages overran
+# hypothesis's buffer, so it spent a minute on failed draws and ran one or two examples
 @settings(max_examples=3, deadline=None, suppress_health_check=list(HealthCheck))
-@given(st.lists(message_strategy, min_size=150, max_size=200))
+@given(st.lists(message_strategy, min_size=50, max_size=70))
 def test_random_malformed_messages_are_all_accounted_for(tmp_path_factory, params_file,
                                                          rclpy_context, batch):
     tmp = tmp_path_factory.mktemp("prop")
@@ -202,14 +204,12 @@ def test_random_malformed_messages_are_all_accounted_for(tmp_path_factory, param
         wait_for_text(log, "observing", proc)
         probe = Probe(rclpy_context)
         probe.wait_matched()
-        for k, (offset, names, pos, eff) in enumerate(batch):
-            good = k % 3 == 0
-            stamp = T0 + k * 1e-3 if good or not math.isfinite(offset) else \
-                T0 + k * 1e-3 + max(-1e6, min(1e6, offset)) * 1e-3
-            if good:
-                probe.send(stamp, JOINTS, [angle(k), angle(k, 1)], [2000.0, 2000.0])
-            else:
-                probe.send(abs(stamp) if math.isfinite(stamp) else T0, names, pos, eff)
+        for j, (offset, names, pos, eff) in enumerate(batch):
+            k = 2 * j                                    # a good message, then the drawn one
+            probe.send(T0 + k * 1e-3, JOINTS, [angle(k), angle(k, 1)], [2000.0, 2000.0])
+            stamp = T0 + (k + 1) * 1e-3 + (max(-1e6, min(1e6, offset)) * 1e-3
+                                            if math.isfinite(offset) else 0.0)
+            probe.send(abs(stamp) if math.isfinite(stamp) else T0, names, pos, eff)
         diag = probe.latest_diagnostics()
         probe.close()
         assert proc.poll() is None, log.read_text()[-3000:]
@@ -219,6 +219,6 @@ def test_random_malformed_messages_are_all_accounted_for(tmp_path_factory, param
     received = int(values["messages_received"])
     published = int(values["estimates_published"])
     rejected = sum(int(values.get(f"rejected.{r}", 0)) for r in MESSAGE_REASONS)
-    assert received == len(batch) == probe.sent
+    assert received == 2 * len(batch) == probe.sent
     assert published == len(probe.estimates)
     assert published + rejected == received, values

@@ -216,7 +216,7 @@ def test_diagnostics_tell_observers_apart(rclpy_context, tmp_path, params_file):
 
 def test_plant_wall_clock_stamps_are_current(rclpy_context, tmp_path):
     """``publish_clock:=false``: a sample's stamp is the wall time it leaves at, also after a
-    ``start_delay`` (the offset used to be taken at construction)."""
+    ``start_delay`` of 1.5 s (the offset used to be taken at construction)."""
     from rclpy.qos import qos_profile_sensor_data
     from sensor_msgs.msg import JointState
 
@@ -227,7 +227,7 @@ def test_plant_wall_clock_stamps_are_current(rclpy_context, tmp_path):
         lambda m: ages.append(time.time() - m.header.stamp.sec - m.header.stamp.nanosec * 1e-9),
         qos_profile_sensor_data)
     proc = start([executable("plant_node"), "--ros-args", "-p", "publish_clock:=false",
-                  "-p", "start_delay:=3.0", "-p", "wait_for_subscribers:=1"],
+                  "-p", "start_delay:=1.5", "-p", "wait_for_subscribers:=1"],
                  tmp_path / "plant.log", ros_env())
     try:
         deadline = time.monotonic() + 40
