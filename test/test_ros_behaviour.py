@@ -75,45 +75,64 @@ def _wait_for_own_handlers(*procs, timeout: float = 10.0) -> None:
         time.sleep(0.002)
 
 
+def _known_teardown_hang(proc: subprocess.Popen, log) -> bool:
+    """The rare hang of docs/nodes.md "Known defect": rclpy's destroy_node stuck in the DDS
+    participant's deletion, ended by faulthandler with exit 1 and the stacks."""
+    text = log.read_text(errors="replace")
+    return proc.returncode == 1 and "Timeout (" in text and "in destroy_node" in text
+
+
+def _stop_at(tmp_path, k, moment, kind, params_file):
+    """Plant and observer in one process group, stopped ``moment`` s after their entry
+    points run by ``kind``; returns their processes and logs once both have ended."""
+    env = ros_env()
+    plant_log, obs_log = tmp_path / f"plant{k}.log", tmp_path / f"obs{k}.log"
+    plant = subprocess.Popen(
+        [executable("plant_node"), "--ros-args", "-p", "start_delay:=0.2"],
+        stdout=plant_log.open("w"), stderr=subprocess.STDOUT, env=env, process_group=0)
+    observer = subprocess.Popen(
+        [executable("adhesion_observer"), "--ros-args", "--params-file", str(params_file)],
+        stdout=obs_log.open("w"), stderr=subprocess.STDOUT, env=env,
+        process_group=plant.pid)
+    try:
+        _wait_for_own_handlers(plant, observer)
+        time.sleep(moment)
+        if kind == "group-int":
+            os.killpg(plant.pid, signal.SIGINT)
+        elif kind == "one-int":
+            plant.send_signal(signal.SIGINT)
+            observer.send_signal(signal.SIGINT)
+        else:
+            os.killpg(plant.pid, signal.SIGTERM)
+        plant.wait(timeout=20)
+        observer.wait(timeout=20)
+    finally:
+        for proc in (plant, observer):
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+    return (plant, plant_log), (observer, obs_log)
+
+
 def test_nodes_exit_quietly_on_sigint_and_sigterm_at_any_moment(tmp_path, params_file):
     """Plant and observer started in one process group (as ``ros2 run``/a shell runs them),
     then SIGINT to the group, SIGINT to one process, or SIGTERM, at moments from the entry
     point's start (then rclpy and numba are being imported) to mid-scenario: every process
-    exits 0, without a traceback."""
+    exits 0, without a traceback. One occurrence of the known teardown hang (docs/nodes.md)
+    is run again; any other failure, or a second hang, fails."""
     rng = random.Random(11)
     moments = [0.0, 0.3, 0.8, 1.5, 2.4, 3.2, 4.0, rng.uniform(0.0, 4.0)]
     kinds = ["group-int", "one-int", "term", "group-int", "one-int", "term", "group-int",
              "group-int"]
+    hangs = 0
     for k, (moment, kind) in enumerate(zip(moments, kinds)):
-        env = ros_env()
-        plant_log, obs_log = tmp_path / f"plant{k}.log", tmp_path / f"obs{k}.log"
-        plant = subprocess.Popen(
-            [executable("plant_node"), "--ros-args", "-p", "start_delay:=0.2"],
-            stdout=plant_log.open("w"), stderr=subprocess.STDOUT, env=env, process_group=0)
-        observer = subprocess.Popen(
-            [executable("adhesion_observer"), "--ros-args", "--params-file", str(params_file)],
-            stdout=obs_log.open("w"), stderr=subprocess.STDOUT, env=env,
-            process_group=plant.pid)
-        try:
-            _wait_for_own_handlers(plant, observer)
-            time.sleep(moment)
-            if kind == "group-int":
-                os.killpg(plant.pid, signal.SIGINT)
-            elif kind == "one-int":
-                plant.send_signal(signal.SIGINT)
-                observer.send_signal(signal.SIGINT)
-            else:
-                os.killpg(plant.pid, signal.SIGTERM)
-            plant.wait(timeout=20)
-            observer.wait(timeout=20)
-        finally:
-            for proc in (plant, observer):
-                if proc.poll() is None:
-                    proc.kill()
-                    proc.wait()
+        ended = _stop_at(tmp_path, k, moment, kind, params_file)
+        if hangs == 0 and any(_known_teardown_hang(*e) for e in ended):
+            hangs += 1
+            ended = _stop_at(tmp_path, 100 + k, moment, kind, params_file)
         what = f"{kind} at {moment:.2f} s"
-        _quiet_exit(plant, plant_log, f"plant, {what}")
-        _quiet_exit(observer, obs_log, f"observer, {what}")
+        for (proc, log), name in zip(ended, ("plant", "observer")):
+            _quiet_exit(proc, log, f"{name}, {what}")
 
 
 def _parameter_value(value):
