@@ -74,3 +74,30 @@ def test_the_rules_see_a_violation(tmp_path):
                    "    from adhesion_sim.physics import PlantTruth\n"
                    "def f():\n    import rclpy\n    from adhesion_sensor import tools\n")
     assert {"adhesion_sim.physics", "rclpy", "adhesion_sensor.tools"} <= _imports(bad)
+
+
+def _import_cycles(modules: dict[str, set[str]]) -> set[tuple[str, ...]]:
+    """The sets of modules that import each other in a circle (type-only imports included)."""
+    graph = {m: {d for d in deps if d in modules and d != m} for m, deps in modules.items()}
+    cycles, done = set(), set()
+
+    def visit(module, path):
+        for dep in graph[module]:
+            if dep in path:
+                cycles.add(tuple(sorted(path[path.index(dep):])))
+            elif (module, dep) not in done:
+                done.add((module, dep))
+                visit(dep, [*path, dep])
+
+    for module in graph:
+        visit(module, [module])
+    return cycles
+
+
+def test_no_module_imports_itself_through_others():
+    """No import circle between the package's modules (issue #27: estimator -> observer ->
+    peak -> observer was one)."""
+    modules = {module: _imports(path) for module, path in _modules()}
+    assert _import_cycles(modules) == set()
+    circle = {"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}      # the check itself
+    assert _import_cycles(circle) == {("a", "b", "c")}

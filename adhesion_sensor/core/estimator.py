@@ -14,6 +14,7 @@ from dataclasses import dataclass, field, fields, replace
 import numpy as np
 
 from adhesion_sensor.core import kernels as kn
+from adhesion_sensor.core.arrays import as_block
 from adhesion_sensor.core.checks import checked_number
 from adhesion_sensor.core.gains import (
     AxleParameters,
@@ -23,7 +24,7 @@ from adhesion_sensor.core.gains import (
     matched_bandwidth,
 )
 from adhesion_sensor.core.kernels import CONVERGED, DIVERGED, PEAK
-from adhesion_sensor.core.observer import Estimate, as_block
+from adhesion_sensor.core.observer import DivergenceWatch, Estimate
 from adhesion_sensor.core.peak import PeakFlag, PeakFlagConfig
 
 GAIN_NAMES = tuple(f.name for f in fields(SmoGains))
@@ -156,15 +157,6 @@ class AxleOutput:
         """From one sample of kernel output, shape (len(kernels.OUT_ROWS), n)."""
         return cls(Estimate.from_rows(rows), rows[PEAK] == 1.0, rows[CONVERGED] == 1.0,
                    rows[DIVERGED] == 1.0)
-
-
-@dataclass
-class DivergenceWatch:
-    """Per axle, the samples in a row its residual theta - z1 has been beyond the relay boundary
-    layer delta3; an axle reaching ``samples`` (0: off) is reset (``kernels.diverged``)."""
-
-    over: np.ndarray
-    samples: int
 
 
 class AdhesionEstimator:

@@ -14,14 +14,12 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from adhesion_sensor.core import kernels as kn
+from adhesion_sensor.core.arrays import as_axles, as_block
 from adhesion_sensor.core.gains import AxleParameters, SmoGains
 
-if TYPE_CHECKING:   # annotations only (peak and estimator import this module)
+if TYPE_CHECKING:   # annotations only
     from collections.abc import Callable
 
-    from numpy.typing import ArrayLike
-
-    from adhesion_sensor.core.estimator import DivergenceWatch
     from adhesion_sensor.core.peak import PeakFlag
 
 
@@ -40,19 +38,13 @@ def relay_inverse(value: np.ndarray, height: float, layer: float) -> np.ndarray:
     return layer * v / (height - np.abs(v))
 
 
-def as_block(value: ArrayLike, shape: tuple, dtype: type = float) -> np.ndarray:
-    """A C-contiguous array of ``shape`` holding ``value`` (broadcast when it is smaller)."""
-    array = np.asarray(value, dtype)
-    if array.shape == shape:
-        return np.ascontiguousarray(array)
-    if shape[0] == 1 and array.shape == shape[1:]:      # one sample of every axle
-        return np.ascontiguousarray(array).reshape(shape)
-    return np.ascontiguousarray(np.broadcast_to(array, shape))
+@dataclass
+class DivergenceWatch:
+    """Per axle, the samples in a row its residual theta - z1 has been beyond the relay boundary
+    layer delta3; an axle reaching ``samples`` (0: off) is reset (``kernels.diverged``)."""
 
-
-def as_axles(value: ArrayLike, n: int, dtype: type = float) -> np.ndarray:
-    """A contiguous length-n array of ``value`` (a scalar or per-axle values)."""
-    return as_block(value, (n,), dtype)
+    over: np.ndarray
+    samples: int
 
 
 @dataclass

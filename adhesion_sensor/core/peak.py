@@ -32,8 +32,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from adhesion_sensor.core import kernels as kn
+from adhesion_sensor.core.arrays import as_axles
 from adhesion_sensor.core.checks import checked_number
-from adhesion_sensor.core.observer import as_axles
 
 
 @dataclass(frozen=True)
