@@ -68,11 +68,8 @@ def message_by_message(path, settings):
     return pipeline, outputs
 
 
-@pytest.mark.parametrize("wrap", [False, True])
-def test_faulty_blocks_equal_the_message_path(tmp_path, params_file, monkeypatch, wrap):
-    settings = settings_from({**load_params_file(params_file),
-                              "unwrap_period": TWO_PI if wrap else 0.0})
-    faulty_recording(tmp_path / "bag", wrap)
+def replay_counting_blocks(path, settings, monkeypatch):
+    """The replay of ``path`` and, per block it offered the pipeline, whether it was taken."""
     taken = []
     original = AdhesionPipeline.process_block
 
@@ -82,8 +79,27 @@ def test_faulty_blocks_equal_the_message_path(tmp_path, params_file, monkeypatch
         return out
 
     monkeypatch.setattr(AdhesionPipeline, "process_block", counted)
-    result = replay(tmp_path / "bag", settings)
+    result = replay(path, settings)
     monkeypatch.undo()
+    return result, taken
+
+
+def assert_same_outputs(reference, outputs) -> None:
+    """The estimates of two runs agree message for message, bit for bit."""
+    for a, b in zip(reference, outputs):
+        assert a.stamp == b.stamp and a.joints == b.joints
+        for name, value in vars(a.output.estimate).items():
+            assert np.array_equal(value, getattr(b.output.estimate, name)), name
+        assert np.array_equal(a.output.peak, b.output.peak)
+        assert np.array_equal(a.output.valid, b.output.valid)
+
+
+@pytest.mark.parametrize("wrap", [False, True])
+def test_faulty_blocks_equal_the_message_path(tmp_path, params_file, monkeypatch, wrap):
+    settings = settings_from({**load_params_file(params_file),
+                              "unwrap_period": TWO_PI if wrap else 0.0})
+    faulty_recording(tmp_path / "bag", wrap)
+    result, taken = replay_counting_blocks(tmp_path / "bag", settings, monkeypatch)
     assert taken and all(taken), "every block of the one layout is taken"
     pipeline, reference = message_by_message(tmp_path / "bag", settings)
     counts = pipeline.counts
@@ -93,12 +109,7 @@ def test_faulty_blocks_equal_the_message_path(tmp_path, params_file, monkeypatch
     assert pipeline.gate.axle_counts == result.pipeline.gate.axle_counts
     assert len(reference) == len(result.outputs) == pipeline.published \
         == result.pipeline.published
-    for a, b in zip(reference, result.outputs):
-        assert a.stamp == b.stamp and a.joints == b.joints
-        for name, value in vars(a.output.estimate).items():
-            assert np.array_equal(value, getattr(b.output.estimate, name)), name
-        assert np.array_equal(a.output.peak, b.output.peak)
-        assert np.array_equal(a.output.valid, b.output.valid)
+    assert_same_outputs(reference, result.outputs)
     if wrap:          # unwrapped, the estimates are those of the continuous angles (within
         #               the sliding-mode relays' sensitivity to the last bits of an angle)
         faulty_recording(tmp_path / "continuous", wrap=False)

@@ -133,17 +133,14 @@ def test_block_replay_equals_message_by_message(tmp_path, settings, monkeypatch)
     """Blocks with faults in them (NaN, gap, time going back) are taken as blocks, a message
     of another layout (an unknown joint) goes alone; the results and the counts equal a
     message-by-message run."""
-    import numpy as np
+    from test_block_gate import assert_same_outputs, message_by_message, replay_counting_blocks
 
-    from adhesion_sensor.core.pipeline import AdhesionPipeline
     from adhesion_sensor.io.bagio import (
         JOINT_STATE,
         JOINT_STATES_TOPIC,
         BagWriter,
         joint_state_message,
-        read_joint_states,
     )
-    from adhesion_sensor.tools.replay_run import replay
 
     names = ["axle_1_motor_joint", "axle_2_motor_joint"]
     with BagWriter(tmp_path / "faults", "sqlite3") as bag:
@@ -159,34 +156,13 @@ def test_block_replay_equals_message_by_message(tmp_path, settings, monkeypatch)
                 joints = [names[0], "pantograph_joint"]
             msg = joint_state_message(t, joints, pos, eff)
             bag.write(JOINT_STATES_TOPIC, JOINT_STATE, msg, k * 1_000_000)
-    taken = []
-    original = AdhesionPipeline.process_block
-
-    def counted(self, *args):
-        out = original(self, *args)
-        taken.append(out is not None)
-        return out
-
-    monkeypatch.setattr(AdhesionPipeline, "process_block", counted)
-    result = replay(tmp_path / "faults", settings)
+    result, taken = replay_counting_blocks(tmp_path / "faults", settings, monkeypatch)
     assert taken and all(taken), "every block of the observed layout is taken"
-    monkeypatch.undo()
-    pipeline = AdhesionPipeline(settings)
-    reference = []
-    for item in read_joint_states(tmp_path / "faults", JOINT_STATES_TOPIC):
-        m = item.message
-        out = pipeline.process(m.stamp, m.name, m.position, m.effort)
-        if out is not None:
-            reference.append(out)
+    pipeline, reference = message_by_message(tmp_path / "faults", settings)
     assert pipeline.counts == result.pipeline.counts
     assert {"non_finite", "gap", "unknown_joint", "time_reset"} <= set(pipeline.counts)
     assert len(reference) == len(result.outputs) == pipeline.published
-    for a, b in zip(reference, result.outputs):
-        assert a.stamp == b.stamp and a.joints == b.joints
-        for name, value in vars(a.output.estimate).items():
-            assert np.array_equal(value, getattr(b.output.estimate, name)), name
-        assert np.array_equal(a.output.peak, b.output.peak)
-        assert np.array_equal(a.output.valid, b.output.valid)
+    assert_same_outputs(reference, result.outputs)
     health = {j: (h.samples, h.resets, h.last_reset_reason) for j, h in pipeline.health.items()}
     assert health == {j: (h.samples, h.resets, h.last_reset_reason)
                       for j, h in result.pipeline.health.items()}

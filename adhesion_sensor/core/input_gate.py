@@ -125,6 +125,18 @@ class InputGate:
         self.unwrapped = self.state[UNWRAPPED]
         self.axle_counts = {name: Counter() for name in self.joints}
 
+    def kernel_config(self) -> np.ndarray:
+        """The compiled gates' settings: gap and time-reset thresholds [s], max_abs_torque
+        [N m], unwrap_period [rad], nominal period [s]; built again only when the config or
+        the period is replaced (``AdhesionPipeline.reconfigure``), not per message."""
+        cached = getattr(self, "_kernel_config", None)
+        if cached is None or cached[0] is not self.config or cached[1] != self.nominal_period:
+            c = self.config
+            vector = np.array([c.gap_threshold, c.time_reset_threshold, c.max_abs_torque,
+                               c.unwrap_period, self.nominal_period])
+            self._kernel_config = cached = (c, self.nominal_period, vector)
+        return cached[2]
+
     @property
     def locked(self) -> bool:
         """True once the observed joints are known."""
@@ -244,15 +256,13 @@ class InputGate:
         if not (self.locked and list(names) == self.joints and m
                 and position.shape == effort.shape == (m, n)):
             return None
-        c = self.config
         theta, torque, dt = np.empty((m, n)), np.empty((m, n)), np.empty((m, n))
         active, reset = np.empty((m, n), bool), np.empty((m, n), bool)
         flags, codes = np.empty(m, np.int64), np.empty((m, n), np.int64)
         self.last_stamp = gate_block(
             np.ascontiguousarray(stamp, float), np.ascontiguousarray(position, float),
             np.ascontiguousarray(effort, float), float(self.last_stamp), self.state,
-            c.gap_threshold, c.time_reset_threshold, c.max_abs_torque, c.unwrap_period,
-            self.nominal_period, theta, torque, dt, active, reset, flags, codes)
+            *self.kernel_config(), theta, torque, dt, active, reset, flags, codes)
         self.received += m
         if flags.any():
             for reason, bit in MESSAGE_FLAGS.items():

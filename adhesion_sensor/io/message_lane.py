@@ -197,7 +197,6 @@ class MessageLane:
         gate, estimator = p.gate, p.estimator
         if self.layout is None:
             return None
-        c = gate.config
         observer, watch = estimator.observer, estimator.watch
         mu = estimator.mu_observer
         matched = (mu.state, mu.base, mu.gain_vector, estimator.mu_watch.over,
@@ -206,10 +205,8 @@ class MessageLane:
         code, stamp = lane_step(
             raw, self.layout, self.template, self.message, FLOAT_ROWS, BOOL_ROWS, self.inputs,
             self.input_bytes, self.active, self.out, self.out_bytes, gate.state,
-            gate.last_stamp, self.gate_scratch,
-            np.array([c.gap_threshold, c.time_reset_threshold, c.max_abs_torque,
-                      c.unwrap_period, gate.nominal_period]),
-            observer.state, observer.base, observer.gain_vector, estimator.flag.state,
+            gate.last_stamp, self.gate_scratch, gate.kernel_config(), observer.state,
+            observer.base, observer.gain_vector, estimator.flag.state,
             estimator.flag.config_vector, watch.over, observer.gains.delta3, watch.samples,
             observer.IMPLICIT, mu is not None, estimator.steps, estimator.blend,
             estimator.matched_is_faster, *matched, self.matched_out)
