@@ -83,9 +83,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--duration", type=float, default=0.0, help="[s] stop after (0: never)")
     parser.add_argument("--idle", type=float, default=0.0,
                         help="[s] stop this long after the last message (0: never)")
+    parser.add_argument("--depth", type=int, default=1000,
+                        help="subscription queue depth [messages] (reliable: a reader that "
+                             "falls this far behind loses the oldest)")
     args, ros_args = parser.parse_known_args(argv)
     if args.out.exists():
         print(f"adhesion-record: error: {args.out} exists", file=sys.stderr)
+        return 2
+    if args.depth < 1:
+        print(f"adhesion-record: error: --depth must be >= 1, got {args.depth}", file=sys.stderr)
         return 2
     try:
         for topic in args.topics:
@@ -98,7 +104,7 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
     signal.signal(signal.SIGINT, lambda *_: stop.append(1))
     with BagWriter(args.out, args.storage) as bag:
-        node = Recorder(bag, args.topics, args.reliability == "reliable")
+        node = Recorder(bag, args.topics, args.reliability == "reliable", args.depth)
         print("adhesion-record: recording " + ", ".join(args.topics), flush=True)
         start = time.monotonic()
         try:

@@ -3,6 +3,11 @@
 Starts the observer node, a recorder and the plant node as separate processes talking over
 DDS (loopback only, private domain), runs a scenario (default: paper Case 1), records
 joint_states, truth and estimates to a bag, then prints accuracy figures and writes the plot.
+
+The demo's chain is reliable and every queue holds the whole run, so a loaded machine delays
+estimates instead of losing them; the recorder ends once nothing has arrived for ``IDLE_END``
+seconds after the plant ends (the observer has worked off its backlog). A live locomotive keeps
+the nodes' sensor-data QoS (best effort, latest sample wins).
 """
 
 from __future__ import annotations
@@ -10,6 +15,7 @@ from __future__ import annotations
 import argparse
 import json
 import shutil
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -17,8 +23,26 @@ from pathlib import Path
 from adhesion_sensor.nodes.processes import executable, ros_env, start, stop
 from adhesion_sensor.tools.replay_report import build_metrics, plot_report, read_live_bag
 
-RELIABLE_JOINTS = ["-p", "qos_overrides./joint_states.publisher.reliability:=reliable",
-                   "-p", "qos_overrides./joint_states.publisher.depth:=1000"]
+IDLE_END = 1.5
+"""[s] the recorder ends this long after the last message it received."""
+
+
+def reliable(endpoints: list[str], depth: int) -> list[str]:
+    """``--ros-args`` overrides making each ``topic.publisher``/``topic.subscription`` reliable
+    with a queue of ``depth`` messages."""
+    args = []
+    for endpoint in endpoints:
+        args += ["-p", f"qos_overrides.{endpoint}.reliability:=reliable",
+                 "-p", f"qos_overrides.{endpoint}.depth:={depth}"]
+    return args
+
+
+def run_depth(scenario: str) -> int:
+    """A queue depth [messages] holding every sample of ``scenario`` (at least 1000)."""
+    from adhesion_sim.scenario import load_scenario
+
+    sc = load_scenario(scenario)
+    return max(1000, int(sc.duration * sc.publish_rate) + 100)
 
 
 def _wait_for(log: Path, text: str, proc, timeout: float) -> None:
@@ -42,17 +66,17 @@ def run_live(scenario: str, out: Path, params_file: Path, speed_factor: float = 
         shutil.rmtree(bag)
     env = ros_env()
     sim_time = ["-p", "use_sim_time:=true"]
+    depth = run_depth(scenario)
     recorder_log, observer_log, plant_log = (out / "recorder.log", out / "observer.log",
                                              out / "plant.log")
     recorder = start([executable("adhesion-record"), str(bag), "--reliability", "reliable",
+                      "--depth", str(depth), "--idle", str(IDLE_END),
                       "--topics", "/joint_states", "/plant/truth", "/adhesion/estimate",
                       "--ros-args", *sim_time], recorder_log, env)
     observer = start([executable("adhesion_observer"), "--ros-args", "--params-file",
                       str(params_file), *sim_time,
-                      "-p", "qos_overrides./joint_states.subscription.reliability:=reliable",
-                      "-p", "qos_overrides./joint_states.subscription.depth:=1000",
-                      "-p", "qos_overrides./adhesion/estimate.publisher.reliability:=reliable",
-                      "-p", "qos_overrides./adhesion/estimate.publisher.depth:=1000"],
+                      *reliable(["/joint_states.subscription", "/adhesion/estimate.publisher"],
+                                depth)],
                      observer_log, env)
     controller = None
     plant_args = []
@@ -70,12 +94,17 @@ def run_live(scenario: str, out: Path, params_file: Path, speed_factor: float = 
         plant = start([executable("plant_node"), "--ros-args", "-p", f"scenario:={scenario}",
                        "-p", f"speed_factor:={speed_factor}", "-p", "start_delay:=1.0",
                        "-p", "wait_for_subscribers:=2", "-p", "wait_for_truth_subscribers:=1",
-                       *RELIABLE_JOINTS, *plant_args],
+                       *reliable(["/joint_states.publisher", "/plant/truth.publisher"], depth),
+                       *plant_args],
                       plant_log, env)
         code = plant.wait(timeout=600)
         if code != 0:
             raise RuntimeError(f"plant node failed ({code}):\n{plant_log.read_text()[-2000:]}")
-        time.sleep(1.0)
+        try:
+            recorder.wait(timeout=120)
+        except subprocess.TimeoutExpired:
+            raise RuntimeError(f"{recorder_log.name}: still receiving 120 s after the plant "
+                               f"ended") from None
     finally:
         if controller is not None:
             stop(controller)
