@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from adhesion_sensor.core import kernels as kn
 from adhesion_sensor.core.estimator import ESTIMATOR_NAMES, AdhesionEstimator
 from adhesion_sensor.core.parameters import settings_from
 
@@ -71,18 +72,17 @@ def test_implicit_root_solves_the_cubic_and_is_zero_inside_the_relay_set():
     """``implicit_root``: in the observer's 8 Newton steps, the positive root of
     s^3 + c2 s^2 + c1 s = target - c0 to machine precision for coefficients and roots over
     many decades, and 0 where target <= c0."""
-    from adhesion_sensor.core.baselines import ImplicitSuperTwistingObserver, implicit_root
-    steps = ImplicitSuperTwistingObserver.NEWTON_STEPS
+    root = np.vectorize(kn.implicit_root)
     rng = np.random.default_rng(3)
     c2, c1, c0 = (10.0 ** rng.uniform(-9, 1, 2000) for _ in range(3))
     s_true = 10.0 ** rng.uniform(-6, 1, 2000)
     r = ((s_true + c2) * s_true + c1) * s_true
-    s = implicit_root(r + c0, c2, c1, c0, steps)
+    s = root(r + c0, c2, c1, c0)
     residual = ((s + c2) * s + c1) * s - (r + c0 - c0)
     assert (np.abs(residual) <= 1e-12 * (r + c0)).all()
     well_posed = r > 1e-6 * c0       # where r + c0 - c0 keeps r's digits
     np.testing.assert_allclose(s[well_posed], s_true[well_posed], rtol=1e-8)
-    inside = implicit_root(c0 * rng.uniform(0, 1, 2000), c2, c1, c0, steps)
+    inside = root(c0 * rng.uniform(0, 1, 2000), c2, c1, c0)
     assert (inside == 0.0).all()
 
 
@@ -100,12 +100,53 @@ def test_implicit_super_twisting_step_satisfies_its_implicit_equation():
     theta = 30.0 * t + 20.0 * t ** 2 + 2e-4 * rng.standard_normal(len(t)) * (t > 0.5)
     torque = 2000.0 + 800.0 * t
     height = STO_GAINS[2] * observer.lipschitz
+    z0, z2 = observer.state[kn.S_Z0], observer.state[kn.S_Z2]
     for k in range(len(t)):
-        z2 = observer.z2.copy()
+        z2_before = z2.copy()
         out = observer.step(theta[k:k + 1], torque[k:k + 1], np.full(1, 1e-3))
-        np.testing.assert_allclose(out.residual, theta[k] - observer.z0, atol=1e-9)
+        np.testing.assert_allclose(out.residual, theta[k] - z0, atol=1e-9)
         if k > 2:
-            assert abs(observer.z2[0] - z2[0]) <= 1e-3 * height * (1 + 1e-12)
+            assert abs(z2[0] - z2_before[0]) <= 1e-3 * height * (1 + 1e-12)
+
+
+#: the baselines against their plain-numpy reference (test/reference_baselines.py): the
+#: largest difference allowed, relative to each output row's largest magnitude (0: equal to
+#: the last bit). The Kalman filter's covariance spans 26 decades, so the kernel's exact
+#: discretisation and the reference's Van Loan series part at about 1e-8; the implicit
+#: observer's cube root at about 1e-12.
+REFERENCE_TOLERANCE = {"dob": 0.0, "kalman": 1e-6, "sto": 0.0, "sto_implicit": 1e-9}
+
+
+@pytest.mark.parametrize("name", sorted(REFERENCE_TOLERANCE))
+def test_compiled_baselines_equal_their_numpy_reference(name):
+    """Each compiled baseline (``kernels.baselines`` in ``kernels.estimator_run``) gives the
+    plain-numpy reference's outputs on a noisy, jittered three-axle block with inactive
+    samples, its peak flag and divergence watch included."""
+    import reference_baselines
+
+    from adhesion_sensor.core.estimator import _flag_physics, estimator_class
+    from adhesion_sensor.core.observer import DivergenceWatch
+    from adhesion_sensor.core.peak import PeakFlag
+
+    config = settings_for(name).estimator
+    gains = config.gains(1e-3)
+    rng = np.random.default_rng(11)
+    m, n = 3000, 3
+    t = np.arange(m)[:, None] * 1e-3
+    theta = 20.0 * t + 0.5 * t ** 2 + rng.normal(0.0, 1e-4, (m, n))
+    torque = 5000.0 + 3000.0 * np.sin(3.0 * t) + rng.normal(0.0, 20.0, (m, n))
+    dt = 1e-3 + rng.normal(0.0, 2e-5, (m, n))
+    active = rng.random((m, n)) > 0.02
+    outputs = []
+    compiled_class = estimator_class(name)
+    for cls in (compiled_class, getattr(reference_baselines, compiled_class.__name__)):
+        flag = PeakFlag(config.flag, n, *_flag_physics(config.axle, gains))
+        outputs.append(cls(config.axle, gains, n).run(theta, torque, dt, active, flag,
+                                                       DivergenceWatch(np.zeros(n), 50)))
+    compiled, reference = outputs
+    scale = np.abs(reference).max(axis=(0, 2), keepdims=True)
+    assert (np.abs(compiled - reference) <= REFERENCE_TOLERANCE[name] * scale).all()
+    assert reference[:, kn.CONVERGED].mean() > 0.9
 
 
 @pytest.mark.slow

@@ -135,7 +135,7 @@ def compare(settings, raws: list[bytes]) -> int:
     return taken
 
 
-@pytest.mark.parametrize("estimator", ["smo", "smo_implicit"])
+@pytest.mark.parametrize("estimator", ESTIMATOR_NAMES)
 def test_lane_equals_the_message_path_through_every_fault(estimator):
     raws = faulty(stream())
     taken = compare(observer_settings(estimator), raws)
@@ -197,11 +197,6 @@ def test_lane_accounts_a_divergence_reset():
         node_path(pipeline, lane, raw)
     assert pipeline.counts["divergence"] >= 1
     assert pipeline.health[JOINTS[0]].last_reset_reason == "divergence"
-
-
-@pytest.mark.parametrize("estimator", [e for e in ESTIMATOR_NAMES if not e.startswith("smo")])
-def test_baselines_stay_on_the_message_path(estimator):
-    assert compare(observer_settings(estimator), stream(300)) == 0
 
 
 def wrapped(raws: list[bytes]) -> list[bytes]:

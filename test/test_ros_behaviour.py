@@ -396,8 +396,8 @@ def test_the_benchmark_switches_the_node_path_the_node_reads(monkeypatch):
     """The benchmark's name for the normal-delivery switch is the nodes' own, and setting it
     to 0 turns the direct subscription wait off."""
     from adhesion_sensor.nodes import node_main
-    from adhesion_sensor.tools import bench_performance
-    assert bench_performance.INTERNALS == node_main.INTERNALS_SWITCH
+    from adhesion_sensor.tools import bench_node
+    assert bench_node.INTERNALS == node_main.INTERNALS_SWITCH
     node_main._rclpy_internals.cache_clear()
     monkeypatch.setenv(node_main.INTERNALS_SWITCH, "0")
     assert not node_main.SubscriptionWaiter.available()

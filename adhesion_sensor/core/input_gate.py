@@ -15,7 +15,8 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from adhesion_sensor.core.checks import checked_number
-from adhesion_sensor.core.gate_kernel import (
+from adhesion_sensor.core.kernels import clean_sample
+from adhesion_sensor.core.kernels.gate import (
     AXLE_CODES,
     DROPPED,
     LAST_JOINT_STAMP,
@@ -25,7 +26,6 @@ from adhesion_sensor.core.gate_kernel import (
     UNWRAPPED,
     gate_block,
 )
-from adhesion_sensor.core.kernels import clean_sample
 
 REASONS = {
     "mismatched_arrays": "position/effort length differs from name length: message rejected",

@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from adhesion_sensor.core import kernels as kn
-from adhesion_sensor.core.arrays import as_axles, as_block
+from adhesion_sensor.core.arrays import as_block
 from adhesion_sensor.core.gains import AxleParameters, SmoGains
 
 if TYPE_CHECKING:   # annotations only
@@ -69,18 +69,40 @@ class Estimate:
 
 
 class ObserverBase:
-    """What every estimator of this package shares (``kernels.start_axle``,
-    ``kernels.flag_signals``): per-axle start-up (the first sample sets the angle, the second
-    the speed by finite difference and the load torque to T_m), the convergence age, and the
-    signals the peak flag needs (the motor acceleration delayed like d(mu)/dt, and the torque
-    rate). ``base`` holds that state, rows ``kernels.BASE_ROWS``."""
+    """What every estimator of this package shares: one compiled kernel
+    (``kernels.estimator_run`` with this class's ``KIND``) over its state ``state`` (rows
+    ``ROWS``), the shared start-up and flag signals ``base`` (rows ``kernels.BASE_ROWS``:
+    the first sample sets the angle, the second the speed by finite difference and the load
+    torque to T_m; the convergence age; the motor acceleration delayed like d(mu)/dt and the
+    torque rate the peak flag reads) and the gain vector ``gain_vector`` (``kernels.GAINS``).
+    """
+
+    ROWS: tuple[str, ...] = ()
+    KIND = kn.SMO
 
     def __init__(self, params: AxleParameters, gains: SmoGains, n_axles: int):
-        self.params, self.gains, self.n = params, gains, n_axles
+        self.n = n_axles
         self.base = np.zeros((len(kn.BASE_ROWS), n_axles))
-        # the flag state the divergence watch resets when ``run`` is given no flag
-        self._no_flag = np.zeros((len(kn.FLAG_ROWS), n_axles))
+        self.state = np.zeros((len(self.ROWS), n_axles))
+        self._tune(params, gains)
+
+    def _tune(self, params: AxleParameters, gains: SmoGains) -> None:
+        """Take ``params`` and ``gains``; fill the gain vector (names an estimator does not
+        read stay 0)."""
+        self.params, self.gains = params, gains
         self.settle_time = 8.0 / gains.filter_bandwidth
+        values = {**vars(gains), "motor_inertia": params.motor_inertia,
+                  "settle_time": self.settle_time,
+                  "mu_per_load_torque": params.mu_per_load_torque, **self.own_gains()}
+        self.gain_vector = np.array([float(values.get(name, 0.0)) for name in kn.GAINS])
+
+    def own_gains(self) -> dict[str, float]:
+        """This estimator's entries of ``kernels.GAINS`` beyond the SMO gains' (by name)."""
+        return {}
+
+    def retune(self, params: AxleParameters, gains: SmoGains) -> None:
+        """Switch parameters and gains between samples (the state as it is)."""
+        self._tune(params, gains)
 
     @property
     def mu_per_load_torque(self) -> float:
@@ -98,79 +120,33 @@ class ObserverBase:
         for i in np.flatnonzero(mask):
             kn.reset_start(self.base, i)
 
-    def _inputs(self, theta, torque, dt, active, held_theta, held_torque):
-        """(active mask, theta, torque, dt) of one sample over the axles: an inactive axle's
-        angle and torque are held at ``held_theta``, ``held_torque`` (its state stays)."""
-        act = np.ones(self.n, bool) if active is None else np.asarray(active, bool)
-        return (act, np.where(act, theta, held_theta), np.where(act, torque, held_torque),
-                as_axles(dt, self.n))
-
-    def _start(self, theta, torque, dt, act):
-        """Start-up bookkeeping; returns (run, h): the axles to advance and their step (0
-        elsewhere)."""
-        phase, speed = np.zeros(self.n, np.int64), np.zeros(self.n)
-        kn.start_axles(self.base, theta, torque, dt, act, phase, speed)
-        fresh, second, run = phase == kn.FRESH, phase == kn.SECOND, phase == kn.RUN
-        if fresh.any():
-            self._on_first(fresh, theta, torque)
-        if second.any():
-            self._on_second(second, theta, torque, speed)
-        return run, np.where(run, dt, 0.0)
-
-    def step(self, theta: np.ndarray, torque: np.ndarray, dt: np.ndarray,
-             active: np.ndarray | None = None) -> Estimate:
-        """Advance the ``active`` axles by dt [s] with the measured motor angle theta [rad]
-        and motor torque T_m [N m]."""
-        raise NotImplementedError
-
     def run(self, theta: np.ndarray, torque: np.ndarray, dt: np.ndarray,
             active: np.ndarray | None = None, flag: PeakFlag | None = None,
             watch: DivergenceWatch | None = None) -> np.ndarray:
-        """A block of samples, arrays of shape (m, n_axles), as ``CascadedSMO.run``: this
-        estimator's ``step`` per sample, then the compiled peak flag (``PeakFlag.update``) and
-        divergence watch (``kernels.watch_axles``) that the SMO's compiled loop runs too.
-        Returns the outputs, shape (m, len(kernels.OUT_ROWS), n)."""
+        """Advance the axles over a block of samples, arrays of shape (m, n_axles): measured
+        motor angle theta [rad], motor torque T_m [N m], interval from the previous sample
+        dt [s], active (inactive axles keep their state). With a ``PeakFlag``, it is advanced on
+        the converged axles too; with a ``DivergenceWatch``, diverged axles are reset. Returns
+        the outputs, shape (m, len(kernels.OUT_ROWS), n)."""
         shape = (len(theta), self.n)
         theta, torque, dt = (as_block(x, shape) for x in (theta, torque, dt))
         active = np.ones(shape, bool) if active is None else as_block(active, shape, bool)
         out = np.empty((shape[0], len(kn.OUT_ROWS), self.n))
+        f, c = (_NO_FLAG, _NO_FLAG_CONFIG) if flag is None else (flag.state, flag.config_vector)
         over, bound, needed = (np.zeros(self.n), 0.0, 0) if watch is None else \
             (watch.over, self.gains.delta3, watch.samples)
-        flag_state = self._no_flag if flag is None else flag.state
-        for k in range(shape[0]):
-            est = self.step(theta[k], torque[k], dt[k], active[k])
-            peak = np.zeros(self.n, bool) if flag is None else flag.update(
-                est.mu, est.mu_dot, est.motor_accel, est.torque_rate, est.torque_surge,
-                torque[k], dt[k], active[k] & est.converged)
-            for r, name in enumerate(kn.OUT_ROWS[:kn.CONVERGED]):
-                out[k, r] = getattr(est, name)
-            out[k, kn.CONVERGED] = est.converged
-            out[k, kn.PEAK] = peak & est.converged
-            kn.watch_axles(self.base, flag_state, over, out[k, kn.RESIDUAL], active[k], bound,
-                           needed, out[k])
+        kn.estimator_run(self.KIND, self.state, self.base, self.gain_vector, f, c, over, bound,
+                         needed, theta, torque, dt, active, flag is not None, out)
         return out
 
-    def _on_first(self, mask, theta, torque) -> None:
-        raise NotImplementedError
-
-    def _on_second(self, mask, theta, torque, speed) -> None:
-        raise NotImplementedError
-
-    def _estimate(self, torque, h, load, load_filtered, load_dot, speed, residual,
-                  act) -> Estimate:
-        """Flag signals and the Estimate; ``load_filtered`` is the torque estimate the
-        acceleration (T_m - T_L)/J_m is formed with."""
-        accel, rate, surge = np.zeros(self.n), np.zeros(self.n), np.zeros(self.n)
-        converged = np.zeros(self.n, bool)
-        k = self.mu_per_load_torque
-        kn.flag_signals_axles(self.base, torque, h, np.ascontiguousarray(load_filtered), act,
-                              self.params.motor_inertia, self.gains.filter_bandwidth,
-                              self.settle_time, k, accel, rate, surge, converged)
-        return Estimate(mu=k * load, mu_dot=k * load_dot, load_torque=load,
-                        load_torque_dot=np.array(load_dot, float), motor_speed=speed,
-                        motor_accel=accel, torque_rate=rate, torque_surge=surge,
-                        residual=residual,
-                        converged=converged)
+    def step(self, theta: np.ndarray, torque: np.ndarray, dt: np.ndarray,
+             active: np.ndarray | None = None) -> Estimate:
+        """Advance the ``active`` axles (all by default) by dt [s] with the measured motor angle
+        theta [rad] and motor torque T_m [N m]; inactive axles keep their state."""
+        shape = (1, self.n)
+        out = self.run(as_block(theta, shape), as_block(torque, shape), as_block(dt, shape),
+                       None if active is None else as_block(active, shape, bool))
+        return Estimate.from_rows(out[0])
 
 
 class CascadedSMO(ObserverBase):
@@ -183,19 +159,7 @@ class CascadedSMO(ObserverBase):
     """
 
     ROWS = kn.SMO_ROWS
-    IMPLICIT = False    # relays of kernels.smo_axle; True: kernels.smo_implicit_axle
-
-    def __init__(self, params: AxleParameters, gains: SmoGains, n_axles: int):
-        super().__init__(params, gains, n_axles)
-        self.state = np.zeros((len(self.ROWS), n_axles))
-        self._set_gain_vector()
-
-    def _set_gain_vector(self) -> None:
-        g = self.gains
-        values = {**vars(g), "motor_inertia": self.params.motor_inertia,
-                  "settle_time": self.settle_time,
-                  "mu_per_load_torque": self.mu_per_load_torque}
-        self.gain_vector = np.array([float(values[name]) for name in kn.SMO_GAINS])
+    KIND = kn.SMO
 
     def retune(self, params: AxleParameters, gains: SmoGains) -> None:
         """Switch parameters and gains between samples without a bump (bumpless transfer).
@@ -209,9 +173,7 @@ class CascadedSMO(ObserverBase):
         v1o, v2o, v3o, v4o, v5o = s[kn.V1:kn.V5 + 1].copy()
         lag_old = lag(v1o, old_g.k2, old_g.delta2, old_g.load_filter_bandwidth)
         theta = s[kn.X1] + relay_inverse(v1o, old_g.k1, old_g.delta1)  # the last measured angle
-        self.params, self.gains = params, gains
-        self.settle_time = 8.0 / gains.filter_bandwidth
-        self._set_gain_vector()
+        self._tune(params, gains)
         g, j = gains, params.motor_inertia
         v2 = np.clip(v2o * old_j / j, -0.999 * g.k2, 0.999 * g.k2)
         v1 = relay_inverse(v2, g.k2, g.delta2)
@@ -229,34 +191,6 @@ class CascadedSMO(ObserverBase):
         for row, value in new.items():
             s[row] = np.where(live, value, s[row])
 
-    def run(self, theta: np.ndarray, torque: np.ndarray, dt: np.ndarray,
-            active: np.ndarray | None = None, flag: PeakFlag | None = None,
-            watch: DivergenceWatch | None = None) -> np.ndarray:
-        """Advance the axles over a block of samples, arrays of shape (m, n_axles): measured
-        motor angle theta [rad], motor torque T_m [N m], interval from the previous sample
-        dt [s], active (inactive axles keep their state). With a ``PeakFlag``, it is advanced on
-        the converged axles too; with a ``DivergenceWatch``, diverged axles are reset. Returns
-        the outputs, shape (m, len(kernels.OUT_ROWS), n)."""
-        shape = (len(theta), self.n)
-        theta, torque, dt = (as_block(x, shape) for x in (theta, torque, dt))
-        active = np.ones(shape, bool) if active is None else as_block(active, shape, bool)
-        out = np.empty((shape[0], len(kn.OUT_ROWS), self.n))
-        f, c = (_NO_FLAG, _NO_FLAG_CONFIG) if flag is None else (flag.state, flag.config_vector)
-        over, bound, needed = (np.zeros(self.n), 0.0, 0) if watch is None else \
-            (watch.over, self.gains.delta3, watch.samples)
-        kn.smo_run(self.state, self.base, self.gain_vector, f, c, over, bound, needed, theta,
-                   torque, dt, active, flag is not None, self.IMPLICIT, out)
-        return out
-
-    def step(self, theta: np.ndarray, torque: np.ndarray, dt: np.ndarray,
-             active: np.ndarray | None = None) -> Estimate:
-        """Advance the ``active`` axles (all by default) by dt [s] with the measured motor angle
-        theta [rad] and motor torque T_m [N m]; inactive axles keep their state."""
-        shape = (1, self.n)
-        out = self.run(as_block(theta, shape), as_block(torque, shape), as_block(dt, shape),
-                       None if active is None else as_block(active, shape, bool))
-        return Estimate.from_rows(out[0])
-
 
 class ImplicitCascadedSMO(CascadedSMO):
     """The same cascade, (14)-(16), (30)-(32), with every relay discretised implicitly
@@ -267,14 +201,12 @@ class ImplicitCascadedSMO(CascadedSMO):
     ``kernels.IMPLICIT_ROWS``."""
 
     ROWS = kn.IMPLICIT_ROWS
-    IMPLICIT = True
+    KIND = kn.SMO_IMPLICIT
 
     def retune(self, params: AxleParameters, gains: SmoGains) -> None:
         """Switch parameters and gains between samples. Bumpless as it is: the state holds
         estimates only (the relays are solved afresh each step, without memory)."""
-        self.params, self.gains = params, gains
-        self.settle_time = 8.0 / gains.filter_bandwidth
-        self._set_gain_vector()
+        self._tune(params, gains)
 
 
 _NO_FLAG = np.zeros((len(kn.FLAG_ROWS), 0))

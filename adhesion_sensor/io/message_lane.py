@@ -1,11 +1,11 @@
 """The observer node's compiled path for the usual message (issue #13): one serialised
 sensor_msgs/JointState in, one serialised adhesion_msgs/AdhesionEstimate out, in a single numba
 call: layout check, decode, the input gate (``gate_kernel.gate_block`` on the one message,
-unwrapping included), the SMO and peak flag (``kernels.smo_run``), encode. It does for such a
-message exactly what ``decode_joint_state``, ``AdhesionPipeline.process`` and
-``encode_estimate`` do (the same numbers, the same bytes, the same counts); anything else
-(another layout, a rejection, a gap or reset, a baseline estimator) it leaves to that path,
-having changed nothing.
+unwrapping included), the estimator and peak flag (``kernels.estimator_run``, any estimator),
+encode. It does for such a message exactly what ``decode_joint_state``,
+``AdhesionPipeline.process`` and ``encode_estimate`` do (the same numbers, the same bytes, the
+same counts); anything else (another layout, a rejection, a gap or reset) it leaves to that
+path, having changed nothing.
 
 The usual message is learnt from one the path estimated (``learn``): the same size and the
 same bytes but for the stamp and the float64 data (frame_id, joint names and array lengths
@@ -19,11 +19,10 @@ import os
 
 import numpy as np
 
-from adhesion_sensor.core import gate_kernel
 from adhesion_sensor.core import kernels as kn
 from adhesion_sensor.core.interfaces import ESTIMATE_BOOLS, ESTIMATE_FLOATS
+from adhesion_sensor.core.kernels import gate as gate_kernel
 from adhesion_sensor.core.kernels import jit, jit_calling
-from adhesion_sensor.core.observer import CascadedSMO
 from adhesion_sensor.core.parameters import ObserverSettings
 from adhesion_sensor.core.pipeline import AdhesionPipeline
 from adhesion_sensor.io.bagio import (
@@ -96,7 +95,7 @@ def lane_gate(stamp, last_stamp, inputs, gate, scratch, config):
 @jit_calling(kn, gate_kernel)
 def lane_step(raw, layout, template, message, float_rows, bool_rows, inputs, input_bytes,
               active, out, out_bytes, gate, last_stamp, gate_scratch, gate_config, s, base, g,
-              f, c, over, bound, needed, implicit, matched, steps, blend, faster, ms, mbase,
+              f, c, over, bound, needed, kind, matched, steps, blend, faster, ms, mbase,
               mg, mover, mbound, mout):
     """Estimate the serialised JointState ``raw`` (bytes) if it is the learnt usual message:
     returns (code, stamp [s]); code 0: not taken, nothing changed; else bit 1: estimated,
@@ -104,9 +103,10 @@ def lane_step(raw, layout, template, message, float_rows, bool_rows, inputs, inp
     set). ``inputs`` (3, n) float64 scratch with ``input_bytes`` its bytes; ``out`` (1, R,
     n) the sample's output rows with ``out_bytes`` its bytes; the gate's ``state``, last
     stamp, scratch and configuration (``lane_gate``) and the estimator's arrays as
-    ``CascadedSMO.run`` passes them to ``kernels.smo_run``; with ``matched``, the encoder-
-    step watch ``steps``, the blend state and the mu observer's arrays (``ms`` ...,
-    ``mout`` its output rows) as ``AdhesionEstimator.run`` uses them; bit 4: the encoder
+    ``ObserverBase.run`` passes them to ``kernels.estimator_run`` (``kind`` the estimator);
+    with ``matched``, the encoder-step watch ``steps``, the blend state and the mu observer's
+    arrays (``ms`` ..., ``mout`` its output rows) as ``AdhesionEstimator.run`` uses them; bit
+    4: the encoder
     steps ask for ``AdhesionEstimator.match_encoder``."""
     size = layout[L_SIZE]
     n = gate.shape[1]
@@ -126,12 +126,12 @@ def lane_step(raw, layout, template, message, float_rows, bool_rows, inputs, inp
     _copy(input_bytes, 8 * n, raw, effort, 8 * n)
     if not lane_gate(stamp, last_stamp, inputs, gate, gate_scratch, gate_config):
         return 0, math.nan
-    kn.smo_run(s, base, g, f, c, over, bound, needed, inputs[0:1], inputs[1:2], inputs[2:3],
-               active, True, implicit, out)
+    kn.estimator_run(kind, s, base, g, f, c, over, bound, needed, inputs[0:1], inputs[1:2],
+                     inputs[2:3], active, True, out)
     code = 1
     if matched:
-        kn.smo_run(ms, mbase, mg, f, c, mover, mbound, needed, inputs[0:1], inputs[1:2],
-                   inputs[2:3], active, False, implicit, mout)
+        kn.estimator_run(kind, ms, mbase, mg, f, c, mover, mbound, needed, inputs[0:1],
+                         inputs[1:2], inputs[2:3], active, False, mout)
         kn.take_matched(out, mout, blend, inputs[2:3], faster)
         if kn.encoder_steps(steps, inputs[0:1], inputs[2:3], active, 0)[1]:
             code |= 4
@@ -157,14 +157,13 @@ class MessageLane:
 
     def learn(self, raw: bytes) -> None:
         """Take ``raw``'s layout as the usual message, if the lane can estimate it: the
-        pipeline just estimated it (decoded by ``decode_joint_state``) with the cascaded SMO
-        (the lane runs ``kernels.smo_run``) on all its axles, the joints in the gate's order.
+        pipeline just estimated it (decoded by ``decode_joint_state``) on all its axles, the
+        joints in the gate's order.
         Otherwise (or with LANE_SWITCH=0) the lane stays off until a message that can be
         learnt."""
         self.layout = None
         p = self.pipeline
-        if not (self.enabled and p.estimator is not None
-                and isinstance(p.estimator.observer, CascadedSMO)):
+        if not (self.enabled and p.estimator is not None):
             return
         try:
             _, _, frame_id, names, arrays = joint_state_offsets(raw)
@@ -208,7 +207,7 @@ class MessageLane:
             gate.last_stamp, self.gate_scratch, gate.kernel_config(), observer.state,
             observer.base, observer.gain_vector, estimator.flag.state,
             estimator.flag.config_vector, watch.over, observer.gains.delta3, watch.samples,
-            observer.IMPLICIT, mu is not None, estimator.steps, estimator.blend,
+            observer.KIND, mu is not None, estimator.steps, estimator.blend,
             estimator.matched_is_faster, *matched, self.matched_out)
         if code == 0:
             return None

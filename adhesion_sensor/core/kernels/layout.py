@@ -1,0 +1,85 @@
+"""The kernels' data layout: state rows (one row per variable, one column per axle), gain
+and configuration vectors, and the output rows of one sample. Booleans are 0/1."""
+
+from __future__ import annotations
+
+#: ObserverBase state rows: start-up and the peak flag's input signals.
+BASE_ROWS = ("started", "primed", "age", "first_theta", "wheel_accel", "accel_matched",
+             "torque_filtered", "torque_slow", "torque_slower")
+STARTED, PRIMED, AGE, FIRST_THETA, WHEEL_ACCEL, ACCEL_MATCHED, TORQUE_FILTERED, TORQUE_SLOW, \
+    TORQUE_SLOWER = range(9)
+
+#: CascadedSMO state rows: (14) x1, x2; (30)-(31) z1, z2, z3; filtered (29), (53); T_m of the
+#: previous sample; switching terms v1..v5 of the previous sample.
+SMO_ROWS = ("x1", "x2", "z1", "z2", "z3", "load_torque", "load_torque_dot", "torque_prev",
+            "v1", "v2", "v3", "v4", "v5")
+X1, X2, Z1, Z2, Z3, LOAD, LOAD_DOT, TORQUE_PREV, V1, V2, V3, V4, V5 = range(13)
+#: ImplicitCascadedSMO state rows: SMO_ROWS plus the inner stages of its output filters
+#: (``smo_implicit_axle``).
+IMPLICIT_ROWS = (*SMO_ROWS, "load_torque_stage", "load_torque_dot_stage1",
+                 "load_torque_dot_stage2")
+LOAD_STAGE, LOAD_DOT_STAGE1, LOAD_DOT_STAGE2 = range(13, 16)
+#: first-order lags in cascade that read the implicit SMO's (29) (``smo_implicit_axle``; its
+#: DC delay is this many 1/W); (53) is read through three at omega_o
+IMPLICIT_LOAD_ORDER = 2
+
+#: Estimators of the kernels (``estimator_run``'s ``kind``), in ``estimator.ESTIMATORS`` order.
+ESTIMATOR_KINDS = ("smo", "smo_implicit", "dob", "kalman", "sto", "sto_implicit")
+SMO, SMO_IMPLICIT, DOB, KALMAN, STO, STO_IMPLICIT = range(len(ESTIMATOR_KINDS))
+
+#: Gain vector of every estimator kernel, filled by name (``ObserverBase.set_gain_vector``;
+#: an estimator that does not read a name leaves it 0) and read by the index constants below:
+#: the SMO's gains, its shared values, then the baselines' own (``baselines``).
+GAINS = ("k1", "delta1", "k2", "delta2", "kappa1", "delta3", "kappa2", "delta4", "kappa3",
+         "delta5", "filter_bandwidth", "load_filter_bandwidth", "lag_compensation",
+         "motor_inertia", "settle_time", "mu_per_load_torque", "sto_gain0", "sto_gain1",
+         "sto_gain2", "encoder_variance", "kalman_bandwidth")
+G_K1, G_DELTA1, G_K2, G_DELTA2, G_KAPPA1, G_DELTA3, G_KAPPA2, G_DELTA4, G_KAPPA3, G_DELTA5, \
+    G_BANDWIDTH, G_LOAD_BANDWIDTH, G_LAG, G_INERTIA, G_SETTLE, G_MU_PER_LOAD, G_STO0, G_STO1, \
+    G_STO2, G_ENCODER_VARIANCE, G_KALMAN_BANDWIDTH = range(len(GAINS))
+
+#: DisturbanceObserver state rows: the last angle, the differenced speed, the inner filter
+#: stage (T_m + W J_m omega), T_L and its previous value, dT_L/dt.
+DOB_ROWS = ("last_theta", "speed", "inner", "load_torque", "load_torque_prev",
+            "load_torque_dot")
+D_LAST_THETA, D_SPEED, D_INNER, D_LOAD, D_LOAD_PREV, D_LOAD_DOT = range(len(DOB_ROWS))
+#: KalmanObserver state rows: x = (theta, omega, T_L, dT_L/dt), its covariance P row-major,
+#: T_m of the previous sample.
+KALMAN_ROWS = ("theta", "speed", "load_torque", "load_torque_dot",
+               *(f"p{r}{c}" for r in range(4) for c in range(4)), "torque_prev")
+K_X, K_P, K_TORQUE_PREV = 0, 4, 20
+#: SuperTwistingObserver state rows: the differentiator's z0 (angle), z1 (speed), z2
+#: (-T_L / J_m), the filtered T_L and dT_L/dt.
+STO_ROWS = ("z0", "z1", "z2", "load_torque", "load_torque_dot")
+S_Z0, S_Z1, S_Z2, S_LOAD, S_RATE = range(len(STO_ROWS))
+
+#: PeakFlag state rows. ``direction`` is the sign of the adhesion (+1 traction, -1 braking).
+#: ``age`` runs from the first converged sample; ``*_slow`` are the slow parts and ``*_noise``
+#: the noise levels (mean absolute high-pass part x 1.25) of d|mu|/dt and d|v_s|/dt.
+FLAG_ROWS = ("flag", "started", "reference", "stall_time", "envelope_up", "envelope_down",
+             "raise_time", "clear_time", "steady_time", "direction", "age", "rate_slow",
+             "rate_noise", "accel_slow", "accel_noise", "mu_envelope", "rise_budget",
+             "fall_envelope", "stall_creep", "stall_mu", "excursion", "clear_rise",
+             "torque_at_rise", "mu_at_rise")
+FLAG, F_STARTED, REFERENCE, STALL_T, ENV_UP, ENV_DOWN, RAISE_T, CLEAR_T, STEADY_T, \
+    DIRECTION, F_AGE, RATE_SLOW, RATE_NOISE, ACCEL_SLOW, ACCEL_NOISE, MU_ENV, BUDGET, \
+    FALL_ENV, STALL_DV, STALL_DMU, EXCURSION, CLEAR_RISE, TORQUE_AT_RISE, MU_AT_RISE = range(24)
+
+#: Flag configuration vector (PeakFlagConfig fields plus r / R_g and g).
+FLAG_CONFIG = ("mu_rate_threshold", "creep_accel_threshold", "dwell", "steady_clear_time",
+               "reference_time_constant", "torque_rate_blanking", "relative_threshold",
+               "envelope_time_constant", "train_accel_margin", "direction_threshold",
+               "settle_time", "noise_factor", "stall_time", "speed_per_motor_speed", "gravity",
+               "surge_accel_gain")
+C_MU_RATE, C_ACCEL, C_DWELL, C_STEADY_CLEAR, C_REFERENCE_TC, C_BLANKING, C_RELATIVE, \
+    C_ENVELOPE_TC, C_MARGIN, C_DIRECTION, C_SETTLE, C_NOISE_FACTOR, C_STALL_TIME, \
+    C_SPEED_PER_MOTOR_SPEED, C_GRAVITY, C_SURGE_ACCEL = range(len(FLAG_CONFIG))
+
+#: Output rows of one sample (``Estimate`` fields, then the flag).
+OUT_ROWS = ("mu", "mu_dot", "load_torque", "load_torque_dot", "motor_speed", "motor_accel",
+            "torque_rate", "torque_surge", "residual", "converged", "peak", "diverged")
+MU, MU_DOT, OUT_LOAD, OUT_LOAD_DOT, SPEED, ACCEL, TORQUE_RATE, TORQUE_SURGE, RESIDUAL, \
+    CONVERGED, PEAK, DIVERGED = range(12)
+
+# start-up phases returned by ``start_axle``
+FRESH, SECOND, RUN = 1, 2, 3

@@ -1,0 +1,239 @@
+"""The cascaded sliding-mode observer's per-sample step (paper §3), explicit and with implicit
+relays: load-torque observer (14)-(16), (24), (29), derivative observer (30)-(32), (43),
+(48), (53), mu and d(mu)/dt by (9)-(10)."""
+
+from __future__ import annotations
+
+import math
+
+from adhesion_sensor.core.kernels.compile import jit
+from adhesion_sensor.core.kernels.layout import (
+    ACCEL,
+    ACCEL_MATCHED,
+    CONVERGED,
+    FRESH,
+    G_BANDWIDTH,
+    G_DELTA1,
+    G_DELTA2,
+    G_DELTA3,
+    G_DELTA4,
+    G_DELTA5,
+    G_INERTIA,
+    G_K1,
+    G_K2,
+    G_KAPPA1,
+    G_KAPPA2,
+    G_KAPPA3,
+    G_LAG,
+    G_LOAD_BANDWIDTH,
+    G_MU_PER_LOAD,
+    G_SETTLE,
+    IMPLICIT_LOAD_ORDER,
+    LOAD,
+    LOAD_DOT,
+    LOAD_DOT_STAGE1,
+    LOAD_DOT_STAGE2,
+    LOAD_STAGE,
+    MU,
+    MU_DOT,
+    OUT_LOAD,
+    OUT_LOAD_DOT,
+    RESIDUAL,
+    RUN,
+    SECOND,
+    SPEED,
+    TORQUE_PREV,
+    TORQUE_RATE,
+    TORQUE_SURGE,
+    V1,
+    V2,
+    V3,
+    V4,
+    V5,
+    X1,
+    X2,
+    Z1,
+    Z2,
+    Z3,
+)
+from adhesion_sensor.core.kernels.start import converged_axle, flag_signals, start_axle
+
+
+@jit
+def relay(error, height, layer):
+    """k sgn(e) with the paper's relay approximation sgn(e) ~ e / (|e| + delta) (after (53))."""
+    return height * error / (abs(error) + layer)
+
+
+@jit
+def lag(v1, k2, delta2, load_filter_bandwidth):
+    """DC group delay [s] of the filtered load torque at the operating point v1 (gains rule 5):
+    1 / l2' + 1 / W, l2' the slope of relay (16) at v1."""
+    slope2 = k2 * delta2 / (abs(v1) + delta2) ** 2
+    return 1.0 / slope2 + 1.0 / load_filter_bandwidth
+
+
+@jit
+def smo_start(s, base, i, theta, torque, dt, implicit):
+    """Start-up of axle i of either SMO (``start_axle``): the first sample sets the angle
+    estimates and the load torque to T_m (no acceleration), the filters from there (the
+    ``implicit`` SMO's inner filter stages too); the second the speed. Returns (phase, h),
+    h the step to advance by (0 until the axle runs)."""
+    phase, speed = start_axle(base, i, theta, torque, dt)
+    if phase == FRESH:
+        s[X1, i] = s[Z1, i] = theta
+        s[X2, i] = s[Z2, i] = 0.0
+        s[Z3, i] = s[LOAD, i] = torque
+        s[LOAD_DOT, i] = 0.0
+        if implicit:
+            s[LOAD_STAGE, i] = torque
+            s[LOAD_DOT_STAGE1, i] = s[LOAD_DOT_STAGE2, i] = 0.0
+        s[TORQUE_PREV, i] = torque
+    elif phase == SECOND:
+        s[X1, i] = s[Z1, i] = theta
+        s[X2, i] = s[Z2, i] = speed
+        s[TORQUE_PREV, i] = torque
+    return phase, (dt if phase == RUN else 0.0)
+
+
+@jit
+def smo_axle(s, base, g, i, theta, torque, dt, out):
+    """One sample of axle i of the cascaded SMO: load-torque observer (14)-(16), (24), (29),
+    derivative observer (30)-(32), (43), (48), (53), mu and d(mu)/dt by (9)-(10); fills out[:8]
+    (``OUT_ROWS``) and out[CONVERGED]."""
+    k1, d1, k2, d2 = g[G_K1], g[G_DELTA1], g[G_K2], g[G_DELTA2]
+    kappa1, d3, kappa2, d4 = g[G_KAPPA1], g[G_DELTA3], g[G_KAPPA2], g[G_DELTA4]
+    kappa3, d5 = g[G_KAPPA3], g[G_DELTA5]
+    w, w_load, j = g[G_BANDWIDTH], g[G_LOAD_BANDWIDTH], g[G_INERTIA]
+    settle, k_mu = g[G_SETTLE], g[G_MU_PER_LOAD]
+    phase, h = smo_start(s, base, i, theta, torque, dt, False)
+    # Predict from the previous sample to this one with the previous torque and switching
+    # terms: observers (14) and (30)-(31), forward Euler.
+    tq = s[TORQUE_PREV, i]
+    s[X1, i] += h * (s[X2, i] + s[V1, i])                       # (14)
+    s[X2, i] += h * (tq / j + s[V2, i])                          # (14)
+    s[Z1, i] += h * (s[Z2, i] + s[V3, i])                       # (30)
+    s[Z2, i] += h * ((tq - s[Z3, i]) / j + s[V4, i])             # (30)
+    s[Z3, i] += h * s[V5, i]                                      # (31)
+    # Correct with this sample's angle.
+    # Load-torque observer: e1 (17), v1 (16), e2 by (24), v2 (16), T_L by (29).
+    v1 = relay(theta - s[X1, i], k1, d1)
+    v2 = relay(v1, k2, d2)
+    load_raw = -j * v2
+    # Derivative observer: E1 (33), v3 (32), E2 by (43), v4, E3 by (48), v5, dT_L/dt (53).
+    residual = theta - s[Z1, i]
+    v3 = relay(residual, kappa1, d3)
+    v4 = relay(v3, kappa2, d4)
+    v5 = relay(-j * v4, kappa3, d5)
+    s[V1, i], s[V2, i], s[V3, i], s[V4, i], s[V5, i] = v1, v2, v3, v4, v5
+    s[TORQUE_PREV, i] = torque
+    # Equivalent control through a first-order filter (exact discretisation per dt).
+    s[LOAD, i] += (1.0 - math.exp(-w_load * h)) * (load_raw - s[LOAD, i])
+    s[LOAD_DOT, i] += (1.0 - math.exp(-w * h)) * (v5 - s[LOAD_DOT, i])
+    lag_time = load_lag(s, g, i, False)
+    smo_estimates(s, g, i, lag_time, out)
+    out[SPEED] = s[Z2, i] + (v3 if phase == RUN else 0.0)
+    out[ACCEL], out[TORQUE_RATE], out[TORQUE_SURGE], converged = flag_signals(
+        base, i, torque, h, s[LOAD, i], lag_time, j, w, settle, k_mu)
+    out[RESIDUAL] = residual
+    out[CONVERGED] = 1.0 if converged else 0.0
+
+
+@jit
+def load_lag(s, g, i, implicit):
+    """DC group delay [s] of axle i's filtered equivalent control (29) (gains rule 5): at the
+    operating point v1 for the smo; IMPLICIT_LOAD_ORDER / W, its filter's, for the implicit
+    SMO."""
+    if implicit:
+        return IMPLICIT_LOAD_ORDER / g[G_LOAD_BANDWIDTH]
+    return lag(s[V1, i], g[G_K2], g[G_DELTA2], g[G_LOAD_BANDWIDTH])
+
+
+@jit
+def smo_estimates(s, g, i, lag_time, out):
+    """T_L, dT_L/dt, mu (9) and d(mu)/dt (10) of axle i from its state into out. Rule 5 of
+    gains: T_L is the filtered equivalent control (29) plus its DC group delay ``lag_time``
+    (``load_lag``) times dT_L/dt (53)."""
+    load = s[LOAD, i] + g[G_LAG] * lag_time * s[LOAD_DOT, i]
+    out[MU] = g[G_MU_PER_LOAD] * load
+    out[MU_DOT] = g[G_MU_PER_LOAD] * s[LOAD_DOT, i]
+    out[OUT_LOAD] = load
+    out[OUT_LOAD_DOT] = s[LOAD_DOT, i]
+
+
+@jit
+def smo_hold(s, base, g, i, implicit, out):
+    """Outputs of an axle (of the smo, or of the implicit SMO) that this sample does not
+    advance (its state as it is)."""
+    smo_estimates(s, g, i, load_lag(s, g, i, implicit), out)
+    # the speed the derivative observer integrates (the implicit step has applied v3)
+    out[SPEED] = s[Z2, i] if implicit else s[Z2, i] + s[V3, i]
+    out[ACCEL] = base[ACCEL_MATCHED, i]
+    out[TORQUE_RATE] = out[TORQUE_SURGE] = 0.0
+    out[RESIDUAL] = 0.0
+    out[CONVERGED] = 1.0 if converged_axle(base, i, g[G_SETTLE]) else 0.0
+
+
+@jit
+def implicit_relay(predicted, h, height):
+    """A relay v = height sgn(e) discretised implicitly (backward Euler with the set-valued
+    sign, Acary & Brogliato 2010): the v with e' = predicted - h v and v in height Sgn(e'),
+    in closed form. If |predicted| <= h height, e' = 0 and v = predicted / h (the sliding
+    mode reached within the step: v is the equivalent control); otherwise v = height
+    sgn(predicted) and e' keeps its sign. h = 0 gives 0."""
+    if h <= 0.0:
+        return 0.0
+    return min(max(predicted / h, -height), height)
+
+
+@jit
+def smo_implicit_axle(s, base, g, i, theta, torque, dt, out):
+    """One sample of axle i of the cascaded SMO with implicit relays (``implicit_relay``): the
+    load-torque observer (14)-(16), (24), (29) and the derivative observer (30)-(32), (43),
+    (48), (53), each relay solved with its stage's error at the end of the step (backward
+    Euler); mu and d(mu)/dt by (9)-(10). Fills out[:8] (``OUT_ROWS``) and out[CONVERGED].
+
+    Heights k1, k2, kappa1..3 are the SMO's (conditions (21), (27), (40), (46), (51)); there is
+    no boundary layer. Each stage's error is read from the previous stage's relay, as the
+    cascade prescribes: e2 = v1 (24), E2 = v3 (43), E3 = -J_m v4 (48); while every relay is
+    inside its set the step is exact (deadbeat) and v2, v5 are the equivalent controls of (29),
+    (53) without filtering. Measurement noise goes through them unattenuated, so (29) is read
+    through IMPLICIT_LOAD_ORDER (2) first-order lags at W and (53) through three at omega_o:
+    the roll-off orders of the smo's own error dynamics (gains rule 1)."""
+    k1, k2, kappa1, kappa2, kappa3 = g[G_K1], g[G_K2], g[G_KAPPA1], g[G_KAPPA2], g[G_KAPPA3]
+    w, w_load, j = g[G_BANDWIDTH], g[G_LOAD_BANDWIDTH], g[G_INERTIA]
+    h = smo_start(s, base, i, theta, torque, dt, True)[1]
+    tq = s[TORQUE_PREV, i]
+    # (14), (16): x1' = x1 + h (x2 + v1), v1 in k1 Sgn(theta - x1')
+    v1 = implicit_relay(theta - s[X1, i] - h * s[X2, i], h, k1)
+    s[X1, i] += h * (s[X2, i] + v1)
+    # e2 = v1 by (24); (14): x2' = x2 + h (T_m / J + v2), v2 in k2 Sgn(v1 - h (T_m / J + v2))
+    v2 = implicit_relay(v1 - h * tq / j, h, k2)
+    s[X2, i] += h * (tq / j + v2)
+    # (30), (32): z1' = z1 + h (z2 + v3), v3 in kappa1 Sgn(theta - z1')
+    residual = theta - s[Z1, i] - h * s[Z2, i]
+    v3 = implicit_relay(residual, h, kappa1)
+    s[Z1, i] += h * (s[Z2, i] + v3)
+    # E2 = v3 by (43); (30): z2' = z2 + h ((T_m - z3) / J + v4), v4 in kappa2 Sgn(E2')
+    drive = (tq - s[Z3, i]) / j
+    v4 = implicit_relay(v3 - h * drive, h, kappa2)
+    s[Z2, i] += h * (drive + v4)
+    # E3 = -J v4 by (48); (31): z3' = z3 + h v5, v5 in kappa3 Sgn(E3 - h v5); (53) reads v5
+    v5 = implicit_relay(-j * v4, h, kappa3)
+    s[Z3, i] += h * v5
+    s[V1, i], s[V2, i], s[V3, i], s[V4, i], s[V5, i] = v1, v2, v3, v4, v5
+    s[TORQUE_PREV, i] = torque
+    a = 1.0 - math.exp(-w_load * h)
+    s[LOAD_STAGE, i] += a * (-j * v2 - s[LOAD_STAGE, i])                    # (29)
+    s[LOAD, i] += a * (s[LOAD_STAGE, i] - s[LOAD, i])
+    b = 1.0 - math.exp(-w * h)
+    s[LOAD_DOT_STAGE1, i] += b * (v5 - s[LOAD_DOT_STAGE1, i])               # (53)
+    s[LOAD_DOT_STAGE2, i] += b * (s[LOAD_DOT_STAGE1, i] - s[LOAD_DOT_STAGE2, i])
+    s[LOAD_DOT, i] += b * (s[LOAD_DOT_STAGE2, i] - s[LOAD_DOT, i])
+    lag_time = load_lag(s, g, i, True)
+    smo_estimates(s, g, i, lag_time, out)
+    out[SPEED] = s[Z2, i]
+    out[ACCEL], out[TORQUE_RATE], out[TORQUE_SURGE], converged = flag_signals(
+        base, i, torque, h, s[LOAD, i], lag_time, j, w, g[G_SETTLE], g[G_MU_PER_LOAD])
+    out[RESIDUAL] = residual
+    out[CONVERGED] = 1.0 if converged else 0.0
