@@ -98,18 +98,19 @@ def test_every_reason_is_documented():
                             "missing_joint", "implausible_torque"}
 
 
-def test_array_checked_fast_path_gives_what_the_joint_by_joint_checks_give():
-    """A random stream mixing clean messages with every fault: the gate's few-array check of
-    the usual message (``_clean``) returns and counts exactly what the checks one joint at a
-    time return for the same stream (the reference gate has the fast path switched off)."""
+def test_compiled_gate_gives_what_the_joint_by_joint_checks_give():
+    """A random stream mixing clean messages with every fault: the compiled gate on one
+    message of the observed layout (``_process_one``) returns and counts exactly what the
+    checks one joint at a time return for the same stream (the reference gate takes every
+    message joint by joint)."""
     rng = np.random.default_rng(7)
     names = ["a", "b", "c"]
     fast = InputGate([], GateConfig(), 1e-3)
     slow = InputGate([], GateConfig(), 1e-3)
-    slow._clean = lambda *args: None
+    slow._process_one = slow._process_joints
     taken = []
-    clean = fast._clean
-    fast._clean = lambda *args: taken.append(clean(*args)) or taken[-1]
+    compiled = fast._process_one
+    fast._process_one = lambda *args: taken.append(compiled(*args)) or taken[-1]
     stamp = 10.0
     for k in range(3000):
         stamp += float(rng.choice([1e-3, 1e-3, 1e-3, 0.2, -1e-3, 0.0, -2.0]))
@@ -128,7 +129,7 @@ def test_array_checked_fast_path_gives_what_the_joint_by_joint_checks_give():
         if a is not None:
             for field in ("stamp", "theta", "torque", "dt", "active", "reset"):
                 np.testing.assert_array_equal(getattr(a, field), getattr(b, field))
-            assert a.events == b.events
+            assert a.time_reset == b.time_reset
     assert fast.counts == slow.counts and fast.axle_counts == slow.axle_counts
     assert fast.counts["gap"] and fast.counts["non_finite"] and fast.counts["unknown_joint"]
     assert sum(r is not None for r in taken) > 500       # the fast path carried a good share

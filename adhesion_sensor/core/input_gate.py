@@ -9,13 +9,12 @@ from __future__ import annotations
 import math
 from collections import Counter
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from adhesion_sensor.core.checks import checked_number
-from adhesion_sensor.core.kernels import clean_sample
 from adhesion_sensor.core.kernels.gate import (
     AXLE_CODES,
     DROPPED,
@@ -75,7 +74,7 @@ class GateResult:
     dt: np.ndarray
     active: np.ndarray                 # axles advanced by this message
     reset: np.ndarray                  # axles to re-initialise before the step
-    events: list[str] = field(default_factory=list)   # reasons counted for this message
+    time_reset: bool = False           # the resets come from a time reset (else from gaps)
 
 
 @dataclass
@@ -142,18 +141,15 @@ class InputGate:
         """True once the observed joints are known."""
         return bool(self.joints)
 
-    def _count(self, reason: str, result: GateResult | None, joint: str | None = None,
-               n: int = 1) -> None:
+    def _count(self, reason: str, joint: str | None = None, n: int = 1) -> None:
         self.counts[reason] += n
         if joint is not None and joint in self.axle_counts:
             self.axle_counts[joint][reason] += n
-        if result is not None:
-            result.events.append(reason)
 
     def reject(self, reason: str) -> None:
         """Count a received message that never reached ``process`` (e.g. ``undecodable``)."""
         self.received += 1
-        self._count(reason, None)
+        self._count(reason)
 
     def process(self, stamp: float, names: Sequence[str], position: ArrayLike,
                 effort: ArrayLike) -> GateResult | None:
@@ -164,31 +160,37 @@ class InputGate:
         position = np.asarray(position, float)
         effort = np.asarray(effort, float)
         if len(position) != len(names) or len(effort) != len(names):
-            self._count("mismatched_arrays", None)
+            self._count("mismatched_arrays")
             return None
         if len(set(names)) != len(names):
-            self._count("duplicate_joint", None)
+            self._count("duplicate_joint")
             return None
         if not math.isfinite(stamp):
-            self._count("bad_stamp", None)
+            self._count("bad_stamp")
             return None
         if not self.locked:
             self.joints = names
             self._init_axles()
+        if names == self.joints:      # the observed layout: the compiled gate on one sample
+            return self._process_one(stamp, names, position, effort)
+        return self._process_joints(stamp, names, position, effort)
+
+    def _process_joints(self, stamp: float, names: list[str], position: np.ndarray,
+                        effort: np.ndarray) -> GateResult | None:
+        """``process`` of any other layout (unknown, missing or reordered joints): the checks
+        one joint at a time."""
         n = len(self.joints)
-        clean = self._clean(stamp, names, position, effort)
-        if clean is not None:
-            return clean
         result = GateResult(stamp, np.zeros(n), np.zeros(n), np.full(n, self.nominal_period),
                             np.zeros(n, bool), np.zeros(n, bool))
         if stamp == self.last_stamp:
-            self._count("duplicate_stamp", result)
+            self._count("duplicate_stamp")
             return None
         if stamp < self.last_stamp:
             if self.last_stamp - stamp < self.config.time_reset_threshold:
-                self._count("out_of_order", result)
+                self._count("out_of_order")
                 return None
-            self._count("time_reset", result)
+            self._count("time_reset")
+            result.time_reset = True
             self.last_joint_stamp[:] = -np.inf
             result.reset[:] = True
         self.last_stamp = stamp
@@ -197,18 +199,18 @@ class InputGate:
             i = self.index.get(name)
             if i is None:
                 self.unknown_names.add(name)
-                self._count("unknown_joint", result)
+                self._count("unknown_joint")
                 continue
             seen[i] = True
             if not (math.isfinite(p) and math.isfinite(e)):
-                self._count("non_finite", result, name)
+                self._count("non_finite", name)
                 continue
             if abs(e) > self.config.max_abs_torque:
-                self._count("implausible_torque", result, name)
+                self._count("implausible_torque", name)
                 continue
             since = stamp - self.last_joint_stamp[i]
             if np.isfinite(since) and since > self.config.gap_threshold:
-                self._count("gap", result, name)
+                self._count("gap", name)
                 result.reset[i] = True
             first = not np.isfinite(self.last_joint_stamp[i]) or result.reset[i]
             result.theta[i] = self._unwrap(i, p, first)
@@ -217,30 +219,22 @@ class InputGate:
             result.active[i] = True
             self.last_joint_stamp[i] = stamp
         for i in np.flatnonzero(~seen):
-            self._count("missing_joint", result, self.joints[i])
+            self._count("missing_joint", self.joints[i])
         if not result.active.any():
-            self._count("no_valid_joint", result)
+            self._count("no_valid_joint")
             return None
         return result
 
-    def _clean(self, stamp: float, names: list[str], position: np.ndarray,
-               effort: np.ndarray) -> GateResult | None:
-        """The usual message, checked with a few array operations: the observed joints in
-        order, each already started and heard from within the gap threshold, a later stamp,
-        finite and plausible values, no unwrapping. Then exactly what the checks one joint at a
-        time below give; None for anything else (they decide and count)."""
-        c = self.config
-        if not (names == self.joints and c.unwrap_period == 0.0):
+    def _process_one(self, stamp: float, names: list[str], position: np.ndarray,
+                     effort: np.ndarray) -> GateResult | None:
+        """``process`` of a message of the observed layout: ``process_block`` on it alone
+        (already counted as received)."""
+        self.received -= 1
+        gated = self.process_block(np.array([stamp]), names, position[None, :], effort[None, :])
+        if gated is None or not len(gated.index):
             return None
-        since = np.empty(len(names))
-        if not clean_sample(stamp, self.last_stamp, self.last_joint_stamp, position, effort,
-                            c.gap_threshold, c.max_abs_torque, since):
-            return None
-        self.last_stamp = stamp
-        self.last_joint_stamp[:] = stamp
-        n = len(names)
-        return GateResult(stamp, position.copy(), effort.copy(), since, np.ones(n, bool),
-                          np.zeros(n, bool))
+        return GateResult(stamp, gated.theta[0], gated.torque[0], gated.dt[0], gated.active[0],
+                          gated.reset[0], bool(gated.time_reset[0]))
 
     def process_block(self, stamp: np.ndarray, names: list[str], position: np.ndarray,
                       effort: np.ndarray) -> GateBlock | None:
@@ -268,12 +262,12 @@ class InputGate:
             for reason, bit in MESSAGE_FLAGS.items():
                 count = int(np.count_nonzero(flags & bit))
                 if count:
-                    self._count(reason, None, n=count)
+                    self._count(reason, n=count)
         if codes.any():
             for code, reason in enumerate(AXLE_CODES[1:], 1):
                 per_axle = np.count_nonzero(codes == code, axis=0)
                 for i in np.flatnonzero(per_axle):
-                    self._count(reason, None, self.joints[i], int(per_axle[i]))
+                    self._count(reason, self.joints[i], int(per_axle[i]))
         taken = (flags & DROPPED) == 0
         if taken.all():                     # the usual block: no copies
             return GateBlock(np.arange(m), theta, torque, dt, active, reset,

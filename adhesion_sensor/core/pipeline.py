@@ -165,7 +165,7 @@ class AdhesionPipeline:
             self._health = {j: AxleHealth() for j in self.gate.joints}
         if result.reset.any():
             self.estimator.reset(result.reset)
-            reason = "time_reset" if "time_reset" in result.events else "gap"
+            reason = "time_reset" if result.time_reset else "gap"
             for i in np.flatnonzero(result.reset):
                 self._note_reset(self.gate.joints[i], stamp, reason)
         out = self.estimator.step(result.theta, result.torque, result.dt, result.active)
@@ -232,8 +232,8 @@ class AdhesionPipeline:
 
     def advanced(self, stamp: float, rows: np.ndarray, diverged: bool) -> None:
         """Account one message estimated outside ``process``, in what ``process`` does for a
-        message its gate takes on the clean path (``InputGate._clean``; the node's compiled
-        lane, ``io.message_lane``): the gate's and the pipeline's counts now, the health figures
+        message its gate takes with nothing to count (the node's compiled lane,
+        ``io.message_lane``): the gate's and the pipeline's counts now, the health figures
         from ``rows`` (the sample's output, (len(OUT_ROWS), n), a buffer the next such message
         overwrites) when they are read, or now if an axle ``diverged``."""
         self.gate.received += 1

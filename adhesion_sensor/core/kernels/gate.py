@@ -104,19 +104,3 @@ def gate_block(stamp, position, effort, last_stamp, state, gap_threshold, reset_
             for i in range(n):
                 reset[k, i] = False
     return last_stamp
-
-
-@jit
-def clean_sample(stamp, last_stamp, last_joint_stamp, position, effort, gap_threshold,
-                 max_abs_torque, since):
-    """The input gate's usual message (``InputGate._clean``), the joints already matched: a
-    later stamp [s] than ``last_stamp``, every axle heard from within ``gap_threshold`` [s]
-    (``since`` [s] receives stamp - last_joint_stamp; a joint not yet started is never within),
-    finite positions, efforts within ``max_abs_torque`` [N m] (NaN never is)."""
-    clean = stamp > last_stamp
-    for i in range(len(last_joint_stamp)):
-        since[i] = stamp - last_joint_stamp[i]
-        if not (since[i] <= gap_threshold and math.isfinite(position[i])
-                and abs(effort[i]) <= max_abs_torque):
-            clean = False
-    return clean
