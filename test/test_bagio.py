@@ -155,6 +155,7 @@ def test_plain_sqlite3_bags_are_read_straight_from_the_file_as_rosbags_reads_the
     topics, counts, messages, log times and decoded truth as through rosbags' reader; a
     truncated file is a BagError naming the bag."""
     import adhesion_sensor.io.bagio as bagio
+    from adhesion_sensor.io.bagio import reading
     from adhesion_sim.offline import write_scenario_bag
     from adhesion_sim.scenario import load_scenario
 
@@ -171,9 +172,9 @@ def test_plain_sqlite3_bags_are_read_straight_from_the_file_as_rosbags_reads_the
                         if hasattr(m, "position") else (list(m.mu), list(m.rail_condition))))
         return bagio.bag_topics(bag), out
 
-    assert bagio._plain_sqlite(bag) is not None
+    assert reading._plain_sqlite(bag) is not None
     direct = everything()
-    monkeypatch.setattr(bagio, "_plain_sqlite", lambda path: None)
+    monkeypatch.setattr(reading, "_plain_sqlite", lambda path: None)
     assert everything() == direct
     assert direct[0] == {topics[0]: 500, topics[1]: 500}
     monkeypatch.undo()
