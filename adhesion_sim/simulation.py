@@ -16,7 +16,8 @@ from adhesion_sensor.core.interfaces import PLANT_STATE_ARRAYS
 from adhesion_sim.adhesion_curves import BlendedCurve
 from adhesion_sim.physics import Plant, PlantTruth, RailPatch, RailTrack
 from adhesion_sim.route import Gnss
-from adhesion_sim.scenario import Scenario, SensorModel
+from adhesion_sim.scenario import Scenario
+from adhesion_sim.scenario_sections import SensorModel
 
 
 @dataclass

@@ -6,14 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from adhesion_sensor.tools.campaign import (
-    KINDS,
-    RANGES,
-    draw_scenario,
-    run_campaign,
-    run_one,
-    summarise,
-)
+from adhesion_sensor.tools.campaign import run_campaign, run_one
+from adhesion_sensor.tools.campaign_draw import KINDS, RANGES, draw_scenario
+from adhesion_sensor.tools.campaign_report import summarise
 from adhesion_sim.scenario import parse_scenario
 
 pytestmark = pytest.mark.campaign

@@ -241,7 +241,8 @@ def test_survey_rerun_reuses_done_bags_unless_forced(surveyed):
     from dask.distributed import Client, LocalCluster
 
     from adhesion_sensor.core.parameters import load_params_file
-    from adhesion_sensor.tools.survey import SurveyOptions, event_settings, run_survey
+    from adhesion_sensor.tools.survey import event_settings, run_survey
+    from adhesion_sensor.tools.survey_bag import SurveyOptions
     root, _, first = surveyed
     inputs = [str(root / "fleet"), str(root / "broken")]
     # a cluster of the user's own (--scheduler): used as it is, left running

@@ -25,6 +25,7 @@ import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, qos_profile_sensor_data
 from rclpy.signals import SignalHandlerOptions
 
@@ -77,6 +78,33 @@ def declare(node, params: Iterable[NodeParam], read_only: bool = False) -> dict:
         node.declare_parameter(p.name, p.default, p.descriptor(read_only))
         values[p.name] = p.check(node.get_parameter(p.name).value)
     return values
+
+
+def spec_descriptor(spec) -> ParameterDescriptor:
+    """The declaration of one ``parameters.SPECS`` entry. Numbers are dynamically typed (ROS
+    users write integers for floats, axle_load:=25000; the node stores them as floats) with
+    the range ``parameters.validate_value`` checks, so ``param describe`` states the real
+    bounds; ``lock_parameters`` is read-only."""
+    if spec.name == "joints" or isinstance(spec.default, str):
+        return ParameterDescriptor(description=spec.description)
+    if isinstance(spec.default, bool):
+        return ParameterDescriptor(description=spec.description, read_only=True)
+    d = ParameterDescriptor(description=spec.description, dynamic_typing=True)
+    if spec.low is not None:
+        d.floating_point_range = [FloatingPointRange(from_value=float(spec.low),
+                                                     to_value=float(spec.high))]
+    return d
+
+
+def spec_declared_value(spec):
+    """What a SPECS entry is declared with before overrides: a type for the joints, nothing
+    for a required number (unset until given), else its default."""
+    if spec.name == "joints":
+        return Parameter.Type.STRING_ARRAY
+    if spec.required:
+        return None
+    return float(spec.default) if isinstance(spec.default, (int, float)) \
+        and not isinstance(spec.default, bool) else spec.default
 
 
 def sensor_data_qos() -> QoSProfile:

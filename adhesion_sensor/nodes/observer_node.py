@@ -13,7 +13,7 @@ import time
 import numpy as np
 from adhesion_msgs.msg import AdhesionEstimate
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.clock import ClockType
 from rclpy.exceptions import InvalidParameterValueException, ParameterUninitializedException
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
@@ -44,35 +44,14 @@ from adhesion_sensor.io.bagio import (
     typestore,
 )
 from adhesion_sensor.io.message_lane import MessageLane, warm_up_lane
-from adhesion_sensor.nodes.node_main import run_node, sensor_data_qos, serve_stream, usage
-
-
-def _descriptor(spec) -> ParameterDescriptor:
-    """The declaration of one ``parameters.SPECS`` entry. Numbers are dynamically typed (ROS
-    users write integers for floats, axle_load:=25000; the node stores them as floats) with
-    the range ``parameters.validate_value`` checks, so ``param describe`` states the real
-    bounds; ``lock_parameters`` is read-only."""
-    if spec.name == "joints" or isinstance(spec.default, str):
-        return ParameterDescriptor(description=spec.description)
-    if isinstance(spec.default, bool):
-        return ParameterDescriptor(description=spec.description, read_only=True)
-    d = ParameterDescriptor(description=spec.description, dynamic_typing=True)
-    if spec.low is not None:
-        d.floating_point_range = [FloatingPointRange(from_value=float(spec.low),
-                                                     to_value=float(spec.high))]
-    return d
-
-
-def _declared_value(spec):
-    """What a SPECS entry is declared with before overrides: a type for the joints, nothing
-    for a required number (unset until given), else its default."""
-    if spec.name == "joints":
-        return Parameter.Type.STRING_ARRAY
-    if spec.required:
-        return None
-    return float(spec.default) if isinstance(spec.default, (int, float)) \
-        and not isinstance(spec.default, bool) else spec.default
-
+from adhesion_sensor.nodes.node_main import (
+    run_node,
+    sensor_data_qos,
+    serve_stream,
+    spec_declared_value,
+    spec_descriptor,
+    usage,
+)
 
 EFFECTIVE = "effective."  # read-only parameters: the values in use (designed or overridden)
 
@@ -96,10 +75,10 @@ class ObserverMixin:
         self._declaration_errors: dict[str, str] = {}
         for spec in SPECS:
             try:
-                self.declare_parameter(spec.name, _declared_value(spec), _descriptor(spec))
+                self.declare_parameter(spec.name, spec_declared_value(spec), spec_descriptor(spec))
             except InvalidParameterValueException as exc:
                 self._declaration_errors[spec.name] = exc.args[0] if exc.args else str(exc)
-                self.declare_parameter(spec.name, _declared_value(spec), _descriptor(spec),
+                self.declare_parameter(spec.name, spec_declared_value(spec), spec_descriptor(spec),
                                        ignore_override=True)
         for name, description in EFFECTIVE_DOCS.items():
             source = EFFECTIVE_SOURCE.get(name, name)

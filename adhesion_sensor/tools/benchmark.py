@@ -40,7 +40,7 @@ def simulated_note(records: list[dict]) -> str:
 
 def run_campaign_command(args) -> None:
     """``adhesion-benchmark campaign``: print progress and the summary, write the report."""
-    from adhesion_sensor.tools import campaign
+    from adhesion_sensor.tools import campaign, campaign_report
     estimators = tuple(args.estimators)
     if args.parameter_errors:
         estimators += tuple(v for name in estimators for v in campaign.variants(name))
@@ -72,12 +72,12 @@ def run_campaign_command(args) -> None:
               f"{simulated_note(records)}. "
               "Flag metrics: `adhesion_sensor/core/metrics.py` (`flag_metrics`); worst axle per "
               "run.")
-    text = campaign.report_markdown(records, estimators, args.seed, header)
+    text = campaign_report.report_markdown(records, estimators, args.seed, header)
     print(text)
     if args.only is None:
         args.out.mkdir(parents=True, exist_ok=True)
         (args.out / "campaign.md").write_text(text)
-        campaign.write_csv(records, args.out / "campaign.csv")
+        campaign_report.write_csv(records, args.out / "campaign.csv")
         if args.write_bags is not None:
             worst = sorted((r for r in records if r["estimator"] == estimators[0]),
                            key=lambda r: -r["stable_flagged_share"])[:5]
