@@ -207,6 +207,24 @@ class AdhesionEstimator:
             self.mu_observer.retune(self.config.axle,
                                     self.config.gains(self.sample_period, bandwidth))
 
+    def kernel_arrays(self) -> tuple:
+        """Everything the kernels take of this estimator for one sample (the node's lane), a
+        ``kernels.Estimator`` (plain): the flag's observer, flag and watch, the
+        encoder-matched twin and its watch (the flag's observer and a watch that never fires
+        when there is none), the encoder-step watch and the blend. Rebuilt when a
+        component's arrays are replaced (a retune)."""
+        mu = self.mu_observer
+        parts = (self.observer.arrays, self.flag.arrays, mu.arrays if mu is not None else None)
+        cached = getattr(self, "_kernel_arrays", None)
+        if cached is None or any(a is not b for a, b in zip(parts, cached[0])):
+            observer = self.observer
+            twin, twin_watch = (mu.arrays, mu.watch_arrays(self.mu_watch)) if mu is not None \
+                else (observer.arrays, observer.watch_arrays(None))
+            cached = self._kernel_arrays = (parts, kn.plain(kn.Estimator(
+                observer.arrays, self.flag.arrays, observer.watch_arrays(self.watch), twin,
+                twin_watch, self.steps, self.blend)))
+        return cached[1]
+
     def check(self, config: EstimatorConfig) -> None:
         """ValueError if ``config`` cannot be applied to this running estimator."""
         if config.estimator != self.config.estimator:

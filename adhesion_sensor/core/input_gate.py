@@ -25,6 +25,7 @@ from adhesion_sensor.core.kernels.gate import (
     UNWRAPPED,
     gate_block,
 )
+from adhesion_sensor.core.kernels.layout import GateOut, plain
 
 REASONS = {
     "mismatched_arrays": "position/effort length differs from name length: message rejected",
@@ -125,9 +126,10 @@ class InputGate:
         self.axle_counts = {name: Counter() for name in self.joints}
 
     def kernel_config(self) -> np.ndarray:
-        """The compiled gates' settings: gap and time-reset thresholds [s], max_abs_torque
-        [N m], unwrap_period [rad], nominal period [s]; built again only when the config or
-        the period is replaced (``AdhesionPipeline.reconfigure``), not per message."""
+        """The compiled gates' settings (``kernels.gate.GATE_CONFIG``: gap and time-reset
+        thresholds [s], max_abs_torque [N m], unwrap_period [rad], nominal period [s]); built
+        again only when the config or the period is replaced
+        (``AdhesionPipeline.reconfigure``), not per message."""
         cached = getattr(self, "_kernel_config", None)
         if cached is None or cached[0] is not self.config or cached[1] != self.nominal_period:
             c = self.config
@@ -250,13 +252,14 @@ class InputGate:
         if not (self.locked and list(names) == self.joints and m
                 and position.shape == effort.shape == (m, n)):
             return None
-        theta, torque, dt = np.empty((m, n)), np.empty((m, n)), np.empty((m, n))
-        active, reset = np.empty((m, n), bool), np.empty((m, n), bool)
-        flags, codes = np.empty(m, np.int64), np.empty((m, n), np.int64)
+        out = GateOut(np.empty((m, n)), np.empty((m, n)), np.empty((m, n)),
+                      np.empty((m, n), bool), np.empty((m, n), bool), np.empty(m, np.int64),
+                      np.empty((m, n), np.int64))
         self.last_stamp = gate_block(
             np.ascontiguousarray(stamp, float), np.ascontiguousarray(position, float),
             np.ascontiguousarray(effort, float), float(self.last_stamp), self.state,
-            *self.kernel_config(), theta, torque, dt, active, reset, flags, codes)
+            self.kernel_config(), plain(out))
+        theta, torque, dt, active, reset, flags, codes = out
         self.received += m
         if flags.any():
             for reason, bit in MESSAGE_FLAGS.items():

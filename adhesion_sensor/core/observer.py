@@ -95,6 +95,16 @@ class ObserverBase:
                   "settle_time": self.settle_time,
                   "mu_per_load_torque": params.mu_per_load_torque, **self.own_gains()}
         self.gain_vector = np.array([float(values.get(name, 0.0)) for name in kn.GAINS])
+        #: what the kernels take of this estimator (``kernels.Observer``; rebuilt with the
+        #: gain vector)
+        self.arrays = kn.plain(kn.Observer(self.KIND, self.state, self.base, self.gain_vector))
+
+    def watch_arrays(self, watch: DivergenceWatch | None) -> tuple:
+        """The divergence watch as the kernels take it (``kernels.Watch``; bound: this
+        estimator's delta3; None: a watch that never fires)."""
+        if watch is None:
+            return kn.plain(kn.Watch(np.zeros(self.n), 0.0, 0))
+        return kn.plain(kn.Watch(watch.over, self.gains.delta3, watch.samples))
 
     def own_gains(self) -> dict[str, float]:
         """This estimator's entries of ``kernels.GAINS`` beyond the SMO gains' (by name)."""
@@ -132,11 +142,8 @@ class ObserverBase:
         theta, torque, dt = (as_block(x, shape) for x in (theta, torque, dt))
         active = np.ones(shape, bool) if active is None else as_block(active, shape, bool)
         out = np.empty((shape[0], len(kn.OUT_ROWS), self.n))
-        f, c = (_NO_FLAG, _NO_FLAG_CONFIG) if flag is None else (flag.state, flag.config_vector)
-        over, bound, needed = (np.zeros(self.n), 0.0, 0) if watch is None else \
-            (watch.over, self.gains.delta3, watch.samples)
-        kn.estimator_run(self.KIND, self.state, self.base, self.gain_vector, f, c, over, bound,
-                         needed, theta, torque, dt, active, flag is not None, out)
+        kn.estimator_run(self.arrays, NO_FLAG if flag is None else flag.arrays,
+                         self.watch_arrays(watch), (theta, torque, dt, active), out)
         return out
 
     def step(self, theta: np.ndarray, torque: np.ndarray, dt: np.ndarray,
@@ -209,5 +216,6 @@ class ImplicitCascadedSMO(CascadedSMO):
         self._tune(params, gains)
 
 
-_NO_FLAG = np.zeros((len(kn.FLAG_ROWS), 0))
-_NO_FLAG_CONFIG = np.ones(len(kn.FLAG_CONFIG))
+#: the kernels' flag argument when no flag is run
+NO_FLAG = kn.plain(kn.Flag(np.zeros((len(kn.FLAG_ROWS), 0)), np.ones(len(kn.FLAG_CONFIG)),
+                           False))

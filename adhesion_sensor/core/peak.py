@@ -81,6 +81,9 @@ class PeakFlag:
         values = {**vars(config), "speed_per_motor_speed": speed_per_motor_speed,
                   "gravity": gravity, "surge_accel_gain": surge_accel_gain}
         self.config_vector = np.array([float(values[name]) for name in kn.FLAG_CONFIG])
+        #: what the kernels take of this flag (``kernels.Flag``; rebuilt with the
+        #: configuration vector)
+        self.arrays = kn.plain(kn.Flag(self.state, self.config_vector, True))
 
     @property
     def flag(self) -> np.ndarray:

@@ -16,13 +16,14 @@ from __future__ import annotations
 
 import math
 import os
+from typing import NamedTuple
 
 import numpy as np
 
 from adhesion_sensor.core import kernels as kn
 from adhesion_sensor.core.interfaces import ESTIMATE_BOOLS, ESTIMATE_FLOATS
 from adhesion_sensor.core.kernels import gate as gate_kernel
-from adhesion_sensor.core.kernels import jit, jit_calling
+from adhesion_sensor.core.kernels import jit, jit_calling, plain
 from adhesion_sensor.core.parameters import ObserverSettings
 from adhesion_sensor.core.pipeline import AdhesionPipeline
 from adhesion_sensor.io.bagio import (
@@ -63,53 +64,67 @@ def _copy(dst, dst_start, src, src_start, count):
         dst[dst_start + k] = src[src_start + k]
 
 
+class LaneBuffers(NamedTuple):
+    """The lane's own arrays for one learnt layout (``MessageLane.learn``)."""
+
+    layout: np.ndarray        # LAYOUT offsets (int64)
+    template: np.ndarray      # the learnt JointState's bytes
+    message: np.ndarray       # the AdhesionEstimate being written (bytes)
+    float_rows: np.ndarray    # FLOAT_ROWS
+    bool_rows: np.ndarray     # BOOL_ROWS
+    inputs: np.ndarray        # (3, n): position or unwrapped angle [rad], effort [N m], dt [s]
+    input_bytes: np.ndarray   # the bytes of ``inputs``
+    active: np.ndarray        # (1, n) True
+    out: np.ndarray           # (1, len(OUT_ROWS), n): the sample's output rows
+    out_bytes: np.ndarray     # the bytes of ``out``
+    matched_out: np.ndarray   # (1, len(OUT_ROWS), n): the encoder-matched twin's rows
+    gate_state: np.ndarray    # (3, n): the copy of the gate's state the gate works on
+    gate_out: kn.GateOut      # the gate's decisions on the one message (1, n)
+    stamps: np.ndarray        # (1,): the message's stamp [s]
+
+
 @jit_calling(gate_kernel)
-def lane_gate(stamp, last_stamp, inputs, gate, scratch, config):
-    """The input gate on one decoded message (``inputs`` rows 0, 1: position [rad], effort
-    [N m]) as ``gate_kernel.gate_block`` decides it, on a copy of the gate's ``state``: True
-    when the message advances every axle with nothing to count and no re-initialisation (then
-    the copy becomes the state, ``inputs`` row 0 holds the unwrapped angles and row 2 dt
-    [s]); False, nothing changed, for anything the message path must count or reset.
-    ``scratch``: (state copy (3, n), outputs (4, n), flags (1,), codes (1, n), active and
-    reset (1, n) bools, stamp (1,)); ``config``: gap and time-reset thresholds [s],
-    max_abs_torque [N m], unwrap_period [rad], nominal period [s]."""
-    state, out, flags, codes, active, reset, stamps = scratch
+def lane_gate(stamp, last_stamp, lane, gate, config):
+    """The input gate on one decoded message (the lane's ``inputs`` rows 0, 1: position
+    [rad], effort [N m]) as ``gate_kernel.gate_block`` decides it (``config``: its settings), on a
+    copy of the gate's state ``gate``: True when the message advances every axle with
+    nothing to count and no re-initialisation (then the copy becomes the state, inputs row 0
+    holds the unwrapped angles and row 2 dt [s]); False, nothing changed, for anything the
+    message path must count or reset."""
+    inputs, state, out, stamps = lane[5], lane[11], lane[12], lane[13]
+    theta, _, dt, active, reset, message_code, axle_code = out
     n = gate.shape[1]
     state[:, :] = gate
     stamps[0] = stamp
-    gate_kernel.gate_block(stamps, inputs[0:1], inputs[1:2], last_stamp, state, config[0],
-                           config[1], config[2], config[3], config[4], out[0:1], out[1:2],
-                           out[2:3], active, reset, flags, codes)
-    if flags[0] != 0:
+    gate_kernel.gate_block(stamps, inputs[0:1], inputs[1:2], last_stamp, state, config, out)
+    if message_code[0] != 0:
         return False
     for i in range(n):
-        if codes[0, i] != 0 or reset[0, i] or not active[0, i]:
+        if axle_code[0, i] != 0 or reset[0, i] or not active[0, i]:
             return False
     gate[:, :] = state
     for i in range(n):
-        inputs[0, i] = out[0, i]
-        inputs[2, i] = out[2, i]
+        inputs[0, i] = theta[0, i]
+        inputs[2, i] = dt[0, i]
     return True
 
 
 @jit_calling(kn, gate_kernel)
-def lane_step(raw, layout, template, message, float_rows, bool_rows, inputs, input_bytes,
-              active, out, out_bytes, gate, last_stamp, gate_scratch, gate_config, s, base, g,
-              f, c, over, bound, needed, kind, matched, steps, blend, faster, ms, mbase,
-              mg, mover, mbound, mout):
+def lane_step(raw, lane, gate, gate_config, last_stamp, estimator, matched, faster):
     """Estimate the serialised JointState ``raw`` (bytes) if it is the learnt usual message:
     returns (code, stamp [s]); code 0: not taken, nothing changed; else bit 1: estimated,
-    ``message`` holds the AdhesionEstimate; bit 2: an axle diverged (its row DIVERGED is
-    set). ``inputs`` (3, n) float64 scratch with ``input_bytes`` its bytes; ``out`` (1, R,
-    n) the sample's output rows with ``out_bytes`` its bytes; the gate's ``state``, last
-    stamp, scratch and configuration (``lane_gate``) and the estimator's arrays as
-    ``ObserverBase.run`` passes them to ``kernels.estimator_run`` (``kind`` the estimator);
-    with ``matched``, the encoder-step watch ``steps``, the blend state and the mu observer's
-    arrays (``ms`` ..., ``mout`` its output rows) as ``AdhesionEstimator.run`` uses them; bit
-    4: the encoder
-    steps ask for ``AdhesionEstimator.match_encoder``."""
-    size = layout[L_SIZE]
+    the lane's ``message`` holds the AdhesionEstimate; bit 2: an axle diverged (its row DIVERGED
+    is set); bit 4: the encoder steps ask for ``AdhesionEstimator.match_encoder``. ``lane``:
+    the lane's buffers (``LaneBuffers``, plain); the gate's state, settings and last stamp
+    (``lane_gate``); the estimator's arrays (``AdhesionEstimator.kernel_arrays``), with
+    ``matched`` its
+    encoder-matched twin run and blended in as ``AdhesionEstimator.run`` does (``faster``:
+    the twin is the faster observer)."""
+    layout, template, message, float_rows, bool_rows, inputs, input_bytes, active, out, \
+        out_bytes, matched_out = lane[:11]
+    observer, flag, watch, twin, twin_watch, steps, blend = estimator
     n = gate.shape[1]
+    size = layout[L_SIZE]
     position, velocity, effort = layout[L_POSITION], layout[L_VELOCITY], layout[L_EFFORT]
     velocity_end = velocity + 8 * layout[L_VELOCITY_COUNT]
     if not (len(raw) == size and _same(raw, template, 0, 4) and _same(raw, template, 12, position)
@@ -124,15 +139,14 @@ def lane_step(raw, layout, template, message, float_rows, bool_rows, inputs, inp
     stamp = sec + nanosec * 1e-9
     _copy(input_bytes, 0, raw, position, 8 * n)
     _copy(input_bytes, 8 * n, raw, effort, 8 * n)
-    if not lane_gate(stamp, last_stamp, inputs, gate, gate_scratch, gate_config):
+    if not lane_gate(stamp, last_stamp, lane, gate, gate_config):
         return 0, math.nan
-    kn.estimator_run(kind, s, base, g, f, c, over, bound, needed, inputs[0:1], inputs[1:2],
-                     inputs[2:3], active, True, out)
+    samples = (inputs[0:1], inputs[1:2], inputs[2:3], active)
+    kn.estimator_run(observer, flag, watch, samples, out)
     code = 1
     if matched:
-        kn.estimator_run(kind, ms, mbase, mg, f, c, mover, mbound, needed, inputs[0:1],
-                         inputs[1:2], inputs[2:3], active, False, mout)
-        kn.take_matched(out, mout, blend, inputs[2:3], faster)
+        kn.estimator_run(twin, (flag[0], flag[1], False), twin_watch, samples, matched_out)
+        kn.take_matched(out, matched_out, blend, inputs[2:3], faster)
         if kn.encoder_steps(steps, inputs[0:1], inputs[2:3], active, 0)[1]:
             code |= 4
     for i in range(n):
@@ -174,19 +188,20 @@ class MessageLane:
         if names != p.gate.joints or n_position != n or n_effort != n:
             return
         template, offsets = estimate_layout(tuple(names), frame_id)
-        self.template = np.frombuffer(raw, np.uint8).copy()
-        self.message = np.frombuffer(template, np.uint8).copy()
-        self.inputs = np.zeros((3, n))
-        self.input_bytes = self.inputs.reshape(-1).view(np.uint8)
-        self.active = np.ones((1, n), bool)
-        self.out = np.zeros((1, len(kn.OUT_ROWS), n))
-        self.matched_out = np.zeros_like(self.out)
-        self.out_bytes = self.out.reshape(-1).view(np.uint8)
-        self.gate_scratch = (np.zeros((3, n)), np.zeros((4, n)), np.zeros(1, np.int64),
-                             np.zeros((1, n), np.int64), np.zeros((1, n), bool),
-                             np.zeros((1, n), bool), np.zeros(1))
-        self.layout = np.array([len(raw), position, velocity, n_velocity, effort,
-                                *(offsets[name] for name in LAYOUT[L_FLOATS:])], np.int64)
+        inputs = np.zeros((3, n))
+        out = np.zeros((1, len(kn.OUT_ROWS), n))
+        layout = np.array([len(raw), position, velocity, n_velocity, effort,
+                           *(offsets[name] for name in LAYOUT[L_FLOATS:])], np.int64)
+        self.buffers = buffers = LaneBuffers(
+            layout, np.frombuffer(raw, np.uint8).copy(),
+            np.frombuffer(template, np.uint8).copy(), FLOAT_ROWS, BOOL_ROWS, inputs,
+            inputs.reshape(-1).view(np.uint8), np.ones((1, n), bool),
+            out, out.reshape(-1).view(np.uint8), np.zeros_like(out), np.zeros((3, n)),
+            kn.GateOut(np.zeros((1, n)), np.zeros((1, n)), np.zeros((1, n)),
+                       np.zeros((1, n), bool), np.zeros((1, n), bool), np.zeros(1, np.int64),
+                       np.zeros((1, n), np.int64)), np.zeros(1))
+        self.kernel_buffers = plain(buffers)
+        self.layout = layout
 
     def process(self, raw: bytes) -> tuple[bytes, float] | None:
         """(serialised AdhesionEstimate, input stamp [s]) of ``raw`` if it is the usual
@@ -196,25 +211,15 @@ class MessageLane:
         gate, estimator = p.gate, p.estimator
         if self.layout is None:
             return None
-        observer, watch = estimator.observer, estimator.watch
-        mu = estimator.mu_observer
-        matched = (mu.state, mu.base, mu.gain_vector, estimator.mu_watch.over,
-                   mu.gains.delta3) if mu is not None else \
-            (observer.state, observer.base, observer.gain_vector, watch.over, 0.0)
-        code, stamp = lane_step(
-            raw, self.layout, self.template, self.message, FLOAT_ROWS, BOOL_ROWS, self.inputs,
-            self.input_bytes, self.active, self.out, self.out_bytes, gate.state,
-            gate.last_stamp, self.gate_scratch, gate.kernel_config(), observer.state,
-            observer.base, observer.gain_vector, estimator.flag.state,
-            estimator.flag.config_vector, watch.over, observer.gains.delta3, watch.samples,
-            observer.KIND, mu is not None, estimator.steps, estimator.blend,
-            estimator.matched_is_faster, *matched, self.matched_out)
+        code, stamp = lane_step(raw, self.kernel_buffers, gate.state, gate.kernel_config(),
+                                gate.last_stamp, estimator.kernel_arrays(),
+                                estimator.mu_observer is not None, estimator.matched_is_faster)
         if code == 0:
             return None
         if code & 4:
             estimator.match_encoder()
-        p.advanced(stamp, self.out[0], bool(code & 2))
-        return self.message.tobytes(), stamp
+        p.advanced(stamp, self.buffers.out[0], bool(code & 2))
+        return self.buffers.message.tobytes(), stamp
 
 
 def warm_up_lane(settings: ObserverSettings) -> None:

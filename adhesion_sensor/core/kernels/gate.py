@@ -30,18 +30,25 @@ NON_FINITE, IMPLAUSIBLE, GAP = range(1, 4)
 LAST_JOINT_STAMP, LAST_RAW, UNWRAPPED = range(3)
 
 
+#: The gate's settings vector (``InputGate.kernel_config``): gap and time-reset thresholds
+#: [s], max_abs_torque [N m], unwrap_period [rad], nominal period [s].
+GATE_CONFIG = ("gap_threshold", "time_reset_threshold", "max_abs_torque", "unwrap_period",
+               "nominal_period")
+
+
 @jit
-def gate_block(stamp, position, effort, last_stamp, state, gap_threshold, reset_threshold,
-               max_abs_torque, unwrap_period, nominal_period, theta, torque, dt, active,
-               reset, message_code, axle_code):
+def gate_block(stamp, position, effort, last_stamp, state, config, out):
     """Gate m messages (stamps (m,) [s], positions [rad] and efforts [N m] (m, n)) against
-    ``last_stamp`` [s] and ``state`` (rows LAST_JOINT_STAMP, LAST_RAW, UNWRAPPED; updated).
-    Fills, per message k and axle i: ``theta``, ``torque`` (0 where the axle does not
-    advance), ``dt`` [s] and ``active`` (the axle advances),
-    ``reset`` (re-initialise it first), ``message_code`` (MESSAGE_FLAGS bits) and
-    ``axle_code`` (AXLE_CODES). Returns the last stamp. A message is estimated when some axle
-    is active; a dropped one's resets are not applied (as ``InputGate.process``, which
-    returns None for it)."""
+    ``last_stamp`` [s] and ``state`` (rows LAST_JOINT_STAMP, LAST_RAW, UNWRAPPED; updated)
+    with the settings ``config`` (GATE_CONFIG). Fills ``out`` (a ``layout.GateOut``), per
+    message k and axle i: theta, torque (0 where the axle does not advance), dt [s] and
+    active (the axle advances), reset (re-initialise it first), message_code (MESSAGE_FLAGS
+    bits) and axle_code (AXLE_CODES). Returns the last stamp. A message is estimated when
+    some axle is active; a dropped one's resets are not applied (as ``InputGate.process``,
+    which returns None for it)."""
+    gap_threshold, reset_threshold, max_abs_torque, unwrap_period, nominal_period = (
+        config[0], config[1], config[2], config[3], config[4])
+    theta, torque, dt, active, reset, message_code, axle_code = out
     m, n = position.shape
     for k in range(m):
         message_code[k] = 0

@@ -3,6 +3,10 @@ and configuration vectors, and the output rows of one sample. Booleans are 0/1."
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
+import numpy as np
+
 #: ObserverBase state rows: start-up and the peak flag's input signals.
 BASE_ROWS = ("started", "primed", "age", "first_theta", "wheel_accel", "accel_matched",
              "torque_filtered", "torque_slow", "torque_slower")
@@ -83,3 +87,75 @@ MU, MU_DOT, OUT_LOAD, OUT_LOAD_DOT, SPEED, ACCEL, TORQUE_RATE, TORQUE_SURGE, RES
 
 # start-up phases returned by ``start_axle``
 FRESH, SECOND, RUN = 1, 2, 3
+
+
+def plain(bundle: tuple) -> tuple:
+    """A bundle (one of the NamedTuples below, nested or not) as the plain tuple the kernels
+    take: numba dispatches a call with named tuples about three times slower (it types them
+    field by field on every call), plain tuples of arrays as fast as the arrays themselves.
+    The kernels unpack them in the NamedTuple's field order."""
+    return tuple(plain(x) if isinstance(x, tuple) else x for x in bundle)
+
+
+class Observer(NamedTuple):
+    """One estimator's arrays as the kernels take them (``ObserverBase.arrays``)."""
+
+    kind: int               # its index in ESTIMATOR_KINDS
+    state: np.ndarray       # its own rows (e.g. SMO_ROWS) x axles
+    base: np.ndarray        # BASE_ROWS x axles: start-up and the flag's signals
+    gains: np.ndarray       # GAINS
+
+
+class Flag(NamedTuple):
+    """The peak flag's arrays (``PeakFlag.arrays``); ``on`` false: no flag is run."""
+
+    state: np.ndarray       # FLAG_ROWS x axles
+    config: np.ndarray      # FLAG_CONFIG
+    on: bool
+
+
+class Watch(NamedTuple):
+    """The divergence watch of one estimator (``DivergenceWatch``, ``kernels.diverged``)."""
+
+    over: np.ndarray        # per axle, samples in a row beyond ``bound``
+    bound: float            # [rad] the relay boundary layer delta3
+    needed: int             # samples in a row that reset an axle (0: off)
+
+
+class Estimator(NamedTuple):
+    """``AdhesionEstimator``'s arrays for one sample (``AdhesionEstimator.kernel_arrays``):
+    the flag's observer, flag and watch, the encoder-matched twin and its watch, the encoder-
+    step watch (STEP_ROWS x axles) and the blend (BLEND_ROWS x axles)."""
+
+    observer: Observer
+    flag: Flag
+    watch: Watch
+    matched: Observer
+    matched_watch: Watch
+    steps: np.ndarray
+    blend: np.ndarray
+
+
+class Samples(NamedTuple):
+    """A block of inputs (m, n): motor angle [rad], motor torque [N m], dt [s], active."""
+
+    theta: np.ndarray
+    torque: np.ndarray
+    dt: np.ndarray
+    active: np.ndarray
+
+
+class GateOut(NamedTuple):
+    """What the input gate decides per message and axle (``gate.gate_block``), (m, n) but
+    ``message_code`` (m,): the unwrapped angle [rad], torque [N m] (0 where the axle does not
+    advance), dt [s], whether the axle advances and is re-initialised first, the message's
+    flags (``gate.MESSAGE_FLAGS``) and the axle's code (``gate.AXLE_CODES``)."""
+
+    theta: np.ndarray
+    torque: np.ndarray
+    dt: np.ndarray
+    active: np.ndarray
+    reset: np.ndarray
+    message_code: np.ndarray
+    axle_code: np.ndarray
+

@@ -28,14 +28,17 @@ from adhesion_sensor.core.kernels.watch import diverged
 
 
 @jit
-def estimator_run(kind, s, base, g, f, c, over, bound, needed, theta, torque, dt, active,
-                  with_flag, out):
-    """The estimator ``kind`` (``ESTIMATOR_KINDS``) and, if ``with_flag``, the peak flag
-    (state f, configuration c) on converged axles, over a block of samples: theta [rad],
-    torque [N m], dt [s], active of shape (m, n), the estimator's state ``s``, the shared
-    start-up and flag signals ``base``, the gain vector ``g`` (``GAINS``); out (m,
-    len(OUT_ROWS), n). An axle whose residual diverges (``diverged``: over, bound [rad],
-    needed) is reset: not converged, no flag, DIVERGED set on that sample."""
+def estimator_run(observer, flag, watch, samples, out):
+    """The estimator ``observer`` (a ``layout.Observer``: its kind in ``ESTIMATOR_KINDS``, its
+    state, the shared start-up and flag signals, the gains ``GAINS``) and, if ``flag.on``,
+    the peak flag (``layout.Flag``) on converged axles, over a block of ``samples``
+    (``layout.Samples``, (m, n)); out (m, len(OUT_ROWS), n). An axle whose residual diverges
+    (``diverged`` with the ``layout.Watch``) is reset: not converged, no flag, DIVERGED set on
+    that sample."""
+    kind, s, base, g = observer
+    f, c, with_flag = flag
+    over, bound, needed = watch
+    theta, torque, dt, active = samples
     m, n = theta.shape
     row = np.empty(len(OUT_ROWS))
     work = np.empty((3, 4, 4))
