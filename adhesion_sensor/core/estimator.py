@@ -213,17 +213,17 @@ class AdhesionEstimator:
         encoder-matched twin and its watch (the flag's observer and a watch that never fires
         when there is none), the encoder-step watch and the blend. Rebuilt when a
         component's arrays are replaced (a retune)."""
-        mu = self.mu_observer
-        parts = (self.observer.arrays, self.flag.arrays, mu.arrays if mu is not None else None)
+        mu, observer = self.mu_observer, self.observer
+        twin = observer.arrays if mu is None else mu.arrays
         cached = getattr(self, "_kernel_arrays", None)
-        if cached is None or any(a is not b for a, b in zip(parts, cached[0])):
-            observer = self.observer
-            twin, twin_watch = (mu.arrays, mu.watch_arrays(self.mu_watch)) if mu is not None \
-                else (observer.arrays, observer.watch_arrays(None))
-            cached = self._kernel_arrays = (parts, kn.plain(kn.Estimator(
-                observer.arrays, self.flag.arrays, observer.watch_arrays(self.watch), twin,
-                twin_watch, self.steps, self.blend)))
-        return cached[1]
+        if cached is None or not (cached[0] is observer.arrays and cached[1] is self.flag.arrays
+                                  and cached[2] is twin):
+            twin_watch = observer.watch_arrays(None) if mu is None else \
+                mu.watch_arrays(self.mu_watch)
+            cached = self._kernel_arrays = (observer.arrays, self.flag.arrays, twin, kn.plain(
+                kn.Estimator(observer.arrays, self.flag.arrays, observer.watch_arrays(self.watch),
+                             twin, twin_watch, self.steps, self.blend)))
+        return cached[3]
 
     def check(self, config: EstimatorConfig) -> None:
         """ValueError if ``config`` cannot be applied to this running estimator."""
