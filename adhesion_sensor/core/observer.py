@@ -103,8 +103,8 @@ class ObserverBase:
         """The divergence watch as the kernels take it (``kernels.Watch``; bound: this
         estimator's delta3; None: a watch that never fires)."""
         if watch is None:
-            return kn.plain(kn.Watch(np.zeros(self.n), 0.0, 0))
-        return kn.plain(kn.Watch(watch.over, self.gains.delta3, watch.samples))
+            return (np.zeros(self.n), 0.0, 0)
+        return (watch.over, self.gains.delta3, watch.samples)
 
     def own_gains(self) -> dict[str, float]:
         """This estimator's entries of ``kernels.GAINS`` beyond the SMO gains' (by name)."""

@@ -104,12 +104,8 @@ def replay_throughput(bag: Path) -> tuple[float, ...]:
     """Messages/s of: rosbags' reader alone (raw bytes), the replay's reader alone (a plain
     sqlite3 bag straight from the file), decoding with rosbags, decoding with the fast
     decoder, the end-to-end replay (no output files)."""
-    from adhesion_sensor.io.bagio import (
-        JOINT_STATES_TOPIC,
-        _messages,
-        read_joint_states,
-        read_topics,
-    )
+    from adhesion_sensor.io.bagio import JOINT_STATES_TOPIC, read_joint_states, read_topics
+    from adhesion_sensor.io.bagio.reading import _messages
     rates = [rosbags_reader_rate(bag)]
     for reader in (lambda: _messages(bag, [JOINT_STATES_TOPIC], {JOINT_STATES_TOPIC: len}),
                    lambda: read_topics(bag, [JOINT_STATES_TOPIC]),
