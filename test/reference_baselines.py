@@ -32,18 +32,6 @@ class ReferenceBase:
     def mu_per_load_torque(self) -> float:
         return self.params.mu_per_load_torque
 
-    @property
-    def primed(self) -> np.ndarray:
-        """Axles past their second sample."""
-        return self.base[kn.PRIMED] == 1.0
-
-    def reset(self, mask: np.ndarray | None = None) -> None:
-        """Forget the state of the masked axles (all by default); they restart at their next
-        sample."""
-        mask = np.ones(self.n, bool) if mask is None else np.asarray(mask, bool)
-        for i in np.flatnonzero(mask):
-            kn.reset_start(self.base, i)
-
     def _inputs(self, theta, torque, dt, active, held_theta, held_torque):
         """(active mask, theta, torque, dt) of one sample over the axles: an inactive axle's
         angle and torque are held at ``held_theta``, ``held_torque`` (its state stays)."""

@@ -103,8 +103,8 @@ class ObserverBase:
         """The divergence watch as the kernels take it (``kernels.Watch``; bound: this
         estimator's delta3; None: a watch that never fires)."""
         if watch is None:
-            return (np.zeros(self.n), 0.0, 0)
-        return (watch.over, self.gains.delta3, watch.samples)
+            return tuple(kn.Watch(np.zeros(self.n), 0.0, 0))
+        return tuple(kn.Watch(watch.over, self.gains.delta3, watch.samples))
 
     def own_gains(self) -> dict[str, float]:
         """This estimator's entries of ``kernels.GAINS`` beyond the SMO gains' (by name)."""
@@ -143,7 +143,8 @@ class ObserverBase:
         active = np.ones(shape, bool) if active is None else as_block(active, shape, bool)
         out = np.empty((shape[0], len(kn.OUT_ROWS), self.n))
         kn.estimator_run(self.arrays, NO_FLAG if flag is None else flag.arrays,
-                         self.watch_arrays(watch), (theta, torque, dt, active), out)
+                         self.watch_arrays(watch), tuple(kn.Samples(theta, torque, dt, active)),
+                         out)
         return out
 
     def step(self, theta: np.ndarray, torque: np.ndarray, dt: np.ndarray,
