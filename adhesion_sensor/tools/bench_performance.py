@@ -23,11 +23,13 @@ from adhesion_sensor.tools.bench_replay import (
     replay_command,
     replay_memory,
     replay_throughput,
+    rosbags_read_command,
     rosbags_reader_rate,
     write_long_bag,
 )
 
-SECTIONS = ("core", "estimators", "replay", "kinds", "memory", "plant", "node", "hold", "soak")
+SECTIONS = ("core", "estimators", "replay", "reader", "kinds", "memory", "plant", "node", "hold",
+            "soak")
 
 
 def run_performance(out: Path, soak_seconds: float, hold_seconds: float,
@@ -103,6 +105,22 @@ def run_performance(out: Path, soak_seconds: float, hold_seconds: float,
                     f"{n / wall / reader:.2f}x, {rss:.0f} MB | {ref_wall:.2f} s, "
                     f"{n / ref_wall:,.0f}/s, {ref_rss:.0f} MB |")
                 shutil.rmtree(cbag)
+        if "reader" in sections:
+            say("\n## Replay command against reading the bag with rosbags (whole processes)\n")
+            say("1 axle, 20 kHz, 30 s (600,000 messages, sqlite3): `adhesion-replay` with its "
+                "default outputs against a process that reads every message with rosbags (raw "
+                "bytes), both from process start to exit; three runs each, alternating; the "
+                "medians. Target: <= 2x.\n")
+            rbag = Path(tmp) / "reader"
+            n = write_long_bag(rbag, 30.0, 1, 20000.0)
+            reads, commands = [], []
+            for _ in range(3):
+                reads.append(rosbags_read_command(rbag))
+                commands.append(replay_command(rbag)[0])
+            read, command = float(np.median(reads)), float(np.median(commands))
+            say(f"{n:,} messages: rosbags read {read:.2f} s, replay command {command:.2f} s: "
+                f"{command / read:.2f}x.")
+            shutil.rmtree(rbag)
         if "kinds" in sections:
             say("\n## Replay command by recording kind (whole process, default outputs)\n")
             say("`adhesion-replay` on 6 axles, 1 kHz, 100 s (sqlite3): clean; the angles "

@@ -100,6 +100,18 @@ def rosbags_reader_rate(bag: Path) -> float:
         reader.close()
 
 
+def rosbags_read_command(bag: Path) -> float:
+    """Wall time [s] of a fresh process that reads every message of ``bag`` with rosbags (raw
+    bytes, no decoding; start-up and imports included): the yardstick of the whole replay
+    command."""
+    code = ("import sys; from pathlib import Path; from rosbags.highlevel import AnyReader\n"
+            "with AnyReader([Path(sys.argv[1])]) as reader:\n"
+            "    print(sum(1 for _ in reader.messages()))")
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-c", code, str(bag)], check=True, capture_output=True)
+    return time.perf_counter() - t0
+
+
 def replay_throughput(bag: Path) -> tuple[float, ...]:
     """Messages/s of: rosbags' reader alone (raw bytes), the replay's reader alone (a plain
     sqlite3 bag straight from the file), decoding with rosbags, decoding with the fast
