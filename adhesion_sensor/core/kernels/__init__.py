@@ -6,7 +6,7 @@ per job (``compile``: numba and its cache; ``layout``: state rows and vectors; `
 ``smo``, ``baselines``, ``flag``, ``watch``, ``gate``, ``encoder``, ``blend``; ``run``: an
 estimator over a block). State lives in 2-D float arrays, one row per variable (the ``*_ROWS``
 names of ``layout``), one column per axle; booleans are 0/1. This face hands on every name, so
-callers write ``kernels.X1`` or ``kernels.smo_run``.
+callers write ``kernels.X1`` or ``kernels.estimator_run``.
 """
 
 from adhesion_sensor.core.kernels.baselines import *  # noqa: F403
