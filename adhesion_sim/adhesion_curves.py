@@ -1,8 +1,8 @@
 """Adhesion-creep curves mu(v_s) with named rail conditions (pure numpy).
 
-Three model families, vectorised over axles (every parameter is an array broadcast with the
-creep speed); the same formula functions are compiled for the plant's integrator
-(``plant_kernel``):
+Four model families (three formulas), vectorised over axles (every parameter is an array
+broadcast with the creep speed); the same formula functions are compiled for the plant's
+integrator (``plant_kernel``):
 
 * ``exponential``: mu(v_s) = c e^(-a |v_s|) - d e^(-b |v_s|), the curve shape of paper Fig. 2
   used throughout the adhesion-control literature. Its peak lies at the closed form
@@ -24,6 +24,10 @@ not a fit to one measurement: peaks 0.30 dry, 0.10 wet, 0.06 contaminated, 0.03 
 the ranges surveyed by Vollebregt, Six & Polach, Vehicle System Dynamics 59 (2021). The Polach
 dry and wet sets are those Polach (2005) fitted to locomotive measurements (peaks about 0.42 and
 0.23 at 15 m/s); contaminated and leaves scale mu_0 down to peaks of about 0.07 and 0.036.
+The ``polach_steep`` sets are the same formula with a stiff contact (kappa 1000) and a faster
+fall with slip velocity (B 3 s/m): the dry peak lies at 0.3-2 % creep ratio (0.32 % at 30 m/s,
+1.7 % at 1 m/s; the others' at 0.14-2 %), as measured on dry rail at low speed, and a wheel
+that re-adheres moves mu by 0.1-0.3 within milliseconds (the transients of issue #31).
 """
 
 from __future__ import annotations
@@ -49,6 +53,15 @@ POLACH_CONDITIONS: dict[str, tuple[float, float, float, float, float, float]] = 
     "wet": (0.30, 0.10, 0.30, 0.40, 0.20, 120.0),
     "contaminated": (0.30, 0.10, 0.08, 0.40, 0.20, 120.0),
     "leaves": (0.20, 0.08, 0.04, 0.40, 0.20, 120.0),
+}
+
+#: Stiff-contact Polach sets (k_A, k_S, mu_0, A, B [s/m], kappa): peaks 0.41-0.52 (dry),
+#: 0.22-0.28 (wet), 0.07-0.08 (contaminated), 0.035-0.04 (leaves) from 30 m/s down to 1 m/s.
+POLACH_STEEP_CONDITIONS: dict[str, tuple[float, float, float, float, float, float]] = {
+    "dry": (1.00, 0.40, 0.55, 0.40, 3.0, 1000.0),
+    "wet": (0.60, 0.20, 0.30, 0.45, 3.0, 1000.0),
+    "contaminated": (0.60, 0.20, 0.08, 0.45, 3.0, 1000.0),
+    "leaves": (0.60, 0.20, 0.04, 0.45, 3.0, 1000.0),
 }
 
 #: Magic Formula parameters (B [s/m], C, D, E) per rail condition: peaks 0.30 at 1.5 m/s (dry),
@@ -114,6 +127,10 @@ ADHESION_MODELS: dict[str, AdhesionModel] = {m.name: m for m in (
                   "c e^(-a|v_s|) - d e^(-b|v_s|), paper Fig. 2"),
     AdhesionModel("polach", POLACH_CONDITIONS, lambda v_s, v_t, p: polach_mu(v_s, v_t, *p), 1,
                   True, "Polach (2005), longitudinal creep"),
+    AdhesionModel("polach_steep", POLACH_STEEP_CONDITIONS,
+                  lambda v_s, v_t, p: polach_mu(v_s, v_t, *p), 1, True,
+                  "Polach (2005) with a stiff contact: peak at 0.3-2 % creep (low-speed dry "
+                  "rail)"),
     AdhesionModel("magic", MAGIC_CONDITIONS, lambda v_s, v_t, p: magic_mu(v_s, *p), 2, False,
                   "Pacejka's Magic Formula over the creep speed"),
 )}

@@ -85,3 +85,15 @@ def test_registry_formulas_are_what_the_compiled_plant_computes():
             compiled = [axle_mu(model.kernel_id, p, 0, v, 15.0) for v in v_s]
             expected = model.formula(v_s, 15.0, np.array(values)[:, None] * np.ones(len(v_s)))
             assert np.allclose(compiled, expected, rtol=1e-12, atol=1e-15), (name, condition)
+
+
+def test_steep_polach_sets_peak_at_low_creep_ratio():
+    """The stiff-contact sets of issue #31: the dry peak at 0.3-2 % creep ratio from 30 m/s down
+    to 1 m/s, as measured dry rail has at low speed, every peak below the sets' mu_0."""
+    from adhesion_sim.adhesion_curves import POLACH_STEEP_CONDITIONS, polach_mu
+    v_s = np.linspace(1e-5, 6.0, 300_001)
+    for speed in (1.0, 3.0, 10.0, 30.0):
+        mu = polach_mu(v_s, speed, *POLACH_STEEP_CONDITIONS["dry"])
+        assert 0.003 <= v_s[np.argmax(mu)] / speed <= 0.02
+        for values in POLACH_STEEP_CONDITIONS.values():
+            assert polach_mu(v_s, speed, *values).max() < values[2]

@@ -53,18 +53,44 @@ def test_constant_load_torque_and_speed_are_recovered(cls):
 
 
 @BOTH
-def test_load_torque_ramp_rate_is_exact_and_mu_has_no_lag(cls):
+def test_load_torque_ramp_rate_is_exact_and_lags_by_the_torque_path(cls):
     t = np.arange(0, 3.0, 1e-3)
     rate = 2000.0 * 2.6  # N m/s
     load = 500.0 + rate * t
     torque = load.copy()  # no acceleration: theta grows linearly
     theta = 30.0 * t
-    outs = run_closed_form(observer(cls=cls), t, theta, torque)
+    obs = observer(cls=cls)
+    outs = run_closed_form(obs, t, theta, torque)
     est = outs[-1]
     assert est.load_torque_dot[0] == pytest.approx(rate, rel=1e-4)
     assert est.mu_dot[0] == pytest.approx(AXLE.mu_per_load_torque * rate, rel=1e-4)
-    # lag compensation: the ramp is tracked without offset
-    assert est.load_torque[0] == pytest.approx(load[-1], rel=5e-4)
+    # gains rule 5: T_L follows a torque ramp with the torque path's DC delay, two lags at
+    # TORQUE_PATH_FACTOR W, whatever the observer's own, load-dependent lag
+    delay = 2.0 / (kn.TORQUE_PATH_FACTOR * obs.gains.load_filter_bandwidth)
+    assert est.load_torque[0] == pytest.approx(load[-1] - rate * delay, abs=0.5)
+
+
+@BOTH
+@pytest.mark.parametrize("torque_steps", [False, True])
+def test_a_load_step_is_followed_without_running_past_it(cls, torque_steps):
+    """Gains rule 5: a step of T_L (a re-adhesion: T_m steady, the inertia torque steps; or a
+    notch: T_m and T_L step together) is followed within 5 % of the step and settles within
+    5 % in 60 ms (the former lead ran 30-50 % past)."""
+    h, w0 = 1e-3, 40.0
+    t = np.arange(0, 2.0, h)
+    before, after = 3000.0, 5500.0
+    load = np.where(t < 1.0, before, after)
+    torque = load.copy() if torque_steps else np.full_like(t, before)
+    accel = (torque - load) / J            # constant between samples: theta in closed form
+    speed = w0 + np.concatenate([[0.0], np.cumsum(accel[:-1] * h)])
+    theta = np.concatenate([[0.0], np.cumsum(speed[:-1] * h + 0.5 * accel[:-1] * h * h)])
+    est = np.array([o.load_torque[0] for o in run_closed_form(observer(cls=cls), t, theta,
+                                                               torque)])
+    after_step = t >= 1.0
+    step = after - before
+    assert (est[after_step].max() - after) / step <= 0.05
+    settled = np.abs(est - after) <= 0.05 * step
+    assert settled[(t >= 1.06)].all()
 
 
 @BOTH

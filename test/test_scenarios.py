@@ -32,7 +32,8 @@ def test_paper_cases_are_described_by_data():
 
 @pytest.mark.parametrize("text, field, allowed", [
     ("duration: -1", "duration", "must be >"),
-    ("duration: 1\nadhesion_model: tanh", "adhesion_model", "allowed: exponential, polach, magic"),
+    ("duration: 1\nadhesion_model: tanh", "adhesion_model",
+     "allowed: exponential, polach, polach_steep, magic"),
     ("duration: 1\nrail: {initial: icy}", "rail.initial", "allowed for exponential: dry"),
     ("duration: 1\ntorque: {type: sine}", "torque.type", "allowed: constant, ramp"),
     ("duration: 1\ntorque: {type: ramp}", "torque.rate", "finite number"),

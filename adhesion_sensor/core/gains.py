@@ -24,11 +24,21 @@ Rule (docs/method.md "The method and the choices the paper leaves open"):
 4. The equivalent control (29), (53) is the low-frequency part of the switching term
    (Utkin's equivalence principle): each is read through a first-order filter at its observer's
    bandwidth (W for (29), w for (53)).
-5. Lag compensation (our addition, not in the paper): in steady state the filtered load-torque
-   estimate lags a ramp by its DC group delay tau = 1 / l2' + 1 / W, where l2' is the slope of
-   relay (16) at the current operating point (l2 inside a small error, less at high load); the
-   cascade adds lag_compensation * tau * dT_L/dt from the derivative observer, so ramps are
-   tracked without offset.
+5. Lag compensation (our addition, not in the paper): the filtered load-torque estimate (29)
+   lags T_L by its DC group delay tau = 1 / l2' + 1 / W, where l2' is the slope of relay (16)
+   at the current operating point (l2 inside a small error, less at high load). In the
+   boundary layer the load-torque observer is linear, (29) = G T_L with T_L = T_m - J_m
+   d(omega)/dt (3), so its lag splits into a lag on the measured T_m and a lag on the
+   inertia torque. The part on T_m is removed exactly: a shadow of the load-torque observer
+   (same relays, its shaft driven by T_m against an equal load, so its angle stays 0) gives
+   G T_m, and the estimate is (29) + lag_compensation (F T_m - G T_m), F two first-order lags
+   at 2 W. With lag_compensation = 1 that is F T_m - G (J_m d(omega)/dt): a torque ramp is
+   followed with F's delay 1 / W (10 ms at omega_o = 50 rad/s, instead of tau, 24 ms and
+   more at high load), and a step of T_L is followed without running past it (F and G are
+   well damped), where the former lead tau dT_L/dt ran 30-50 % of a step past it (a lead that
+   removes a ramp's lag entirely must overshoot a step: the step response's error integrates
+   to the DC delay). The inertia torque keeps G's lag: in adhesion it is small (J_m R_g^2 /
+   r^2 against the train's mass), in a slip the estimate lags the falling mu by about tau.
 6. The published mu (our addition): mu differentiates the angle twice, d(mu)/dt three times, so
    they bear different bandwidths. The flag and d(mu)/dt run on omega_o above; beside it runs
    a second observer of the same design whose bandwidth w_mu is matched to the encoder: its

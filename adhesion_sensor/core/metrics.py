@@ -217,6 +217,102 @@ def flag_metrics(time: np.ndarray, slope: np.ndarray, mu: np.ndarray, mu_max: np
         never_cleared=never_cleared, dropped_time=dropped)
 
 
+#: An abrupt step of the true mu (issue #31): a change of at least STEP_MIN [-] completed within
+#: STEP_TIME [s], after which the true mu stays within STEP_BAND of the step of its new value
+#: for STEP_HOLD [s] (so there is a level to settle on). The estimate settles when it stays
+#: within max(STEP_BAND x step, SETTLE_FLOOR) of the truth to the end of the hold.
+STEP_MIN = 0.05
+STEP_TIME = 0.05
+STEP_HOLD = 0.15
+STEP_BAND = 0.05
+SETTLE_FLOOR = 0.0025
+
+
+@dataclass
+class StepResponse:
+    """How an estimate answers one abrupt step of the true mu: ``at`` [s] the end of the true
+    step, ``size`` [-] signed; ``overshoot`` [-] the largest run past the new value in the step's
+    direction (from the step's start to the end of the hold: past mu at the step's end until
+    then, past the truth from there) as a share of |size|;
+    ``settling`` [s] from ``at`` until the estimate stays within the band (STEP_HOLD if it
+    never does within the hold: a censored value)."""
+
+    at: float
+    size: float
+    overshoot: float
+    settling: float
+
+
+def _ranges(x: np.ndarray, first: np.ndarray, stop: np.ndarray) -> np.ndarray:
+    """max - min of x over each [first[k], stop[k]) (non-empty), by a sparse table of maxima
+    and minima over power-of-two lengths."""
+    highs, lows = [x], [x]
+    length = int(np.max(stop - first))
+    while 2 ** len(highs) <= length:
+        half = 2 ** (len(highs) - 1)
+        highs.append(np.maximum(highs[-1][:-half], highs[-1][half:]))
+        lows.append(np.minimum(lows[-1][:-half], lows[-1][half:]))
+    size = stop - first
+    level = np.floor(np.log2(size)).astype(int)
+    out = np.empty(first.size)
+    for j in np.unique(level):
+        sel = level == j
+        a, b = first[sel], stop[sel] - 2 ** j
+        out[sel] = np.maximum(highs[j][a], highs[j][b]) - np.minimum(lows[j][a], lows[j][b])
+    return out
+
+
+def step_responses(time: np.ndarray, mu: np.ndarray, mu_est: np.ndarray,
+                   valid: np.ndarray) -> list[StepResponse]:
+    """Abrupt steps of the true ``mu`` of one axle (module constants ``STEP_*``) whose window
+    the estimate covers with valid samples, and the estimate's answer to each."""
+    t = np.asarray(time, float)
+    mu, est = np.asarray(mu, float), np.asarray(mu_est, float)
+    valid = np.asarray(valid, bool) & np.isfinite(est)
+    n = t.size
+    if n < 3 or not valid.any():
+        return []
+    back = np.searchsorted(t, t - STEP_TIME)             # the sample STEP_TIME earlier
+    hold_end = np.searchsorted(t, t + STEP_HOLD, side="right")
+    held = _ranges(mu, np.arange(n), hold_end)            # the range of mu over the hold
+    complete = t[hold_end - 1] >= t + 0.95 * STEP_HOLD    # the recording covers the hold
+    out: list[StepResponse] = []
+    resume = 0
+    for k in np.flatnonzero(np.abs(mu - mu[back]) >= STEP_MIN):
+        if k < resume:
+            continue
+        start = int(back[k])
+        sign = np.sign(mu[k] - mu[start])
+        # the end: the first sample from which mu holds within the band of the step
+        lim = int(np.searchsorted(t, t[start] + 2 * STEP_TIME, side="right"))
+        size = mu[k:lim] - mu[start]
+        ends = np.flatnonzero((sign * size >= STEP_MIN) & (held[k:lim] <= STEP_BAND * np.abs(
+            size)) & complete[k:lim])
+        if ends.size == 0:
+            continue
+        end = k + int(ends[0])
+        hold = int(hold_end[end])
+        resume = hold
+        if not valid[start:hold].all():
+            continue
+        size = float(mu[end] - mu[start])
+        # past the new value: mu at the step's end until then, the truth from there
+        past = sign * (est[start:hold] - np.concatenate([np.full(end - start, mu[end]),
+                                                          mu[end:hold]]))
+        band = max(STEP_BAND * abs(size), SETTLE_FLOOR)
+        outside = np.flatnonzero(np.abs(est[end:hold] - mu[end:hold]) > band)
+        if outside.size == 0:
+            settling = 0.0
+        elif end + outside[-1] == hold - 1:
+            settling = STEP_HOLD
+        else:
+            settling = float(t[end + outside[-1] + 1] - t[end])
+        out.append(StepResponse(at=float(t[end]), size=size,
+                                overshoot=max(float(past.max()) / abs(size), 0.0),
+                                settling=settling))
+    return out
+
+
 class LatencyHistogram:
     """Running percentiles of a delay [s] (e.g. input stamp to estimate published) in fixed
     bins of ``resolution`` up to ``limit`` (later values count in the last bin): constant memory

@@ -179,25 +179,31 @@ class CascadedSMO(ObserverBase):
         """
         s, old_g, old_j = self.state, self.gains, self.params.motor_inertia
         v1o, v2o, v3o, v4o, v5o = s[kn.V1:kn.V5 + 1].copy()
-        lag_old = lag(v1o, old_g.k2, old_g.delta2, old_g.load_filter_bandwidth)
         theta = s[kn.X1] + relay_inverse(v1o, old_g.k1, old_g.delta1)  # the last measured angle
         self._tune(params, gains)
         g, j = gains, params.motor_inertia
-        v2 = np.clip(v2o * old_j / j, -0.999 * g.k2, 0.999 * g.k2)
-        v1 = relay_inverse(v2, g.k2, g.delta2)
+        v1, v2 = self._load_relays(v2o * old_j / j)
         v5 = np.clip(v5o, -0.999 * g.kappa3, 0.999 * g.kappa3)
         v4 = -relay_inverse(v5, g.kappa3, g.delta5) / j
         v3 = relay_inverse(v4, g.kappa2, g.delta4)
+        # the shadow of the load-torque observer (gains rule 5) likewise, its angle 0
+        vs1, vs2 = self._load_relays(s[kn.VS2] * old_j / j)
         live = self.primed
         new = {kn.X1: theta - relay_inverse(v1, g.k1, g.delta1), kn.X2: s[kn.X2] + v1o - v1,
                kn.Z1: theta - relay_inverse(v3, g.kappa1, g.delta3), kn.Z2: s[kn.Z2] + v3o - v3,
                kn.Z3: s[kn.Z3] + j * v4 - old_j * v4o,
                kn.V1: v1, kn.V2: v2, kn.V3: v3, kn.V4: v4, kn.V5: v5,
-               # keep the lag-compensated output (rule 5 of gains) continuous as well
-               kn.LOAD: s[kn.LOAD] + (lag_old - lag(v1, g.k2, g.delta2, g.load_filter_bandwidth))
-               * g.lag_compensation * s[kn.LOAD_DOT]}
+               kn.XS1: -relay_inverse(vs1, g.k1, g.delta1), kn.XS2: s[kn.XS2] + s[kn.VS1] - vs1,
+               kn.VS1: vs1, kn.VS2: vs2}
         for row, value in new.items():
             s[row] = np.where(live, value, s[row])
+
+    def _load_relays(self, v2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(v1, v2) of the load-torque observer's relays (16) in equilibrium with v2 (clipped
+        inside the relay's height)."""
+        g = self.gains
+        v2 = np.clip(v2, -0.999 * g.k2, 0.999 * g.k2)
+        return relay_inverse(v2, g.k2, g.delta2), v2
 
 
 class ImplicitCascadedSMO(CascadedSMO):

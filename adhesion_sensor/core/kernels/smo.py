@@ -33,6 +33,8 @@ from adhesion_sensor.core.kernels.layout import (
     LOAD_DOT,
     LOAD_DOT_STAGE1,
     LOAD_DOT_STAGE2,
+    LOAD_SHADOW,
+    LOAD_SHADOW_STAGE,
     LOAD_STAGE,
     MU,
     MU_DOT,
@@ -42,6 +44,8 @@ from adhesion_sensor.core.kernels.layout import (
     RUN,
     SECOND,
     SPEED,
+    TORQUE_PATH1,
+    TORQUE_PATH2,
     TORQUE_PREV,
     TORQUE_RATE,
     TORQUE_SURGE,
@@ -50,13 +54,21 @@ from adhesion_sensor.core.kernels.layout import (
     V3,
     V4,
     V5,
+    VS1,
+    VS2,
     X1,
     X2,
+    XS1,
+    XS2,
     Z1,
     Z2,
     Z3,
 )
 from adhesion_sensor.core.kernels.start import converged_axle, flag_signals, start_axle
+
+#: bandwidth of each of the torque path's two lags (gains rule 5) in W, the load-torque
+#: observer's bandwidth
+TORQUE_PATH_FACTOR = 2.0
 
 
 @jit
@@ -85,8 +97,10 @@ def smo_start(s, base, i, theta, torque, dt, implicit):
         s[X2, i] = s[Z2, i] = 0.0
         s[Z3, i] = s[LOAD, i] = torque
         s[LOAD_DOT, i] = 0.0
+        s[XS1, i] = s[XS2, i] = s[VS1, i] = s[VS2, i] = 0.0
+        s[LOAD_SHADOW, i] = s[TORQUE_PATH1, i] = s[TORQUE_PATH2, i] = torque
         if implicit:
-            s[LOAD_STAGE, i] = torque
+            s[LOAD_STAGE, i] = s[LOAD_SHADOW_STAGE, i] = torque
             s[LOAD_DOT_STAGE1, i] = s[LOAD_DOT_STAGE2, i] = 0.0
         s[TORQUE_PREV, i] = torque
     elif phase == SECOND:
@@ -126,10 +140,19 @@ def smo_axle(s, base, g, i, theta, torque, dt, out):
     v4 = relay(v3, kappa2, d4)
     v5 = relay(-j * v4, kappa3, d5)
     s[V1, i], s[V2, i], s[V3, i], s[V4, i], s[V5, i] = v1, v2, v3, v4, v5
+    # The shadow: the load-torque observer (14)-(16) on a shaft that T_m drives against an
+    # equal load (its angle stays 0), so its (29) is T_m through the observer (gains rule 5).
+    s[XS1, i] += h * (s[XS2, i] + s[VS1, i])
+    s[XS2, i] += h * (tq / j + s[VS2, i])
+    s[VS1, i] = relay(-s[XS1, i], k1, d1)
+    s[VS2, i] = relay(s[VS1, i], k2, d2)
     s[TORQUE_PREV, i] = torque
     # Equivalent control through a first-order filter (exact discretisation per dt).
-    s[LOAD, i] += (1.0 - math.exp(-w_load * h)) * (load_raw - s[LOAD, i])
+    a = 1.0 - math.exp(-w_load * h)
+    s[LOAD, i] += a * (load_raw - s[LOAD, i])
+    s[LOAD_SHADOW, i] += a * (-j * s[VS2, i] - s[LOAD_SHADOW, i])
     s[LOAD_DOT, i] += (1.0 - math.exp(-w * h)) * (v5 - s[LOAD_DOT, i])
+    torque_path(s, i, tq, w_load, h)
     lag_time = load_lag(s, g, i, False)
     smo_estimates(s, g, i, lag_time, out)
     out[SPEED] = s[Z2, i] + (v3 if phase == RUN else 0.0)
@@ -150,11 +173,21 @@ def load_lag(s, g, i, implicit):
 
 
 @jit
+def torque_path(s, i, torque, w_load, h):
+    """Advance axle i's measured T_m through the torque path (two first-order lags at
+    TORQUE_PATH_FACTOR x W, exact per step, gains rule 5) by h [s]."""
+    c = 1.0 - math.exp(-TORQUE_PATH_FACTOR * w_load * h)
+    s[TORQUE_PATH1, i] += c * (torque - s[TORQUE_PATH1, i])
+    s[TORQUE_PATH2, i] += c * (s[TORQUE_PATH1, i] - s[TORQUE_PATH2, i])
+
+
+@jit
 def smo_estimates(s, g, i, lag_time, out):
     """T_L, dT_L/dt, mu (9) and d(mu)/dt (10) of axle i from its state into out. Rule 5 of
-    gains: T_L is the filtered equivalent control (29) plus its DC group delay ``lag_time``
-    (``load_lag``) times dT_L/dt (53)."""
-    load = s[LOAD, i] + g[G_LAG] * lag_time * s[LOAD_DOT, i]
+    gains: T_L is the filtered equivalent control (29) with its lag on T_m replaced by the
+    torque path's: (29) + lag_compensation x (T_m through the torque path - the shadow's (29),
+    which is T_m through the load-torque observer)."""
+    load = s[LOAD, i] + g[G_LAG] * (s[TORQUE_PATH2, i] - s[LOAD_SHADOW, i])
     out[MU] = g[G_MU_PER_LOAD] * load
     out[MU_DOT] = g[G_MU_PER_LOAD] * s[LOAD_DOT, i]
     out[OUT_LOAD] = load
@@ -222,10 +255,18 @@ def smo_implicit_axle(s, base, g, i, theta, torque, dt, out):
     v5 = implicit_relay(-j * v4, h, kappa3)
     s[Z3, i] += h * v5
     s[V1, i], s[V2, i], s[V3, i], s[V4, i], s[V5, i] = v1, v2, v3, v4, v5
+    # the shadow (gains rule 5; ``smo_axle``), implicit as the observer
+    s[VS1, i] = implicit_relay(-s[XS1, i] - h * s[XS2, i], h, k1)
+    s[XS1, i] += h * (s[XS2, i] + s[VS1, i])
+    s[VS2, i] = implicit_relay(s[VS1, i] - h * tq / j, h, k2)
+    s[XS2, i] += h * (tq / j + s[VS2, i])
     s[TORQUE_PREV, i] = torque
     a = 1.0 - math.exp(-w_load * h)
     s[LOAD_STAGE, i] += a * (-j * v2 - s[LOAD_STAGE, i])                    # (29)
     s[LOAD, i] += a * (s[LOAD_STAGE, i] - s[LOAD, i])
+    s[LOAD_SHADOW_STAGE, i] += a * (-j * s[VS2, i] - s[LOAD_SHADOW_STAGE, i])
+    s[LOAD_SHADOW, i] += a * (s[LOAD_SHADOW_STAGE, i] - s[LOAD_SHADOW, i])
+    torque_path(s, i, tq, w_load, h)
     b = 1.0 - math.exp(-w * h)
     s[LOAD_DOT_STAGE1, i] += b * (v5 - s[LOAD_DOT_STAGE1, i])               # (53)
     s[LOAD_DOT_STAGE2, i] += b * (s[LOAD_DOT_STAGE1, i] - s[LOAD_DOT_STAGE2, i])
