@@ -140,18 +140,19 @@ def test_axle_load_error_scales_mu_and_inertia_error_matters_only_in_acceleratio
     J_m d(omega)/dt (eq. 3), so 20 % off barely moves mu on a slow torque ramp."""
     from adhesion_sensor.core.parameters import load_params_file, settings_from
 
-    def ratio(**scale) -> float:
+    def late_mu(**scale) -> np.ndarray:
         params = load_params_file(params_file)
         for name, factor in scale.items():
             params[name] *= factor
         result = replay(bags / "case2_torque_ramp", settings_from(params))
         s = next(iter(result.series.values()))
-        t, mu = np.array(s.stamp), np.array(s.mu)
-        truth = np.array([result.truth[round(x * 1e9)][1][0] for x in t])
-        late = t > 1.0
-        return float(np.median(mu[late] / truth[late]))
+        return np.array(s.mu)[np.array(s.stamp) > 1.0]
 
-    # (within 0.5 %: the torque path of gains rule 5 lags the ramp by 1 / W)
-    assert ratio(axle_load=1.1) == pytest.approx(1 / 1.1, rel=5e-3)
-    assert ratio(axle_load=0.9) == pytest.approx(1 / 0.9, rel=5e-3)
+    nominal = late_mu()
+
+    def ratio(**scale) -> float:
+        return float(np.median(late_mu(**scale) / nominal))
+
+    assert ratio(axle_load=1.1) == pytest.approx(1 / 1.1, rel=1e-4)
+    assert ratio(axle_load=0.9) == pytest.approx(1 / 0.9, rel=1e-4)
     assert ratio(motor_inertia=1.2) == pytest.approx(1.0, abs=5e-3)

@@ -31,7 +31,7 @@ def test_draws_are_reproducible_and_inside_the_ranges():
         assert scenario.sensors.encoder_counts in RANGES["encoder_counts"]
         assert 0.0 <= scenario.sensors.torque_noise_relative <= 0.03
         assert scenario.sensors.stamp_jitter <= 0.1 / scenario.publish_rate
-        kinds.add(data["name"].split("_", 3)[3].rsplit("_", 1)[0])
+        kinds.add(data["name"].split("_", 3)[3][:-len(data["adhesion_model"]) - 1])
     assert kinds == set(KINDS)
     assert draw_scenario(3, 0) != draw_scenario(4, 0)
 

@@ -32,8 +32,8 @@ Rule (docs/method.md "The method and the choices the paper leaves open"):
    inertia torque. The part on T_m is removed exactly: a shadow of the load-torque observer
    (same relays, its shaft driven by T_m against an equal load, so its angle stays 0) gives
    G T_m, and the estimate is (29) + lag_compensation (F T_m - G T_m), F two first-order lags
-   at 2 W. With lag_compensation = 1 that is F T_m - G (J_m d(omega)/dt): a torque ramp is
-   followed with F's delay 1 / W (10 ms at omega_o = 50 rad/s, instead of tau, 24 ms and
+   at W. With lag_compensation = 1 that is F T_m - G (J_m d(omega)/dt): a torque ramp is
+   followed with F's delay 2 / W (20 ms at omega_o = 50 rad/s, instead of tau, 24 ms and
    more at high load), and a step of T_L is followed without running past it (F and G are
    well damped), where the former lead tau dT_L/dt ran 30-50 % of a step past it (a lead that
    removes a ramp's lag entirely must overshoot a step: the step response's error integrates

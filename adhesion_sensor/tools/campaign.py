@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from adhesion_sensor.core.metrics import flag_metrics
+from adhesion_sensor.core.metrics import flag_metrics, step_responses
 from adhesion_sensor.core.parameters import ObserverSettings, settings_from
 from adhesion_sensor.core.pipeline import AdhesionPipeline
 from adhesion_sensor.tools.bench_common import PARAMETER_ERRORS
@@ -163,7 +163,10 @@ def score(run: AxleRun) -> dict:
                         run.valid)
     valid_at = float(run.stamp[np.argmax(run.valid)] - run.stamp[0]) if run.valid.any() \
         else math.nan
+    steps = step_responses(run.stamp, run.mu, run.mu_est, run.valid)
     return {
+        "step_overshoots": [step.overshoot for step in steps],
+        "step_settlings": [step.settling for step in steps],
         "mu_rmse": float(np.sqrt(np.mean(err ** 2))) if mask.any() else math.nan,
         "mu_rmse_all": float(np.sqrt(np.mean(valid_err ** 2))) if valid_err.size else math.nan,
         "mu_dot_mae": float(np.mean(np.abs(rate_err))) if mask.any() else math.nan,
@@ -223,7 +226,7 @@ def run_one(seed: int, index: int, estimators: tuple[str, ...] = ("smo",),
         def finite(key: str, axles=axles) -> list:
             return [a[key] for a in axles if a[key] is not None and np.isfinite(a[key])]
 
-        kind = data["name"].split("_", 3)[3].rsplit("_", 1)[0]
+        kind = data["name"].split("_", 3)[3][:-len(data["adhesion_model"]) - 1]
         records.append({
             "seed": seed, "index": index, "run": data["name"], "estimator": name, "kind": kind,
             "model": data["adhesion_model"], "rate": data["publish_rate"],
@@ -244,6 +247,8 @@ def run_one(seed: int, index: int, estimators: tuple[str, ...] = ("smo",),
             "dropped_time": max(a["dropped_time"] for a in axles),
             "detection_delays": [d for a in axles for d in a["detection_delays"]],
             "clear_delays": [d for a in axles for d in a["clear_delays"]],
+            "step_overshoots": [d for a in axles for d in a["step_overshoots"]],
+            "step_settlings": [d for a in axles for d in a["step_settlings"]],
             "samples": int(recording.stamp.size), "simulated_seconds": simulated,
             "estimate_seconds": time.perf_counter() - t0,
         })

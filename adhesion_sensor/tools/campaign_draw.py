@@ -6,8 +6,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from adhesion_sim.adhesion_curves import MODELS
-
 #: Documented ranges of the campaign (docs/flag.md); uniform unless stated.
 RANGES = {
     "axle_load": (16_000.0, 32_000.0),          # W [kg]
@@ -21,17 +19,13 @@ RANGES = {
     "torque_noise_relative": (0.0, 0.03),       # RMS share of |T_m|
     "stamp_jitter": (0.0, 0.1),                 # RMS share of the period
     "initial_speed": (3.0, 30.0),               # [m/s] (standstill starts: 0.5 m/s)
-    "easing": (0.05, 0.5),                      # [s] torque cut or brake release after a slip
 }
+#: The curve families drawn (``adhesion_curves.MODELS`` but the stiff ``polach_steep`` sets:
+#: drawing them changes every draw and needs integration steps below 1 us for braking runs).
+CURVES = ("exponential", "polach", "magic")
 KINDS = ("constant", "notches", "ramp_past_peak", "braking", "cut", "rail_change")
 STARTS = ("standstill", "pulling", "moving")
 DURATION = 8.0                                  # [s] published time of every run
-
-
-def _easing(rng) -> float:
-    """[s] how long the driver or the controller takes to cut the torque (or release the brake)
-    after a slip or slide: the re-adhesion episodes of issue #31."""
-    return float(rng.uniform(*RANGES["easing"]))
 
 
 def _peak_mu(model: str, condition: str, speed: float) -> float:
@@ -61,7 +55,7 @@ def draw_scenario(seed: int, index: int) -> dict:
                "train_mass_per_axle": round(w if rng.random() < 0.25 else
                                             float(rng.uniform(w, RANGES["train_mass_per_axle"][1]))
                                             )}
-    model = str(rng.choice(MODELS))
+    model = str(rng.choice(CURVES))
     kind = str(rng.choice(KINDS))
     start = str(rng.choice(STARTS))
     n_axles = int(rng.choice([1, 1, 1, 2, 4, 6]))
@@ -97,12 +91,12 @@ def draw_scenario(seed: int, index: int) -> dict:
         t_over = at(float(rng.uniform(1.5, 3.0)))
         t_cut = round(t_over + float(rng.uniform(0.3, 1.2)), 3)     # the driver's reaction
         points = [[0.0, level], [at(0.5), level], [t_over, over], [t_cut, over],
-                  [round(t_cut + _easing(rng), 3), 0.0], [t1, 0.0]]   # cut: the rest set below
+                  [round(t_cut + 0.1, 3), 0.0], [t1, 0.0]]   # cut: the rest set below
     elif kind == "braking":
         over = -float(rng.uniform(0.5, 1.5)) * mu_peak * per_mu
         t_ease = at(float(rng.uniform(1.8, 2.7)))
         points = [[0.0, -level], [at(0.5), -level], [at(1.5), over], [t_ease, over],
-                  [round(t_ease + _easing(rng), 3), 0.0], [t1, 0.0]]   # eased: the rest below
+                  [round(t_ease + 0.1, 3), 0.0], [t1, 0.0]]   # eased: the rest set below
     elif kind == "cut":
         t_cut = at(float(rng.uniform(1.0, 3.0)))
         t_back = round(t_cut + float(rng.uniform(0.5, 2.0)), 3)

@@ -7,15 +7,20 @@ import math
 
 import numpy as np
 
-from adhesion_sensor.tools.campaign_draw import DURATION, KINDS, RANGES, STARTS
-from adhesion_sim.adhesion_curves import MODELS
+from adhesion_sensor.core.metrics import STEP_HOLD, STEP_MIN, STEP_TIME
+from adhesion_sensor.tools.campaign_draw import CURVES, DURATION, KINDS, RANGES, STARTS
 
-#: Flag bars of issue #10 for the default estimator (fractions, seconds).
+#: Bars for the default estimator (fractions, seconds): the flag's and mu's of issue #10, the
+#: transients' of issue #31.
 BARS = {
     "stable_flagged_share p95": 0.01, "stable_flagged_share worst": 0.05,
     "detection_delay p95 (traction)": 0.1, "detection_delay p95 (braking)": 0.1,
     "missed": 0, "steady pull rises": 0, "mu_rmse p95": 0.005,
+    "step overshoot p95": 0.10, "step settling p95": 0.06,
+    "clear_delay p95": 0.05, "clear_delay worst": 0.1,
 }
+#: Lists of one value per event in every run record (joined by ';' in the CSV).
+EVENT_LISTS = ("detection_delays", "clear_delays", "step_overshoots", "step_settlings")
 
 
 
@@ -48,6 +53,12 @@ def summarise(records: list[dict], estimator: str) -> dict:
     median, p95, worst = _stats([d for d, _ in clears])
     out["clear_delay"] = {"median": median, "p95": p95, "worst": worst,
                           "worst_run": max(clears)[1] if clears else None}
+    for key, values in (("step_overshoot", "step_overshoots"),
+                        ("step_settling", "step_settlings")):
+        events = [(d, r["run"]) for r in rs for d in r[values]]
+        median, p95, worst = _stats([d for d, _ in events])
+        out[key] = {"median": median, "p95": p95, "worst": worst, "steps": len(events),
+                    "worst_run": max(events)[1] if events else None}
     for key in ("episodes", "missed", "never_cleared", "rises", "false_rises"):
         out[key] = sum(r[key] for r in rs)
     out["missed_runs"] = [r["run"] for r in rs if r["missed"]]
@@ -60,7 +71,11 @@ def summarise(records: list[dict], estimator: str) -> dict:
         "detection_delay p95 (traction)": out["detection_delay (traction)"]["p95"],
         "detection_delay p95 (braking)": out["detection_delay (braking)"]["p95"],
         "missed": out["missed"], "steady pull rises": out["steady pull rises"],
-        "mu_rmse p95": out["mu_rmse"]["p95"]}
+        "mu_rmse p95": out["mu_rmse"]["p95"],
+        "step overshoot p95": out["step_overshoot"]["p95"],
+        "step settling p95": out["step_settling"]["p95"],
+        "clear_delay p95": out["clear_delay"]["p95"],
+        "clear_delay worst": out["clear_delay"]["worst"]}
     out["bars"] = {k: {"bar": BARS[k], "measured": v,
                        "met": (None if not np.isfinite(v) else bool(v <= BARS[k]))
                        if isinstance(v, float) else v <= BARS[k]}
@@ -90,7 +105,7 @@ def report_markdown(records: list[dict], estimators: tuple[str, ...], seed: int,
     lines = [header, "", f"{runs} runs drawn with seed {seed} from these ranges "
              "(`adhesion_sensor/tools/campaign.py`, `RANGES`, `draw_scenario`): "
              + ", ".join(f"{k} {v}" for k, v in RANGES.items())
-             + f"; curves {', '.join(MODELS)}; torque profiles {', '.join(KINDS)}; starts "
+             + f"; curves {', '.join(CURVES)}; torque profiles {', '.join(KINDS)}; starts "
              f"{', '.join(STARTS)}; {DURATION:.0f} s published per run; rail changes dry/wet/"
              "leaves, abrupt (0.5 m) or gradual (5-40 m). Observer settings: the four physical "
              "parameters of the run, everything else default.", "",
@@ -110,6 +125,8 @@ def report_markdown(records: list[dict], estimators: tuple[str, ...], seed: int,
                                 ("detection_delay (traction)", "detection delay, traction", _ms),
                                 ("detection_delay (braking)", "detection delay, braking", _ms),
                                 ("clear_delay", "clear delay after re-adhesion", _ms),
+                                ("step_overshoot", "step overshoot (share of the step)", _pct),
+                                ("step_settling", "step settling to within 5 %", _ms),
                                 ("dropped_time", "flag down past the peak after detection "
                                  "(per run)", _ms),
                                 ("valid_after", "valid after start", _ms)):
@@ -125,17 +142,14 @@ def report_markdown(records: list[dict], estimators: tuple[str, ...], seed: int,
                   + f"; never cleared after re-adhesion {s['never_cleared']}; flag rises "
                   f"{s['rises']}, of which at a stable sample {s['false_rises']}; steady pulls "
                   f"at constant torque without rail change: {s['steady pull runs']} runs, "
-                  f"{s['steady pull rises']} rises.", ""]
+                  f"{s['steady pull rises']} rises. Abrupt steps of the true μ (≥ "
+                  f"{STEP_MIN} within {1000 * STEP_TIME:.0f} ms, then level for "
+                  f"{1000 * STEP_HOLD:.0f} ms; `metrics.step_responses`): "
+                  f"{s['step_overshoot']['steps']}.", ""]
         if name == estimators[0]:
-            lines += ["| bar (issue #10) | bar | measured | met |", "|---|---|---|---|"]
+            lines += ["| bar (issues #10, #31) | bar | measured | met |", "|---|---|---|---|"]
             for key, bar in s["bars"].items():
-                measured = bar["measured"]
-                shown = _pct(measured) if "share" in key else (
-                    _ms(measured) if "delay" in key else (
-                        _num(measured) if "rmse" in key else str(measured)))
-                limit = _pct(bar["bar"]) if "share" in key else (
-                    _ms(bar["bar"]) if "delay" in key else (
-                        _num(bar["bar"]) if "rmse" in key else str(bar["bar"])))
+                shown, limit = (_bar_value(key, bar[k]) for k in ("measured", "bar"))
                 met = "n/a (no such episode)" if bar["met"] is None else (
                     "yes" if bar["met"] else "**no**")
                 lines.append(f"| {key} | {limit} | {shown} | {met} |")
@@ -148,13 +162,23 @@ def report_markdown(records: list[dict], estimators: tuple[str, ...], seed: int,
     return "\n".join(lines)
 
 
+def _bar_value(key: str, value) -> str:
+    if "share" in key or "overshoot" in key:
+        return _pct(value)
+    if "delay" in key or "settling" in key:
+        return _ms(value)
+    return _num(value) if "rmse" in key else str(value)
+
+
 def comparison_table(records: list[dict], estimators: tuple[str, ...]) -> list[str]:
     """Markdown lines: every estimator (and parameter-error variant) side by side on the same
     runs, with its CPU time per axle-sample (estimation and scoring, this machine)."""
     lines = ["## Every estimator on the same runs", "",
              "| estimator | μ RMSE median / p95 | dμ/dt abs error p95 [1/s] | flagged stable "
              "time p95 / worst | detection p95 traction / braking | missed | rises at a "
-             "stable sample | CPU per axle-sample |", "|---|---|---|---|---|---|---|---|"]
+             "stable sample | clear delay p95 / worst | step overshoot median / p95 | step "
+             "settling p95 | CPU per axle-sample |", "|---|---|---|---|---|---|---|---|---|---|"
+             "---|"]
     for name in estimators:
         s = summarise(records, name)
         rs = [r for r in records if r["estimator"] == name]
@@ -166,18 +190,20 @@ def comparison_table(records: list[dict], estimators: tuple[str, ...]) -> list[s
             f"{_pct(s['stable_flagged_share']['worst'])} | "
             f"{_ms(s['detection_delay (traction)']['p95'])} / "
             f"{_ms(s['detection_delay (braking)']['p95'])} | {s['missed']} | "
-            f"{s['false_rises']} | {1e6 * cpu:.1f} µs |")
+            f"{s['false_rises']} | {_ms(s['clear_delay']['p95'])} / "
+            f"{_ms(s['clear_delay']['worst'])} | {_pct(s['step_overshoot']['median'])} / "
+            f"{_pct(s['step_overshoot']['p95'])} | {_ms(s['step_settling']['p95'])} | "
+            f"{1e6 * cpu:.1f} µs |")
     return lines
 
 
 def write_csv(records: list[dict], path) -> None:
     """One row per run and estimator (delays as ';'-joined lists)."""
     import csv
-    keys = [k for k in records[0] if k not in ("detection_delays", "clear_delays")]
+    keys = [k for k in records[0] if k not in EVENT_LISTS]
     with open(path, "w", newline="") as fh:
         writer = csv.writer(fh)
-        writer.writerow([*keys, "detection_delays", "clear_delays"])
+        writer.writerow([*keys, *EVENT_LISTS])
         for r in records:
             writer.writerow([r[k] for k in keys]
-                            + [";".join(f"{d:.4f}" for d in r[k])
-                               for k in ("detection_delays", "clear_delays")])
+                            + [";".join(f"{d:.4f}" for d in r[k]) for k in EVENT_LISTS])

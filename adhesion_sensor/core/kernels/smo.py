@@ -68,7 +68,7 @@ from adhesion_sensor.core.kernels.start import converged_axle, flag_signals, sta
 
 #: bandwidth of each of the torque path's two lags (gains rule 5) in W, the load-torque
 #: observer's bandwidth
-TORQUE_PATH_FACTOR = 2.0
+TORQUE_PATH_FACTOR = 1.0
 
 
 @jit
