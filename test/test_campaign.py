@@ -110,3 +110,14 @@ def test_parameter_error_variants_scale_the_observers_inertia_and_load():
     assert variant("kalman") == ("kalman", 1.0, 1.0)
     with pytest.raises(ValueError, match="unknown parameter error"):
         variant("smo [J_m +50 %]")
+
+
+def test_flag_clears_while_the_torque_is_still_being_cut():
+    """Issue #31: run 22 of seed 2026 (a four-axle slip on dry rail, the torque cut over
+    0.24 s) re-adheres while the torque still falls; the flag clears within 60 ms of each
+    axle's re-adhesion (it waited for the torque to settle: 127 ms), and is not down while
+    any axle is still past the peak."""
+    (record,) = run_one(2026, 22)
+    assert record["episodes"] == 4 and record["missed"] == 0
+    assert len(record["clear_delays"]) == 4 and max(record["clear_delays"]) <= 0.06
+    assert record["dropped_time"] == 0.0

@@ -27,18 +27,23 @@ Rule (docs/method.md "The method and the choices the paper leaves open"):
 5. Lag compensation (our addition, not in the paper): the filtered load-torque estimate (29)
    lags T_L by its DC group delay tau = 1 / l2' + 1 / W, where l2' is the slope of relay (16)
    at the current operating point (l2 inside a small error, less at high load). In the
-   boundary layer the load-torque observer is linear, (29) = G T_L with T_L = T_m - J_m
-   d(omega)/dt (3), so its lag splits into a lag on the measured T_m and a lag on the
-   inertia torque. The part on T_m is removed exactly: a shadow of the load-torque observer
-   (same relays, its shaft driven by T_m against an equal load, so its angle stays 0) gives
-   G T_m, and the estimate is (29) + lag_compensation (F T_m - G T_m), F two first-order lags
-   at W. With lag_compensation = 1 that is F T_m - G (J_m d(omega)/dt): a torque ramp is
-   followed with F's delay 2 / W (20 ms at omega_o = 50 rad/s, instead of tau, 24 ms and
-   more at high load), and a step of T_L is followed without running past it (F and G are
-   well damped), where the former lead tau dT_L/dt ran 30-50 % of a step past it (a lead that
-   removes a ramp's lag entirely must overshoot a step: the step response's error integrates
-   to the DC delay). The inertia torque keeps G's lag: in adhesion it is small (J_m R_g^2 /
-   r^2 against the train's mass), in a slip the estimate lags the falling mu by about tau.
+   boundary layer the observers are linear, (29) = G T_L with T_L = T_m - J_m d(omega)/dt
+   (3), so the lag splits into a lag on the measured T_m and one on the inertia torque. A
+   shadow of both observers (the same relays, on a shaft that T_m drives against an equal
+   load, so its angle stays 0) gives G T_m and T_m's rate through (53). The estimate is
+   (29) + lag_compensation (F T_m - G T_m + tau r'), with
+   - F two first-order lags at W: a torque ramp is followed with F's delay 2 / W (20 ms at
+     omega_o = 50 rad/s, where G's is 24 ms and more at high load), and a torque step without
+     running past it (F and G are well damped);
+   - r' the steady part of the inertia torque's rate r = (53) - the shadow's (53):
+     sgn(r) max(|r| - |r - r_s|, 0), r_s r through a lag of INERTIA_TEST_LAGS (30) tau. A slip
+     lasting longer than about r_s's lag gets the lead; the pulse a re-adhering wheel leaves in
+     r (60-100 ms) barely does.
+   The former lead, tau dT_L/dt, tracked every ramp without offset but ran 30-50 % of each
+   abrupt step past the new value: a linear filter without lag on a ramp must overshoot a step
+   (the error of its step response integrates to the DC delay, zero). INERTIA_TEST_LAGS was
+   chosen among 1, 4, 10, 20, 30, 40 on the campaign (seeds 2026 and 11): the shorter lead
+   more of a re-adhesion step (overshoot p95 38 % at 1), the longer leads slips later.
 6. The published mu (our addition): mu differentiates the angle twice, d(mu)/dt three times, so
    they bear different bandwidths. The flag and d(mu)/dt run on omega_o above; beside it runs
    a second observer of the same design whose bandwidth w_mu is matched to the encoder: its

@@ -178,25 +178,28 @@ class CascadedSMO(ObserverBase):
         that reproduce them and the angle and speed estimates are moved accordingly.
         """
         s, old_g, old_j = self.state, self.gains, self.params.motor_inertia
-        v1o, v2o, v3o, v4o, v5o = s[kn.V1:kn.V5 + 1].copy()
-        theta = s[kn.X1] + relay_inverse(v1o, old_g.k1, old_g.delta1)  # the last measured angle
+        theta = s[kn.X1] + relay_inverse(s[kn.V1], old_g.k1, old_g.delta1)  # the last angle
+        old = s.copy()
         self._tune(params, gains)
-        g, j = gains, params.motor_inertia
+        live = self.primed
+        # the observers at their last angle, their shadow (gains rule 5) at its angle 0
+        for o, angle in ((0, theta), (kn.SHADOW, 0.0)):
+            for row, value in self._moved(old, o, angle, old_j).items():
+                s[row + o] = np.where(live, value, s[row + o])
+
+    def _moved(self, old: np.ndarray, o: int, theta, old_j: float) -> dict:
+        """New values of the observer rows offset by o (the old state ``old``, angle theta)
+        that keep T_L, dT_L/dt and the equilibria's invariants under the new gains."""
+        g, j = self.gains, self.params.motor_inertia
+        v1o, v2o, v3o, v4o, v5o = old[kn.V1 + o:kn.V5 + o + 1]
         v1, v2 = self._load_relays(v2o * old_j / j)
         v5 = np.clip(v5o, -0.999 * g.kappa3, 0.999 * g.kappa3)
         v4 = -relay_inverse(v5, g.kappa3, g.delta5) / j
         v3 = relay_inverse(v4, g.kappa2, g.delta4)
-        # the shadow of the load-torque observer (gains rule 5) likewise, its angle 0
-        vs1, vs2 = self._load_relays(s[kn.VS2] * old_j / j)
-        live = self.primed
-        new = {kn.X1: theta - relay_inverse(v1, g.k1, g.delta1), kn.X2: s[kn.X2] + v1o - v1,
-               kn.Z1: theta - relay_inverse(v3, g.kappa1, g.delta3), kn.Z2: s[kn.Z2] + v3o - v3,
-               kn.Z3: s[kn.Z3] + j * v4 - old_j * v4o,
-               kn.V1: v1, kn.V2: v2, kn.V3: v3, kn.V4: v4, kn.V5: v5,
-               kn.XS1: -relay_inverse(vs1, g.k1, g.delta1), kn.XS2: s[kn.XS2] + s[kn.VS1] - vs1,
-               kn.VS1: vs1, kn.VS2: vs2}
-        for row, value in new.items():
-            s[row] = np.where(live, value, s[row])
+        return {kn.X1: theta - relay_inverse(v1, g.k1, g.delta1), kn.X2: old[kn.X2 + o] + v1o - v1,
+                kn.Z1: theta - relay_inverse(v3, g.kappa1, g.delta3),
+                kn.Z2: old[kn.Z2 + o] + v3o - v3, kn.Z3: old[kn.Z3 + o] + j * v4 - old_j * v4o,
+                kn.V1: v1, kn.V2: v2, kn.V3: v3, kn.V4: v4, kn.V5: v5}
 
     def _load_relays(self, v2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(v1, v2) of the load-torque observer's relays (16) in equilibrium with v2 (clipped

@@ -13,7 +13,10 @@ times the noise measured on each signal.
   ``stall_time`` of a stalled creep (growing while the slope bound over the last
   ``stall_time`` or so of growth stays below 0.05 s/m);
 * held while |mu| recovers as the creep falls (coming back over the peak);
-* cleared after ``dwell`` of a clearly positive slope (or of an eased torque: below
+* cleared after ``dwell`` of re-adhesion evidence also while the torque still moves (the
+  creep falling back below its value at the rise, the torque below
+  ``kernels.READHESION_SHARE`` of its value then, and |mu| falling unless the torque moves;
+  issue #31), or of a clearly positive slope (or of an eased torque: below
   ``kernels.EASED_SHARE`` of its value at the rise, settled, with |mu| below that share of its
   value then, the creep back below its value then and the wheel moving as a train can), or
   after ``steady_clear_time`` of steady

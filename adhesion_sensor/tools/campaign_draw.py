@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from adhesion_sim.adhesion_curves import MODELS
+
 #: Documented ranges of the campaign (docs/flag.md); uniform unless stated.
 RANGES = {
     "axle_load": (16_000.0, 32_000.0),          # W [kg]
@@ -19,13 +21,19 @@ RANGES = {
     "torque_noise_relative": (0.0, 0.03),       # RMS share of |T_m|
     "stamp_jitter": (0.0, 0.1),                 # RMS share of the period
     "initial_speed": (3.0, 30.0),               # [m/s] (standstill starts: 0.5 m/s)
+    "easing": (0.05, 0.5),                      # [s] torque cut or brake release after a slip
 }
-#: The curve families drawn (``adhesion_curves.MODELS`` but the stiff ``polach_steep`` sets:
-#: drawing them changes every draw and needs integration steps below 1 us for braking runs).
-CURVES = ("exponential", "polach", "magic")
+#: The curve families drawn: every one of ``adhesion_curves.MODELS``.
+CURVES = MODELS
 KINDS = ("constant", "notches", "ramp_past_peak", "braking", "cut", "rail_change")
 STARTS = ("standstill", "pulling", "moving")
 DURATION = 8.0                                  # [s] published time of every run
+
+
+def _easing(rng) -> float:
+    """[s] how long the driver or the controller takes to cut the torque (or release the brake)
+    after a slip or slide: the re-adhesion episodes of issue #31."""
+    return float(rng.uniform(*RANGES["easing"]))
 
 
 def _peak_mu(model: str, condition: str, speed: float) -> float:
@@ -35,11 +43,12 @@ def _peak_mu(model: str, condition: str, speed: float) -> float:
 
 
 def _stiffness(model: str, conditions: list[str], speed: float) -> float:
-    """Largest slope d(mu)/dv_s [s/m] near zero creep of these conditions at ``speed``."""
+    """Largest slope d(mu)/dv_s [s/m] at zero creep (10 um/s) of these conditions at
+    ``speed`` (the stiff Polach sets are steepest there)."""
     from adhesion_sim.adhesion_curves import BlendedCurve, CurveParams
     params = CurveParams.for_conditions(model, conditions)
     curve = BlendedCurve(params, params, np.ones(len(conditions)))
-    v_s = np.full(len(conditions), 1e-3)
+    v_s = np.full(len(conditions), 1e-5)
     return float(np.max(curve.slope(v_s, max(speed, 0.1))))
 
 
@@ -57,6 +66,10 @@ def draw_scenario(seed: int, index: int) -> dict:
                                             )}
     model = str(rng.choice(CURVES))
     kind = str(rng.choice(KINDS))
+    if kind == "braking" and model == "polach_steep":
+        # a wheel braked towards standstill on a contact that stiff needs integration steps
+        # below 1 us (the fixed-step plant): braking runs take Polach's measured sets
+        model = "polach"
     start = str(rng.choice(STARTS))
     n_axles = int(rng.choice([1, 1, 1, 2, 4, 6]))
     rate = float(np.exp(rng.uniform(*np.log(RANGES["publish_rate"]))))
@@ -91,12 +104,12 @@ def draw_scenario(seed: int, index: int) -> dict:
         t_over = at(float(rng.uniform(1.5, 3.0)))
         t_cut = round(t_over + float(rng.uniform(0.3, 1.2)), 3)     # the driver's reaction
         points = [[0.0, level], [at(0.5), level], [t_over, over], [t_cut, over],
-                  [round(t_cut + 0.1, 3), 0.0], [t1, 0.0]]   # cut: the rest set below
+                  [round(t_cut + _easing(rng), 3), 0.0], [t1, 0.0]]   # cut: the rest set below
     elif kind == "braking":
         over = -float(rng.uniform(0.5, 1.5)) * mu_peak * per_mu
         t_ease = at(float(rng.uniform(1.8, 2.7)))
         points = [[0.0, -level], [at(0.5), -level], [at(1.5), over], [t_ease, over],
-                  [round(t_ease + 0.1, 3), 0.0], [t1, 0.0]]   # eased: the rest set below
+                  [round(t_ease + _easing(rng), 3), 0.0], [t1, 0.0]]   # eased: the rest below
     elif kind == "cut":
         t_cut = at(float(rng.uniform(1.0, 3.0)))
         t_back = round(t_cut + float(rng.uniform(0.5, 2.0)), 3)

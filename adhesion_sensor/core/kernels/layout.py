@@ -14,19 +14,23 @@ STARTED, PRIMED, AGE, FIRST_THETA, WHEEL_ACCEL, ACCEL_MATCHED, TORQUE_FILTERED, 
     TORQUE_SLOWER = range(9)
 
 #: CascadedSMO state rows: (14) x1, x2; (30)-(31) z1, z2, z3; filtered (29), (53); T_m of the
-#: previous sample; switching terms v1..v5 of the previous sample; the shadow of the
-#: load-torque observer (its x1, x2, v1, v2 and filtered (29)) and T_m through the torque
-#: path's two lags (gains rule 5, ``smo_axle``).
-SMO_ROWS = ("x1", "x2", "z1", "z2", "z3", "load_torque", "load_torque_dot", "torque_prev",
-            "v1", "v2", "v3", "v4", "v5", "shadow_x1", "shadow_x2", "shadow_v1", "shadow_v2",
-            "shadow_load_torque", "torque_path1", "torque_path2")
-X1, X2, Z1, Z2, Z3, LOAD, LOAD_DOT, TORQUE_PREV, V1, V2, V3, V4, V5, XS1, XS2, VS1, VS2, \
-    LOAD_SHADOW, TORQUE_PATH1, TORQUE_PATH2 = range(20)
+#: previous sample; switching terms v1..v5 of the previous sample; then the shadow (the same
+#: rows, SHADOW further on: the observers on a shaft that T_m drives against an equal load),
+#: T_m through the torque path's two lags and the inertia torque's rate through a further lag
+#: (gains rule 5, ``smo_axle``).
+OBSERVER_ROWS = ("x1", "x2", "z1", "z2", "z3", "load_torque", "load_torque_dot", "torque_prev",
+                 "v1", "v2", "v3", "v4", "v5")
+SHADOW = len(OBSERVER_ROWS)
+SMO_ROWS = (*OBSERVER_ROWS, *(f"shadow_{name}" for name in OBSERVER_ROWS), "torque_path1",
+            "torque_path2", "inertia_rate_slow")
+X1, X2, Z1, Z2, Z3, LOAD, LOAD_DOT, TORQUE_PREV, V1, V2, V3, V4, V5 = range(SHADOW)
+TORQUE_PATH1, TORQUE_PATH2, INERTIA_RATE_SLOW = range(2 * SHADOW, 2 * SHADOW + 3)
 #: ImplicitCascadedSMO state rows: SMO_ROWS plus the inner stages of its output filters
-#: (``smo_implicit_axle``), the shadow's among them.
-IMPLICIT_ROWS = (*SMO_ROWS, "load_torque_stage", "load_torque_dot_stage1",
-                 "load_torque_dot_stage2", "shadow_load_torque_stage")
-LOAD_STAGE, LOAD_DOT_STAGE1, LOAD_DOT_STAGE2, LOAD_SHADOW_STAGE = range(20, 24)
+#: (``smo_implicit_axle``), then the shadow's (SHADOW_STAGES further on).
+STAGE_ROWS = ("load_torque_stage", "load_torque_dot_stage1", "load_torque_dot_stage2")
+SHADOW_STAGES = len(STAGE_ROWS)
+IMPLICIT_ROWS = (*SMO_ROWS, *STAGE_ROWS, *(f"shadow_{name}" for name in STAGE_ROWS))
+LOAD_STAGE, LOAD_DOT_STAGE1, LOAD_DOT_STAGE2 = range(len(SMO_ROWS), len(SMO_ROWS) + 3)
 #: first-order lags in cascade that read the implicit SMO's (29) (``smo_implicit_axle``; its
 #: DC delay is this many 1/W); (53) is read through three at omega_o
 IMPLICIT_LOAD_ORDER = 2

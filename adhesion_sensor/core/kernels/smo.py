@@ -29,12 +29,11 @@ from adhesion_sensor.core.kernels.layout import (
     G_MU_PER_LOAD,
     G_SETTLE,
     IMPLICIT_LOAD_ORDER,
+    INERTIA_RATE_SLOW,
     LOAD,
     LOAD_DOT,
     LOAD_DOT_STAGE1,
     LOAD_DOT_STAGE2,
-    LOAD_SHADOW,
-    LOAD_SHADOW_STAGE,
     LOAD_STAGE,
     MU,
     MU_DOT,
@@ -43,6 +42,8 @@ from adhesion_sensor.core.kernels.layout import (
     RESIDUAL,
     RUN,
     SECOND,
+    SHADOW,
+    SHADOW_STAGES,
     SPEED,
     TORQUE_PATH1,
     TORQUE_PATH2,
@@ -54,12 +55,8 @@ from adhesion_sensor.core.kernels.layout import (
     V3,
     V4,
     V5,
-    VS1,
-    VS2,
     X1,
     X2,
-    XS1,
-    XS2,
     Z1,
     Z2,
     Z3,
@@ -69,6 +66,9 @@ from adhesion_sensor.core.kernels.start import converged_axle, flag_signals, sta
 #: bandwidth of each of the torque path's two lags (gains rule 5) in W, the load-torque
 #: observer's bandwidth
 TORQUE_PATH_FACTOR = 1.0
+#: time constant of the inertia lead's step test (``slow_inertia_rate``) in DC group delays of
+#: (29)
+INERTIA_TEST_LAGS = 30.0
 
 
 @jit
@@ -93,15 +93,18 @@ def smo_start(s, base, i, theta, torque, dt, implicit):
     h the step to advance by (0 until the axle runs)."""
     phase, speed = start_axle(base, i, theta, torque, dt)
     if phase == FRESH:
-        s[X1, i] = s[Z1, i] = theta
-        s[X2, i] = s[Z2, i] = 0.0
-        s[Z3, i] = s[LOAD, i] = torque
-        s[LOAD_DOT, i] = 0.0
-        s[XS1, i] = s[XS2, i] = s[VS1, i] = s[VS2, i] = 0.0
-        s[LOAD_SHADOW, i] = s[TORQUE_PATH1, i] = s[TORQUE_PATH2, i] = torque
+        for o, angle in ((0, theta), (SHADOW, 0.0)):       # the observers and their shadow
+            s[X1 + o, i] = s[Z1 + o, i] = angle
+            s[X2 + o, i] = s[Z2 + o, i] = s[LOAD_DOT + o, i] = 0.0
+            s[Z3 + o, i] = s[LOAD + o, i] = torque
+            for v in range(V1, V5 + 1):
+                s[v + o, i] = 0.0
+        s[TORQUE_PATH1, i] = s[TORQUE_PATH2, i] = torque
+        s[INERTIA_RATE_SLOW, i] = 0.0
         if implicit:
-            s[LOAD_STAGE, i] = s[LOAD_SHADOW_STAGE, i] = torque
-            s[LOAD_DOT_STAGE1, i] = s[LOAD_DOT_STAGE2, i] = 0.0
+            for o in (0, SHADOW_STAGES):
+                s[LOAD_STAGE + o, i] = torque
+                s[LOAD_DOT_STAGE1 + o, i] = s[LOAD_DOT_STAGE2 + o, i] = 0.0
         s[TORQUE_PREV, i] = torque
     elif phase == SECOND:
         s[X1, i] = s[Z1, i] = theta
@@ -111,53 +114,65 @@ def smo_start(s, base, i, theta, torque, dt, implicit):
 
 
 @jit
-def smo_axle(s, base, g, i, theta, torque, dt, out):
-    """One sample of axle i of the cascaded SMO: load-torque observer (14)-(16), (24), (29),
-    derivative observer (30)-(32), (43), (48), (53), mu and d(mu)/dt by (9)-(10); fills out[:8]
-    (``OUT_ROWS``) and out[CONVERGED]."""
+def observers(s, g, i, o, theta, tq, h):
+    """Predict and correct the load-torque observer (14)-(16), (24), (29) and the derivative
+    observer (30)-(32), (43), (48), (53) of axle i in rows offset by o (0, or SHADOW for the
+    shadow) with the angle theta and the previous sample's torque tq over h; returns the
+    residual E1 (33)."""
     k1, d1, k2, d2 = g[G_K1], g[G_DELTA1], g[G_K2], g[G_DELTA2]
     kappa1, d3, kappa2, d4 = g[G_KAPPA1], g[G_DELTA3], g[G_KAPPA2], g[G_DELTA4]
-    kappa3, d5 = g[G_KAPPA3], g[G_DELTA5]
-    w, w_load, j = g[G_BANDWIDTH], g[G_LOAD_BANDWIDTH], g[G_INERTIA]
-    settle, k_mu = g[G_SETTLE], g[G_MU_PER_LOAD]
-    phase, h = smo_start(s, base, i, theta, torque, dt, False)
+    kappa3, d5, j = g[G_KAPPA3], g[G_DELTA5], g[G_INERTIA]
     # Predict from the previous sample to this one with the previous torque and switching
     # terms: observers (14) and (30)-(31), forward Euler.
-    tq = s[TORQUE_PREV, i]
-    s[X1, i] += h * (s[X2, i] + s[V1, i])                       # (14)
-    s[X2, i] += h * (tq / j + s[V2, i])                          # (14)
-    s[Z1, i] += h * (s[Z2, i] + s[V3, i])                       # (30)
-    s[Z2, i] += h * ((tq - s[Z3, i]) / j + s[V4, i])             # (30)
-    s[Z3, i] += h * s[V5, i]                                      # (31)
+    s[X1 + o, i] += h * (s[X2 + o, i] + s[V1 + o, i])                  # (14)
+    s[X2 + o, i] += h * (tq / j + s[V2 + o, i])                         # (14)
+    s[Z1 + o, i] += h * (s[Z2 + o, i] + s[V3 + o, i])                  # (30)
+    s[Z2 + o, i] += h * ((tq - s[Z3 + o, i]) / j + s[V4 + o, i])        # (30)
+    s[Z3 + o, i] += h * s[V5 + o, i]                                     # (31)
     # Correct with this sample's angle.
     # Load-torque observer: e1 (17), v1 (16), e2 by (24), v2 (16), T_L by (29).
-    v1 = relay(theta - s[X1, i], k1, d1)
+    v1 = relay(theta - s[X1 + o, i], k1, d1)
     v2 = relay(v1, k2, d2)
-    load_raw = -j * v2
     # Derivative observer: E1 (33), v3 (32), E2 by (43), v4, E3 by (48), v5, dT_L/dt (53).
-    residual = theta - s[Z1, i]
+    residual = theta - s[Z1 + o, i]
     v3 = relay(residual, kappa1, d3)
     v4 = relay(v3, kappa2, d4)
     v5 = relay(-j * v4, kappa3, d5)
-    s[V1, i], s[V2, i], s[V3, i], s[V4, i], s[V5, i] = v1, v2, v3, v4, v5
-    # The shadow: the load-torque observer (14)-(16) on a shaft that T_m drives against an
-    # equal load (its angle stays 0), so its (29) is T_m through the observer (gains rule 5).
-    s[XS1, i] += h * (s[XS2, i] + s[VS1, i])
-    s[XS2, i] += h * (tq / j + s[VS2, i])
-    s[VS1, i] = relay(-s[XS1, i], k1, d1)
-    s[VS2, i] = relay(s[VS1, i], k2, d2)
+    s[V1 + o, i], s[V2 + o, i], s[V3 + o, i], s[V4 + o, i], s[V5 + o, i] = v1, v2, v3, v4, v5
+    # Equivalent controls through first-order filters (exact discretisation per dt).
+    s[LOAD + o, i] += (1.0 - math.exp(-g[G_LOAD_BANDWIDTH] * h)) * (-j * v2 - s[LOAD + o, i])
+    s[LOAD_DOT + o, i] += (1.0 - math.exp(-g[G_BANDWIDTH] * h)) * (v5 - s[LOAD_DOT + o, i])
+    return residual
+
+
+@jit
+def smo_axle(s, base, g, i, theta, torque, dt, out):
+    """One sample of axle i of the cascaded SMO: load-torque observer (14)-(16), (24), (29),
+    derivative observer (30)-(32), (43), (48), (53) and their shadow (gains rule 5: the same
+    observers on a shaft that T_m drives against an equal load, so its angle stays 0 and they
+    read T_m and its rate), mu and d(mu)/dt by (9)-(10); fills out[:8] (``OUT_ROWS``) and
+    out[CONVERGED]."""
+    phase, h = smo_start(s, base, i, theta, torque, dt, False)
+    tq = s[TORQUE_PREV, i]
+    residual = observers(s, g, i, 0, theta, tq, h)
+    observers(s, g, i, SHADOW, 0.0, tq, h)
     s[TORQUE_PREV, i] = torque
-    # Equivalent control through a first-order filter (exact discretisation per dt).
-    a = 1.0 - math.exp(-w_load * h)
-    s[LOAD, i] += a * (load_raw - s[LOAD, i])
-    s[LOAD_SHADOW, i] += a * (-j * s[VS2, i] - s[LOAD_SHADOW, i])
-    s[LOAD_DOT, i] += (1.0 - math.exp(-w * h)) * (v5 - s[LOAD_DOT, i])
-    torque_path(s, i, tq, w_load, h)
-    lag_time = load_lag(s, g, i, False)
+    smo_outputs(s, base, g, i, tq, torque, h, residual, False, out)
+    out[SPEED] = s[Z2, i] + (s[V3, i] if phase == RUN else 0.0)
+
+
+@jit
+def smo_outputs(s, base, g, i, tq, torque, h, residual, implicit, out):
+    """Advance the torque path with the previous sample's torque tq and the inertia rate
+    (gains rule 5), and fill out with the estimates and the flag signals of axle i (this
+    sample's torque ``torque``) after a step of either SMO."""
+    torque_path(s, i, tq, g[G_LOAD_BANDWIDTH], h)
+    lag_time = load_lag(s, g, i, implicit)
+    slow_inertia_rate(s, i, lag_time, h)
     smo_estimates(s, g, i, lag_time, out)
-    out[SPEED] = s[Z2, i] + (v3 if phase == RUN else 0.0)
     out[ACCEL], out[TORQUE_RATE], out[TORQUE_SURGE], converged = flag_signals(
-        base, i, torque, h, s[LOAD, i], lag_time, j, w, settle, k_mu)
+        base, i, torque, h, s[LOAD, i], lag_time, g[G_INERTIA], g[G_BANDWIDTH], g[G_SETTLE],
+        g[G_MU_PER_LOAD])
     out[RESIDUAL] = residual
     out[CONVERGED] = 1.0 if converged else 0.0
 
@@ -182,12 +197,40 @@ def torque_path(s, i, torque, w_load, h):
 
 
 @jit
+def inertia_rate(s, i):
+    """The rate of axle i's load torque that is not T_m's, -d(J_m d(omega)/dt)/dt: dT_L/dt (53)
+    minus the shadow's (T_m's rate through the same observer)."""
+    return s[LOAD_DOT, i] - s[LOAD_DOT + SHADOW, i]
+
+
+@jit
+def lead_rate(rate, slow):
+    """The share of a rate that a lead may use: ``rate`` where it holds steady against
+    ``slow`` (its value through a further lag: a ramp), falling to 0 where it moves (the pulse
+    a step leaves): sgn(rate) max(|rate| - |rate - slow|, 0)."""
+    if rate * slow <= 0.0:
+        return 0.0
+    share = abs(rate) - abs(rate - slow)
+    return math.copysign(share, rate) if share > 0.0 else 0.0
+
+
+@jit
+def slow_inertia_rate(s, i, lag_time, h):
+    """Advance axle i's inertia rate through the lead's step test, a lag of INERTIA_TEST_LAGS
+    x ``lag_time``, by h [s] (gains rule 5)."""
+    s[INERTIA_RATE_SLOW, i] += (1.0 - math.exp(-h / (INERTIA_TEST_LAGS * lag_time))) * (
+        inertia_rate(s, i) - s[INERTIA_RATE_SLOW, i])
+
+
+@jit
 def smo_estimates(s, g, i, lag_time, out):
     """T_L, dT_L/dt, mu (9) and d(mu)/dt (10) of axle i from its state into out. Rule 5 of
     gains: T_L is the filtered equivalent control (29) with its lag on T_m replaced by the
-    torque path's: (29) + lag_compensation x (T_m through the torque path - the shadow's (29),
-    which is T_m through the load-torque observer)."""
-    load = s[LOAD, i] + g[G_LAG] * (s[TORQUE_PATH2, i] - s[LOAD_SHADOW, i])
+    torque path's ((29) + lag_compensation x (T_m through the torque path - the shadow's
+    (29), which is T_m through the load-torque observer)) and its lag on the inertia torque
+    led by ``lag_time`` times the steady part of that torque's rate."""
+    lead = lag_time * lead_rate(inertia_rate(s, i), s[INERTIA_RATE_SLOW, i])
+    load = s[LOAD, i] + g[G_LAG] * (s[TORQUE_PATH2, i] - s[LOAD + SHADOW, i] + lead)
     out[MU] = g[G_MU_PER_LOAD] * load
     out[MU_DOT] = g[G_MU_PER_LOAD] * s[LOAD_DOT, i]
     out[OUT_LOAD] = load
@@ -233,48 +276,45 @@ def smo_implicit_axle(s, base, g, i, theta, torque, dt, out):
     (53) without filtering. Measurement noise goes through them unattenuated, so (29) is read
     through IMPLICIT_LOAD_ORDER (2) first-order lags at W and (53) through three at omega_o:
     the roll-off orders of the smo's own error dynamics (gains rule 1)."""
-    k1, k2, kappa1, kappa2, kappa3 = g[G_K1], g[G_K2], g[G_KAPPA1], g[G_KAPPA2], g[G_KAPPA3]
-    w, w_load, j = g[G_BANDWIDTH], g[G_LOAD_BANDWIDTH], g[G_INERTIA]
     h = smo_start(s, base, i, theta, torque, dt, True)[1]
     tq = s[TORQUE_PREV, i]
+    residual = implicit_observers(s, g, i, 0, 0, theta, tq, h)
+    implicit_observers(s, g, i, SHADOW, SHADOW_STAGES, 0.0, tq, h)
+    s[TORQUE_PREV, i] = torque
+    smo_outputs(s, base, g, i, tq, torque, h, residual, True, out)
+    out[SPEED] = s[Z2, i]
+
+
+@jit
+def implicit_observers(s, g, i, o, so, theta, tq, h):
+    """``observers`` with implicit relays (``smo_implicit_axle``): rows offset by o, filter
+    stages by so (0, 0 or SHADOW, SHADOW_STAGES for the shadow); returns the residual."""
+    k1, k2, kappa1, kappa2, kappa3 = g[G_K1], g[G_K2], g[G_KAPPA1], g[G_KAPPA2], g[G_KAPPA3]
+    w, w_load, j = g[G_BANDWIDTH], g[G_LOAD_BANDWIDTH], g[G_INERTIA]
     # (14), (16): x1' = x1 + h (x2 + v1), v1 in k1 Sgn(theta - x1')
-    v1 = implicit_relay(theta - s[X1, i] - h * s[X2, i], h, k1)
-    s[X1, i] += h * (s[X2, i] + v1)
+    v1 = implicit_relay(theta - s[X1 + o, i] - h * s[X2 + o, i], h, k1)
+    s[X1 + o, i] += h * (s[X2 + o, i] + v1)
     # e2 = v1 by (24); (14): x2' = x2 + h (T_m / J + v2), v2 in k2 Sgn(v1 - h (T_m / J + v2))
     v2 = implicit_relay(v1 - h * tq / j, h, k2)
-    s[X2, i] += h * (tq / j + v2)
+    s[X2 + o, i] += h * (tq / j + v2)
     # (30), (32): z1' = z1 + h (z2 + v3), v3 in kappa1 Sgn(theta - z1')
-    residual = theta - s[Z1, i] - h * s[Z2, i]
+    residual = theta - s[Z1 + o, i] - h * s[Z2 + o, i]
     v3 = implicit_relay(residual, h, kappa1)
-    s[Z1, i] += h * (s[Z2, i] + v3)
+    s[Z1 + o, i] += h * (s[Z2 + o, i] + v3)
     # E2 = v3 by (43); (30): z2' = z2 + h ((T_m - z3) / J + v4), v4 in kappa2 Sgn(E2')
-    drive = (tq - s[Z3, i]) / j
+    drive = (tq - s[Z3 + o, i]) / j
     v4 = implicit_relay(v3 - h * drive, h, kappa2)
-    s[Z2, i] += h * (drive + v4)
+    s[Z2 + o, i] += h * (drive + v4)
     # E3 = -J v4 by (48); (31): z3' = z3 + h v5, v5 in kappa3 Sgn(E3 - h v5); (53) reads v5
     v5 = implicit_relay(-j * v4, h, kappa3)
-    s[Z3, i] += h * v5
-    s[V1, i], s[V2, i], s[V3, i], s[V4, i], s[V5, i] = v1, v2, v3, v4, v5
-    # the shadow (gains rule 5; ``smo_axle``), implicit as the observer
-    s[VS1, i] = implicit_relay(-s[XS1, i] - h * s[XS2, i], h, k1)
-    s[XS1, i] += h * (s[XS2, i] + s[VS1, i])
-    s[VS2, i] = implicit_relay(s[VS1, i] - h * tq / j, h, k2)
-    s[XS2, i] += h * (tq / j + s[VS2, i])
-    s[TORQUE_PREV, i] = torque
+    s[Z3 + o, i] += h * v5
+    s[V1 + o, i], s[V2 + o, i], s[V3 + o, i], s[V4 + o, i], s[V5 + o, i] = v1, v2, v3, v4, v5
     a = 1.0 - math.exp(-w_load * h)
-    s[LOAD_STAGE, i] += a * (-j * v2 - s[LOAD_STAGE, i])                    # (29)
-    s[LOAD, i] += a * (s[LOAD_STAGE, i] - s[LOAD, i])
-    s[LOAD_SHADOW_STAGE, i] += a * (-j * s[VS2, i] - s[LOAD_SHADOW_STAGE, i])
-    s[LOAD_SHADOW, i] += a * (s[LOAD_SHADOW_STAGE, i] - s[LOAD_SHADOW, i])
-    torque_path(s, i, tq, w_load, h)
+    s[LOAD_STAGE + so, i] += a * (-j * v2 - s[LOAD_STAGE + so, i])                  # (29)
+    s[LOAD + o, i] += a * (s[LOAD_STAGE + so, i] - s[LOAD + o, i])
     b = 1.0 - math.exp(-w * h)
-    s[LOAD_DOT_STAGE1, i] += b * (v5 - s[LOAD_DOT_STAGE1, i])               # (53)
-    s[LOAD_DOT_STAGE2, i] += b * (s[LOAD_DOT_STAGE1, i] - s[LOAD_DOT_STAGE2, i])
-    s[LOAD_DOT, i] += b * (s[LOAD_DOT_STAGE2, i] - s[LOAD_DOT, i])
-    lag_time = load_lag(s, g, i, True)
-    smo_estimates(s, g, i, lag_time, out)
-    out[SPEED] = s[Z2, i]
-    out[ACCEL], out[TORQUE_RATE], out[TORQUE_SURGE], converged = flag_signals(
-        base, i, torque, h, s[LOAD, i], lag_time, j, w, g[G_SETTLE], g[G_MU_PER_LOAD])
-    out[RESIDUAL] = residual
-    out[CONVERGED] = 1.0 if converged else 0.0
+    s[LOAD_DOT_STAGE1 + so, i] += b * (v5 - s[LOAD_DOT_STAGE1 + so, i])             # (53)
+    s[LOAD_DOT_STAGE2 + so, i] += b * (s[LOAD_DOT_STAGE1 + so, i]
+                                       - s[LOAD_DOT_STAGE2 + so, i])
+    s[LOAD_DOT + o, i] += b * (s[LOAD_DOT_STAGE2 + so, i] - s[LOAD_DOT + o, i])
+    return residual
