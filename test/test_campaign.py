@@ -75,7 +75,7 @@ def test_small_campaign_detects_every_slip_in_time(small_campaign):
 
 def test_small_campaign_flags_little_stable_time(small_campaign):
     """Issue #10's bars on the flagged share of stable time: p95 <= 1 %, worst <= 5 %; no
-    rise in a steady pull at constant torque. (On larger draws the p95 is 0.75 % for seed
+    rise in a steady pull at constant torque. (On larger draws the p95 is 1.13 % for seed
     2026 and 1.82 % for seed 11's 100 runs: results/campaign*.md, README "The peak flag".)"""
     s = small_campaign
     assert s["stable_flagged_share"]["median"] == 0.0
