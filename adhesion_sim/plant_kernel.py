@@ -38,6 +38,22 @@ def axle_mu(model, p, i, v_s, v_t):
     return _magic(v_s, p[0, i], p[1, i], p[2, i], p[3, i])
 
 
+#: [m/s] wheel speed below which an electric brake fades (the motor torque against the
+#: rotation falls linearly to 0 at standstill): a drive brakes a wheel down, it does not drive
+#: it backwards
+BRAKE_FADE_SPEED = 0.3
+
+
+@jit
+def applied_torque(torque, omega, k_speed):
+    """The motor torque [N m] the drive applies at motor speed omega [rad/s] for the scheduled
+    ``torque``: as scheduled, but a braking torque (against the rotation) fades below
+    BRAKE_FADE_SPEED of wheel speed."""
+    if torque * omega >= 0.0:
+        return torque
+    return torque * min(abs(omega * k_speed) / BRAKE_FADE_SPEED, 1.0)
+
+
 @jit
 def derivatives(omega, v_t, torque, model, p_from, p_to, weight, c, d_omega):
     """d(omega)/dt of every axle into d_omega [rad/s^2]; returns dv_t/dt [m/s^2].
@@ -54,7 +70,7 @@ def derivatives(omega, v_t, torque, model, p_from, p_to, weight, c, d_omega):
         w = weight[i]
         if w < 1.0:
             mu = (1.0 - w) * axle_mu(model, p_from, i, v_s, v_t) + w * mu
-        d_omega[i] = (torque[i] - mu * k_torque) / inertia
+        d_omega[i] = (applied_torque(torque[i], omega[i], k_speed) - mu * k_torque) / inertia
         traction += mu
     drag = n * (math.tanh(v_t / 0.05) * c[5] + c[6] * v_t + c[7] * v_t * abs(v_t))
     return (traction * normal_force - drag) / mass - c[8]
@@ -110,7 +126,7 @@ def advance(state, theta, omega, last_torque, t_end, h, t_start, torque_start, t
         for i in range(n):
             theta[i] += dt / 6.0 * (6.0 * omega[i] + dt * (a1[i] + a2[i] + a3[i]))
             omega[i] += dt / 6.0 * (a1[i] + 2.0 * a2[i] + 2.0 * a3[i] + a4[i])
-            last_torque[i] = tq2[i]
+            last_torque[i] = applied_torque(tq2[i], omega[i], c[0])
         travelled = dt / 6.0 * (6.0 * v0 + dt * (b1 + b2 + b3))
         state[1] += travelled
         state[2] = v0 + dt / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)

@@ -98,6 +98,21 @@ def test_braking_gives_negative_adhesion():
     assert s.truth.creep_speed[0] < 0 and s.truth.mu[0] < 0 and s.truth.load_torque[0] < 0
 
 
+def test_an_electric_brake_fades_at_standstill_and_never_drives_the_wheel_backwards():
+    """A brake torque far beyond the adhesion of leaves locks the wheel within a fraction of a
+    second: the drive's brake torque fades below BRAKE_FADE_SPEED of wheel speed, so the wheel
+    stops (it used to be driven backwards at tens of m/s) and the published torque is the
+    torque applied."""
+    from adhesion_sim.plant_kernel import BRAKE_FADE_SPEED
+    sc = parse_scenario({"duration": 1.0, "initial_speed": 10.0, "rail": {"initial": "leaves"},
+                         "torque": {"type": "constant", "value": -12000.0}})
+    samples = run(sc)
+    wheel = np.array([s.truth.wheel_speed[0] for s in samples])
+    assert wheel.min() > -0.01 and wheel[-1] < BRAKE_FADE_SPEED
+    torque = np.array([s.motor_torque[0] for s in samples])
+    assert torque[0] == pytest.approx(-12000.0) and abs(torque[-1]) < 12000.0 * 0.5
+
+
 def _variant(name: str, **changes):
     import yaml
 
