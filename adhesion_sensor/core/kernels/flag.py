@@ -71,8 +71,8 @@ EXCURSION_LIMIT = 2.0
 #: the wheel moving as a train can).
 EASED_SHARE = 0.5
 #: [-] share of the motor torque at the flag's rise (along the adhesion) below which a wheel
-#: whose creep is back below its value then, and not growing, and that moves as a train can,
-#: has re-adhered (issue #31): evidence that also counts while the torque still moves.
+#: whose creep falls and is back below its value then has re-adhered (issue #31): evidence
+#: that also counts while the torque still moves.
 READHESION_SHARE = 0.9
 #: [s] memory of the recent |mu| peak behind the bounds on the train's acceleration and of
 #: the budget by which the reference may rise.
@@ -239,7 +239,7 @@ def peak_axle(f, c, i, mu, mu_dot, motor_accel, torque_rate, torque_surge, torqu
     f[STALL_T, i] = window
     # re-adhesion, also while the torque is still being eased (the slope evidence above waits
     # for the torque to settle): the torque below READHESION_SHARE of its value at the rise,
-    # the creep back below its value then and not growing, the wheel moving as a train can
+    # the creep falling and back below its value then, |mu| falling unless the torque moves
     readhered = (flag and falling and f[EXCURSION, i] < 0.0 and (shrinks or not calm)
                  and sigma * torque < READHESION_SHARE * f[TORQUE_AT_RISE, i])
     f[CLEAR_T, i] = f[CLEAR_T, i] + h if (positive or readhered) and not negative else 0.0

@@ -15,7 +15,8 @@ STARTED, PRIMED, AGE, FIRST_THETA, WHEEL_ACCEL, ACCEL_MATCHED, TORQUE_FILTERED, 
 
 #: CascadedSMO state rows: (14) x1, x2; (30)-(31) z1, z2, z3; filtered (29), (53); T_m of the
 #: previous sample; switching terms v1..v5 of the previous sample; then the shadow (the same
-#: rows, SHADOW further on: the observers on a shaft that T_m drives against an equal load),
+#: rows, SHADOW further on: the observers on a shaft that T_m drives against an equal load;
+#: its torque_prev row is not used, the observers' T_m is shared),
 #: T_m through the torque path's two lags and the inertia torque's rate through a further lag
 #: (gains rule 5, ``smo_axle``).
 OBSERVER_ROWS = ("x1", "x2", "z1", "z2", "z3", "load_torque", "load_torque_dot", "torque_prev",

@@ -114,11 +114,11 @@ def smo_start(s, base, i, theta, torque, dt, implicit):
 
 
 @jit
-def observers(s, g, i, o, theta, tq, h):
+def observers(s, g, i, o, theta, tq, h, a, b):
     """Predict and correct the load-torque observer (14)-(16), (24), (29) and the derivative
     observer (30)-(32), (43), (48), (53) of axle i in rows offset by o (0, or SHADOW for the
-    shadow) with the angle theta and the previous sample's torque tq over h; returns the
-    residual E1 (33)."""
+    shadow) with the angle theta and the previous sample's torque tq over h; a, b the gains
+    of (29)'s and (53)'s filters over h (``filter_gains``). Returns the residual E1 (33)."""
     k1, d1, k2, d2 = g[G_K1], g[G_DELTA1], g[G_K2], g[G_DELTA2]
     kappa1, d3, kappa2, d4 = g[G_KAPPA1], g[G_DELTA3], g[G_KAPPA2], g[G_DELTA4]
     kappa3, d5, j = g[G_KAPPA3], g[G_DELTA5], g[G_INERTIA]
@@ -140,9 +140,16 @@ def observers(s, g, i, o, theta, tq, h):
     v5 = relay(-j * v4, kappa3, d5)
     s[V1 + o, i], s[V2 + o, i], s[V3 + o, i], s[V4 + o, i], s[V5 + o, i] = v1, v2, v3, v4, v5
     # Equivalent controls through first-order filters (exact discretisation per dt).
-    s[LOAD + o, i] += (1.0 - math.exp(-g[G_LOAD_BANDWIDTH] * h)) * (-j * v2 - s[LOAD + o, i])
-    s[LOAD_DOT + o, i] += (1.0 - math.exp(-g[G_BANDWIDTH] * h)) * (v5 - s[LOAD_DOT + o, i])
+    s[LOAD + o, i] += a * (-j * v2 - s[LOAD + o, i])
+    s[LOAD_DOT + o, i] += b * (v5 - s[LOAD_DOT + o, i])
     return residual
+
+
+@jit
+def filter_gains(g, h):
+    """Gains over h [s] of the first-order filters at W ((29)) and at omega_o ((53)), exact
+    discretisation: computed once per step for the observers and their shadow."""
+    return 1.0 - math.exp(-g[G_LOAD_BANDWIDTH] * h), 1.0 - math.exp(-g[G_BANDWIDTH] * h)
 
 
 @jit
@@ -154,8 +161,9 @@ def smo_axle(s, base, g, i, theta, torque, dt, out):
     out[CONVERGED]."""
     phase, h = smo_start(s, base, i, theta, torque, dt, False)
     tq = s[TORQUE_PREV, i]
-    residual = observers(s, g, i, 0, theta, tq, h)
-    observers(s, g, i, SHADOW, 0.0, tq, h)
+    a, b = filter_gains(g, h)
+    residual = observers(s, g, i, 0, theta, tq, h, a, b)
+    observers(s, g, i, SHADOW, 0.0, tq, h, a, b)
     s[TORQUE_PREV, i] = torque
     smo_outputs(s, base, g, i, tq, torque, h, residual, False, out)
     out[SPEED] = s[Z2, i] + (s[V3, i] if phase == RUN else 0.0)
@@ -278,19 +286,20 @@ def smo_implicit_axle(s, base, g, i, theta, torque, dt, out):
     the roll-off orders of the smo's own error dynamics (gains rule 1)."""
     h = smo_start(s, base, i, theta, torque, dt, True)[1]
     tq = s[TORQUE_PREV, i]
-    residual = implicit_observers(s, g, i, 0, 0, theta, tq, h)
-    implicit_observers(s, g, i, SHADOW, SHADOW_STAGES, 0.0, tq, h)
+    a, b = filter_gains(g, h)
+    residual = implicit_observers(s, g, i, 0, 0, theta, tq, h, a, b)
+    implicit_observers(s, g, i, SHADOW, SHADOW_STAGES, 0.0, tq, h, a, b)
     s[TORQUE_PREV, i] = torque
     smo_outputs(s, base, g, i, tq, torque, h, residual, True, out)
     out[SPEED] = s[Z2, i]
 
 
 @jit
-def implicit_observers(s, g, i, o, so, theta, tq, h):
+def implicit_observers(s, g, i, o, so, theta, tq, h, a, b):
     """``observers`` with implicit relays (``smo_implicit_axle``): rows offset by o, filter
     stages by so (0, 0 or SHADOW, SHADOW_STAGES for the shadow); returns the residual."""
     k1, k2, kappa1, kappa2, kappa3 = g[G_K1], g[G_K2], g[G_KAPPA1], g[G_KAPPA2], g[G_KAPPA3]
-    w, w_load, j = g[G_BANDWIDTH], g[G_LOAD_BANDWIDTH], g[G_INERTIA]
+    j = g[G_INERTIA]
     # (14), (16): x1' = x1 + h (x2 + v1), v1 in k1 Sgn(theta - x1')
     v1 = implicit_relay(theta - s[X1 + o, i] - h * s[X2 + o, i], h, k1)
     s[X1 + o, i] += h * (s[X2 + o, i] + v1)
@@ -309,10 +318,8 @@ def implicit_observers(s, g, i, o, so, theta, tq, h):
     v5 = implicit_relay(-j * v4, h, kappa3)
     s[Z3 + o, i] += h * v5
     s[V1 + o, i], s[V2 + o, i], s[V3 + o, i], s[V4 + o, i], s[V5 + o, i] = v1, v2, v3, v4, v5
-    a = 1.0 - math.exp(-w_load * h)
     s[LOAD_STAGE + so, i] += a * (-j * v2 - s[LOAD_STAGE + so, i])                  # (29)
     s[LOAD + o, i] += a * (s[LOAD_STAGE + so, i] - s[LOAD + o, i])
-    b = 1.0 - math.exp(-w * h)
     s[LOAD_DOT_STAGE1 + so, i] += b * (v5 - s[LOAD_DOT_STAGE1 + so, i])             # (53)
     s[LOAD_DOT_STAGE2 + so, i] += b * (s[LOAD_DOT_STAGE1 + so, i]
                                        - s[LOAD_DOT_STAGE2 + so, i])
