@@ -2,17 +2,29 @@
 
 ros2 launch adhesion_sensor adhesion_demo.launch.py [scenario:=NAME] [closed_loop:=true]
     [managed:=true] [params_file:=PATH] [use_sim_time:=false] [profile:=production]
+    [secure:=true keystore:=DIR]
 (`ros2 launch adhesion_sensor adhesion_demo.launch.py --show-args` describes each argument.)
 The launch ends, stopping every node, when the plant's scenario ends (exit code 0), or when any
 node exits with a non-zero code: then the launch exits 1 with a one-line reason naming the
 node and its code (e.g. a parameter file that does not exist, an unknown scenario).
+secure:=true starts every node with its enclave of the keystore (``adhesion-keystore create
+DIR``) under ROS_SECURITY_STRATEGY=Enforce; it needs a ROS 2 build with DDS-Security (the PyPI
+wheels have none) and refuses, before any node starts, a missing keystore or enclave, and
+managed:=true (this launch's own lifecycle client would have no enclave).
 """
 
 import os
 
 import lifecycle_msgs.msg
 from ament_index_python.packages import get_package_share_directory
-from launch.actions import DeclareLaunchArgument, EmitEvent, LogInfo, RegisterEventHandler
+from launch.actions import (
+    DeclareLaunchArgument,
+    EmitEvent,
+    LogInfo,
+    OpaqueFunction,
+    RegisterEventHandler,
+    SetEnvironmentVariable,
+)
 from launch.conditions import IfCondition, UnlessCondition
 from launch.event_handlers import OnProcessExit
 from launch.events import Shutdown, matches_action
@@ -21,6 +33,7 @@ from launch_ros.actions import LifecycleNode, Node
 from launch_ros.event_handlers import OnStateTransition
 from launch_ros.events.lifecycle import ChangeState
 
+from adhesion_sensor.security import enclaves
 from launch import LaunchDescription
 
 
@@ -48,6 +61,24 @@ def _fail_on_error(node, success=()):
         on_exit=lambda event, context: _on_exit(event, context, success)))
 
 
+def _security(context):
+    """With secure:=true, the ROS_SECURITY_* variables of every node, or the launch's failure
+    naming what is missing; nothing otherwise."""
+    def value(name):
+        return LaunchConfiguration(name).perform(context)
+    if value("secure") != "true":
+        return None
+    if value("managed") == "true":
+        raise enclaves.KeystoreError("secure:=true with managed:=true: the launch's lifecycle "
+                                     "client has no enclave; drive the managed observer from "
+                                     f"the {enclaves.OPERATOR} enclave instead")
+    needed = [enclaves.OBSERVER, enclaves.PLANT]
+    if value("closed_loop") == "true":
+        needed.append(enclaves.CONTROLLER)
+    environment = enclaves.secure_environment(value("keystore"), needed)
+    return [SetEnvironmentVariable(name, text) for name, text in environment.items()]
+
+
 def generate_launch_description() -> LaunchDescription:
     share = get_package_share_directory("adhesion_sensor")
     scenario = LaunchConfiguration("scenario")
@@ -63,11 +94,13 @@ def generate_launch_description() -> LaunchDescription:
                                          "lock_parameters": lock_parameters}]
     observer = Node(package="adhesion_sensor", executable="adhesion_observer",
                     name="adhesion_observer", output="screen", parameters=observer_parameters,
+                    ros_arguments=["--enclave", enclaves.OBSERVER],
                     condition=UnlessCondition(managed))
     managed_observer = LifecycleNode(
         package="adhesion_sensor", executable="adhesion_observer_managed",
         name="adhesion_observer", namespace="", output="screen",
-        parameters=observer_parameters, condition=IfCondition(managed))
+        parameters=observer_parameters, ros_arguments=["--enclave", enclaves.OBSERVER],
+        condition=IfCondition(managed))
     configure = EmitEvent(event=ChangeState(
         lifecycle_node_matcher=matches_action(managed_observer),
         transition_id=lifecycle_msgs.msg.Transition.TRANSITION_CONFIGURE),
@@ -81,13 +114,15 @@ def generate_launch_description() -> LaunchDescription:
     # on wall time the plant stamps with wall time and publishes no /clock (else the
     # observer's latency would compare scenario stamps with the system clock)
     plant = Node(package="adhesion_sensor", executable="plant_node", name="adhesion_plant",
-                 output="screen", parameters=[{"scenario": scenario,
+                 output="screen", ros_arguments=["--enclave", enclaves.PLANT],
+                 parameters=[{"scenario": scenario,
                                                "torque_source": torque_source,
                                                "publish_clock": use_sim_time,
                                                "wait_for_subscribers": 1}])
     controller = Node(package="adhesion_sensor", executable="traction_controller",
                       name="traction_controller", output="screen",
                       condition=IfCondition(closed_loop),
+                      ros_arguments=["--enclave", enclaves.CONTROLLER],
                       parameters=[{"demand_scenario": scenario, "use_sim_time": use_sim_time}])
     return LaunchDescription([
         DeclareLaunchArgument("scenario", default_value="case1_dry_to_wet", description=(
@@ -109,6 +144,12 @@ def generate_launch_description() -> LaunchDescription:
             "profile", default_value="development", choices=["development", "production"],
             description="production: the observer refuses every runtime parameter change "
                         "(lock_parameters); development: ros2 param set tunes it live"),
+        DeclareLaunchArgument("secure", default_value="false", choices=["true", "false"],
+                              description="true: every node secured with its enclave of "
+                                          "keystore:= (SROS2, Enforce)"),
+        DeclareLaunchArgument("keystore", default_value="", description=(
+            "the SROS2 keystore of secure:=true (adhesion-keystore create DIR)")),
+        OpaqueFunction(function=_security),
         observer, managed_observer, configure, activate_when_configured, controller, plant,
         *(_fail_on_error(node) for node in (observer, managed_observer, controller)),
         _fail_on_error(plant, success=[

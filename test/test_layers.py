@@ -19,6 +19,8 @@ FORBIDDEN = {
                        "rosbags", "dask", "distributed", "pyarrow", *ROS),
     f"{SENSOR}.io": (f"{SENSOR}.nodes", f"{SENSOR}.tools", "adhesion_sim", "dask", *ROS),
     f"{SENSOR}.nodes": (f"{SENSOR}.tools", "adhesion_sim"),
+    f"{SENSOR}.security": (f"{SENSOR}.core", f"{SENSOR}.io", f"{SENSOR}.nodes",
+                           f"{SENSOR}.tools", "adhesion_sim", "rosbags", "numpy", *ROS),
     "adhesion_sim": (f"{SENSOR}.tools",),
 }
 
@@ -64,7 +66,7 @@ def test_every_module_is_in_a_layer_folder():
     flat = sorted(p.name for p in (ROOT / SENSOR).glob("*.py") if p.name != "__init__.py")
     assert flat == [], f"modules outside the layer folders: {flat}"
     assert {p.name for p in (ROOT / SENSOR).iterdir() if (p / "__init__.py").exists()} \
-        == {"core", "io", "nodes", "tools"}
+        == {"core", "io", "nodes", "security", "tools"}
 
 
 def test_the_rules_see_a_violation(tmp_path):

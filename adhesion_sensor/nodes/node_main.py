@@ -25,6 +25,7 @@ import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, qos_profile_sensor_data
 from rclpy.signals import SignalHandlerOptions
@@ -136,13 +137,32 @@ def wants_help(argv: list[str]) -> bool:
     return any(a in ("-h", "--help") for a in user)
 
 
+#: what Fast DDS answers when ROS_SECURITY_ENABLE=true on a build without DDS-Security
+NO_SECURITY_BUILD = "doesn't have the security libraries"
+
+
+def participant_error(exc: Exception) -> str:
+    """One line on why the node could not join DDS (``RCLError`` at construction)."""
+    text = str(exc)
+    if os.environ.get("ROS_SECURITY_ENABLE", "").lower() != "true":
+        return f"cannot create the node: {text.splitlines()[0]}"
+    if NO_SECURITY_BUILD in text:
+        return ("ROS_SECURITY_ENABLE=true, but this ROS 2 build has no DDS-Security (the PyPI "
+                "wheels have none): run secured on a build with it (docs/deployment.md)")
+    keystore = os.environ.get("ROS_SECURITY_KEYSTORE", "KEYSTORE")
+    return ("ROS_SECURITY_ENABLE=true and DDS-Security refused this node's enclave (the "
+            "security log above names the cause): check it with `adhesion-keystore verify "
+            f"{keystore}`")
+
+
 def run_node(name: str, make: Callable, argv: list[str] | None,
              errors: tuple[type[BaseException], ...] = (ValueError,),
              run: Callable | None = None, help_text: str | None = None) -> int:
     """Construct a node with ``make()`` and run it until it is done or asked to stop.
 
-    ``--help``: prints ``help_text``, returns 0. A configuration error (``errors`` or a
-    rejected parameter value) prints ``name: error: ...`` and returns 2. Otherwise
+    ``--help``: prints ``help_text``, returns 0. A configuration error (``errors``, a
+    rejected parameter value, or DDS refusing the participant, e.g. a secured node whose
+    enclave does not verify) prints ``name: error: ...`` and returns 2. Otherwise
     ``run(node, executor, stop)`` (default: serve the node's callbacks until ``stop``, the
     ``stopping.STOP`` event set by SIGINT/SIGTERM); returns 0, also when the stop came during
     start-up.
@@ -162,6 +182,10 @@ def run_node(name: str, make: Callable, argv: list[str] | None,
         node = make()
     except (*errors, InvalidParameterValueException, InvalidParameterTypeException) as exc:
         print(f"{name}: error: {exc}", file=sys.stderr)
+        rclpy.try_shutdown()
+        return 2
+    except rclpy_implementation.RCLError as exc:
+        print(f"{name}: error: {participant_error(exc)}", file=sys.stderr)
         rclpy.try_shutdown()
         return 2
     # what was loaded so far (rclpy, numba, numpy, the node) lives as long as the process:
