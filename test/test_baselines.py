@@ -140,7 +140,7 @@ def test_compiled_baselines_equal_their_numpy_reference(name):
     outputs = []
     compiled_class = estimator_class(name)
     for cls in (compiled_class, getattr(reference_baselines, compiled_class.__name__)):
-        flag = PeakFlag(config.flag, n, *_flag_physics(config.axle, gains))
+        flag = PeakFlag(config.flag, n, *_flag_physics(config, gains))
         outputs.append(cls(config.axle, gains, n).run(theta, torque, dt, active, flag,
                                                        DivergenceWatch(np.zeros(n), 50)))
     compiled, reference = outputs

@@ -240,3 +240,33 @@ def test_axles_are_independent():
     assert list(flag.flag) == [True, False]
     flag.reset(np.array([True, False]))
     assert list(flag.flag) == [False, False]
+
+
+def test_a_known_train_mass_bounds_the_acceleration_a_wheel_may_show():
+    """Issue #30: a wheel running steadily at 1.0 m/s^2 with mu = 0.11 is plausible for a light
+    engine ((mu + margin) g = 1.37 m/s^2) but not for a train of five times the axle load per
+    driven axle ((mu / 5 + margin) g = 0.51 m/s^2): only the flag that knows the train's mass
+    (``load_share`` W n / M = 0.2) raises."""
+    n = 1000
+    light = PeakFlag(PeakFlagConfig(), 1, K)
+    heavy = PeakFlag(PeakFlagConfig(), 1, K, load_share=0.2)
+    assert not drive(light, 0.11, [0.0] * n, [1.0] * n).any()
+    assert drive(heavy, 0.11, [0.0] * n, [1.0] * n).any()
+    # within what the heavy train can do, it stays down as well
+    assert not drive(PeakFlag(PeakFlagConfig(), 1, K, load_share=0.2), 0.11, [0.0] * n,
+                     [0.3] * n).any()
+
+
+def test_train_mass_is_checked_against_the_axle_load():
+    import pytest
+
+    from adhesion_sensor.core.parameters import settings_from
+    base = {"motor_inertia": 40.0, "gear_ratio": 2.6, "wheel_radius": 0.625,
+            "axle_load": 25000.0}
+    assert settings_from(base).estimator.load_share == 1.0
+    heavy = settings_from({**base, "train_mass_per_axle": 100000.0})
+    assert heavy.estimator.load_share == 0.25
+    with pytest.raises(ValueError, match=r"below axle_load=25000\.0"):
+        settings_from({**base, "train_mass_per_axle": 20000.0})
+    with pytest.raises(ValueError, match="train_mass_per_axle"):
+        settings_from({**base, "train_mass_per_axle": -1.0})

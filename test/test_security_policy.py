@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import time
 
+import pytest
 from nodes_util import executable, ros_env, start, stop
 
 from adhesion_sensor.io.bagio import (
@@ -21,6 +22,8 @@ from adhesion_sensor.io.bagio import (
 )
 from adhesion_sensor.security import enclaves
 from adhesion_sensor.security.policy import Grants, load_policy, service_grants, topic_grants
+
+pytestmark = pytest.mark.ros
 
 SCENARIO = ("duration: 30.0\nn_axles: 2\ntorque: {type: ramp, rate: 4000}\n"
             "route: {start: [52.0, 5.0], heading: 30, rate: 10}\n")

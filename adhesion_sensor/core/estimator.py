@@ -42,6 +42,22 @@ class EstimatorConfig:
     gain_overrides: dict = field(default_factory=dict)
     flag: PeakFlagConfig = field(default_factory=PeakFlagConfig)
     estimator: str = "smo"                  # a name of ESTIMATORS
+    train_mass_per_axle: float = 0.0        # [kg] M / n_axles; 0 = unknown (light engine)
+
+    def __post_init__(self) -> None:
+        mass = checked_number("train_mass_per_axle", self.train_mass_per_axle,
+                              non_negative=True, note=" (0 = unknown)")
+        if 0.0 < mass < self.axle.axle_load:
+            raise ValueError(f"train_mass_per_axle={mass} is below axle_load="
+                             f"{self.axle.axle_load}: the train's mass per driven axle "
+                             "includes the locomotive's own (0: unknown)")
+
+    @property
+    def load_share(self) -> float:
+        """W / (M / n_axles) [-]: the train acceleration per unit of every axle's |mu| g, by
+        (6); 1 when the train mass is unknown (a light engine)."""
+        mass = self.train_mass_per_axle
+        return self.axle.axle_load / mass if mass > 0.0 else 1.0
 
     @classmethod
     def from_parameters(cls, values: dict) -> EstimatorConfig:
@@ -49,7 +65,8 @@ class EstimatorConfig:
         gravity, max_load_torque, max_load_torque_rate, observer_bandwidth, gains.<name>,
         peak.<name>. Unknown names raise ValueError naming them."""
         known = {"motor_inertia", "gear_ratio", "wheel_radius", "axle_load", "gravity",
-                 "max_load_torque", "max_load_torque_rate", "observer_bandwidth", "estimator"}
+                 "train_mass_per_axle", "max_load_torque", "max_load_torque_rate",
+                 "observer_bandwidth", "estimator"}
         known |= {f"gains.{n}" for n in GAIN_NAMES} | {f"peak.{n}" for n in FLAG_NAMES}
         unknown = sorted(set(values) - known)
         if unknown:
@@ -76,7 +93,8 @@ class EstimatorConfig:
                    max_load_torque_rate=optional("max_load_torque_rate") or
                    axle.default_max_load_torque_rate(),
                    bandwidth=optional("observer_bandwidth"), gain_overrides=gains, flag=flag,
-                   estimator=estimator_name(values.get("estimator", "smo")))
+                   estimator=estimator_name(values.get("estimator", "smo")),
+                   train_mass_per_axle=float(values.get("train_mass_per_axle", 0.0)))
 
     def gains(self, sample_period: float, bandwidth: float | None = None) -> SmoGains:
         """Default design for this sample period [s] (at ``bandwidth`` [rad/s] if given), with
@@ -168,7 +186,7 @@ class AdhesionEstimator:
         self.sample_period = sample_period
         gains = config.gains(sample_period)
         self.observer = estimator_class(config.estimator)(config.axle, gains, n_axles)
-        self.flag = PeakFlag(config.flag, n_axles, *_flag_physics(config.axle, gains))
+        self.flag = PeakFlag(config.flag, n_axles, *_flag_physics(config, gains))
         self.n = n_axles
         self.watch = DivergenceWatch(np.zeros(n_axles), divergence_samples)
         self.steps = np.zeros((len(kn.STEP_ROWS), n_axles))
@@ -236,7 +254,7 @@ class AdhesionEstimator:
         self.config = config
         gains = config.gains(self.sample_period)
         self.observer.retune(config.axle, gains)
-        self.flag.configure(config.flag, *_flag_physics(config.axle, gains))
+        self.flag.configure(config.flag, *_flag_physics(config, gains))
         if not config.matches_encoder:
             self.mu_observer = None
             self.mu_bandwidth = gains.filter_bandwidth
@@ -288,15 +306,18 @@ class AdhesionEstimator:
         return out
 
 
-def _flag_physics(axle: AxleParameters, gains: SmoGains) -> tuple[float, float, float]:
-    """(r / R_g [m/rad], g [m/s^2], surge acceleration gain [m/s^2 per 1/s]) of the flag. A
-    change of torque ramp leaves the estimated T_L behind by about the derivative observer's
-    lag 3/w_o times the change, which (T_m - T_L)/J_m reads as a wheel acceleration: a torque
-    surge s (in mu units, ``kernels.flag_signals``) fakes about (r/R_g) (3/w_o) s / (mu per
-    N m x J_m) of creep acceleration."""
+def _flag_physics(config: EstimatorConfig,
+                  gains: SmoGains) -> tuple[float, float, float, float]:
+    """(r / R_g [m/rad], g [m/s^2], surge acceleration gain [m/s^2 per 1/s], W / train mass
+    per axle [-]) of the flag. A change of torque ramp leaves the estimated T_L behind by
+    about the derivative observer's lag 3/w_o times the change, which (T_m - T_L)/J_m reads as
+    a wheel acceleration: a torque surge s (in mu units, ``kernels.flag_signals``) fakes about
+    (r/R_g) (3/w_o) s / (mu per N m x J_m) of creep acceleration."""
+    axle = config.axle
     speed = axle.wheel_radius / axle.gear_ratio
     lag = 3.0 / gains.filter_bandwidth
-    return speed, axle.gravity, speed * lag / (axle.mu_per_load_torque * axle.motor_inertia)
+    return (speed, axle.gravity, speed * lag / (axle.mu_per_load_torque * axle.motor_inertia),
+            config.load_share)
 
 
 def warm_up(config: EstimatorConfig) -> None:

@@ -73,6 +73,9 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("wheel_radius", 0.0, "[m] r", 0.05, 5.0, required=True),
     ParamSpec("axle_load", 0.0, "[kg] W, mass on the axle", 1.0, 1e6, required=True),
     ParamSpec("gravity", 9.81, "[m/s^2] g", 9.7, 9.9),
+    ParamSpec("train_mass_per_axle", 0.0, "[kg] the whole train's mass (locomotive and load) "
+              "per driven axle, >= axle_load; bounds the train's acceleration for the peak "
+              "flag. 0: unknown (a light engine, as fast as mu g)", 0.0, 1e8),
     ParamSpec("max_load_torque", 0.0, "[N m] |T_L| bound of conditions (27), (46); 0: mu = 0.6",
               0.0, 1e9),
     ParamSpec("max_load_torque_rate", 0.0, "[N m/s] |dT_L/dt| bound of condition (51); 0: "
@@ -183,8 +186,8 @@ def settings_from(values: dict) -> ObserverSettings:
             raise ValueError(f"parameter {spec.name} is required: {spec.description}")
     estimator_values = {k: v for k, v in merged.items()
                         if k in ("motor_inertia", "gear_ratio", "wheel_radius", "axle_load",
-                                 "gravity", "max_load_torque", "max_load_torque_rate",
-                                 "observer_bandwidth", "estimator")
+                                 "gravity", "train_mass_per_axle", "max_load_torque",
+                                 "max_load_torque_rate", "observer_bandwidth", "estimator")
                         or k.startswith(("gains.", "peak."))}
     gate = GateConfig(gap_threshold=merged["gap_threshold"],
                       time_reset_threshold=merged["time_reset_threshold"],

@@ -72,17 +72,21 @@ class PeakFlag:
     (``kernels.peak_axle``); ``state`` rows are ``kernels.FLAG_ROWS``."""
 
     def __init__(self, config: PeakFlagConfig, n_axles: int, speed_per_motor_speed: float,
-                 gravity: float = 9.81, surge_accel_gain: float = 0.0):
+                 gravity: float = 9.81, surge_accel_gain: float = 0.0,
+                 load_share: float = 1.0):
         self.state = np.zeros((len(kn.FLAG_ROWS), n_axles))
-        self.configure(config, speed_per_motor_speed, gravity, surge_accel_gain)
+        self.configure(config, speed_per_motor_speed, gravity, surge_accel_gain, load_share)
 
     def configure(self, config: PeakFlagConfig, speed_per_motor_speed: float,
-                  gravity: float = 9.81, surge_accel_gain: float = 0.0) -> None:
-        """New thresholds, r / R_g [m/rad], g [m/s^2] and the creep acceleration a torque
-        surge of 1 /s can fake [m/s^2 per 1/s] (``surge_accel_gain``), keeping the state."""
+                  gravity: float = 9.81, surge_accel_gain: float = 0.0,
+                  load_share: float = 1.0) -> None:
+        """New thresholds, r / R_g [m/rad], g [m/s^2], the creep acceleration a torque surge
+        of 1 /s can fake [m/s^2 per 1/s] (``surge_accel_gain``) and the axle load's share of
+        the train's mass per axle (``load_share``, 1: a light engine), keeping the state."""
         self.config = config
         values = {**vars(config), "speed_per_motor_speed": speed_per_motor_speed,
-                  "gravity": gravity, "surge_accel_gain": surge_accel_gain}
+                  "gravity": gravity, "surge_accel_gain": surge_accel_gain,
+                  "load_share": load_share}
         self.config_vector = np.array([float(values[name]) for name in kn.FLAG_CONFIG])
         #: what the kernels take of this flag (``kernels.Flag``; rebuilt with the
         #: configuration vector)

@@ -44,6 +44,8 @@ def run_campaign_command(args) -> None:
     estimators = tuple(args.estimators)
     if args.parameter_errors:
         estimators += tuple(v for name in estimators for v in campaign.variants(name))
+    if args.train_mass:
+        estimators += tuple(name + campaign.TRAIN_MASS_GIVEN for name in args.estimators)
     if args.only is not None and args.write_bags is not None:
         for path in campaign.write_bags(args.seed, args.only, args.write_bags):
             print(f"wrote {path}")
@@ -64,6 +66,7 @@ def run_campaign_command(args) -> None:
                                         progress, args.cache)
     seconds = time.perf_counter() - t0
     flags = " --parameter-errors" if args.parameter_errors else ""
+    flags += " --train-mass" if args.train_mass else ""
     if list(args.estimators) != list(ESTIMATOR_NAMES):
         flags += " --estimators " + " ".join(args.estimators)
     header = (f"# Peak-flag and accuracy campaign\n\n`adhesion-benchmark campaign --runs "
@@ -100,6 +103,10 @@ def main(argv: list[str] | None = None) -> int:
     camp.add_argument("--parameter-errors", action="store_true",
                       help="also run every estimator with its J_m off by -+20 %% and its "
                            "W by -+10 %% (bench_common.PARAMETER_ERRORS)")
+    camp.add_argument("--train-mass", action="store_true",
+                      help="also run every estimator given the run's train mass per axle "
+                           "(train_mass_per_axle; by default the observer has only the four "
+                           "physical parameters)")
     camp.add_argument("--only", type=int, nargs="+", default=None,
                       help="run only these indices (with --write-bags: write their bags)")
     camp.add_argument("--write-bags", type=Path, default=None,

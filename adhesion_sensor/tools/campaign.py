@@ -177,14 +177,21 @@ def score(run: AxleRun) -> dict:
     }
 
 
+#: label suffix of an estimator given the run's train mass per axle as well (``--train-mass``)
+TRAIN_MASS_GIVEN = " [train mass given]"
+
+
 def default_settings(vehicle, estimator: str = "smo") -> ObserverSettings:
     """Observer settings from the four physical parameters only (everything else default);
-    ``estimator`` may be a ``variant`` label: its J_m and W off the vehicle's."""
-    name, inertia, load = variant(estimator)
+    ``estimator`` may be a ``variant`` label: its J_m and W off the vehicle's, or end in
+    TRAIN_MASS_GIVEN: ``train_mass_per_axle`` set as well."""
+    given = estimator.endswith(TRAIN_MASS_GIVEN)
+    name, inertia, load = variant(estimator.removesuffix(TRAIN_MASS_GIVEN))
+    extra = {"train_mass_per_axle": vehicle.train_mass_per_axle} if given else {}
     return settings_from({"motor_inertia": vehicle.motor_inertia * inertia,
                           "gear_ratio": vehicle.gear_ratio,
                           "wheel_radius": vehicle.wheel_radius,
-                          "axle_load": vehicle.axle_load * load, "estimator": name})
+                          "axle_load": vehicle.axle_load * load, "estimator": name, **extra})
 
 
 def variants(estimator: str) -> list[str]:

@@ -16,8 +16,8 @@ from pathlib import Path
 from adhesion_sensor.core.parameters import SPEC_BY_NAME, effective_values, settings_from
 
 #: the parameters the file sets, in order: the four required ones, then the sensor settings
-WRITTEN = ("motor_inertia", "gear_ratio", "wheel_radius", "axle_load", "expected_rate",
-           "unwrap_period", "max_abs_torque", "lock_parameters")
+WRITTEN = ("motor_inertia", "gear_ratio", "wheel_radius", "axle_load", "train_mass_per_axle",
+           "expected_rate", "unwrap_period", "max_abs_torque", "lock_parameters")
 
 
 def params_yaml(values: dict, note: str = "") -> str:
@@ -48,6 +48,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="[-] R_g, motor turns per wheel turn")
     parser.add_argument("--wheel-radius", type=float, required=True, help="[m] r")
     parser.add_argument("--axle-load", type=float, required=True, help="[kg] W per axle")
+    parser.add_argument("--train-mass-per-axle", type=float, default=0.0,
+                        help="[kg] the whole train's mass per driven axle, if known (tightens "
+                             "the peak flag; default 0: unknown)")
     parser.add_argument("--expected-rate", type=float, default=1000.0,
                         help="[Hz] your joint_states rate (default 1000)")
     parser.add_argument("--unwrap-period", type=float, default=0.0,

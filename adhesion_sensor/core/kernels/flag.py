@@ -16,6 +16,7 @@ from adhesion_sensor.core.kernels.layout import (
     C_DWELL,
     C_ENVELOPE_TC,
     C_GRAVITY,
+    C_LOAD_SHARE,
     C_MARGIN,
     C_MU_RATE,
     C_NOISE_FACTOR,
@@ -93,12 +94,13 @@ def reset_flag(f, i):
 
 
 @jit
-def train_accel_bounds(mu_envelope, margin, gravity):
-    """Bounds [m/s^2] on the train's acceleration along the direction of the adhesion: the
-    train is driven by adhesion forces of about this axle's recent |mu| peak at most, plus
-    gradient and drag within ``margin`` (a share of g), so direction * a_t lies in
-    [-margin g, (|mu|peak + margin) g]."""
-    return -margin * gravity, (mu_envelope + margin) * gravity
+def train_accel_bounds(mu_envelope, load_share, margin, gravity):
+    """Bounds [m/s^2] on the train's acceleration along the direction of the adhesion: by (6)
+    the train is driven by adhesion forces of about the axles' recent |mu| peak at most, each
+    axle's W g moving its share M / n of the train's mass (``load_share`` = W n / M, 1 for a
+    light engine), plus gradient and drag within ``margin`` (a share of g), so
+    direction * a_t lies in [-margin g, (|mu|peak W n / M + margin) g]."""
+    return -margin * gravity, (mu_envelope * load_share + margin) * gravity
 
 
 @jit
@@ -140,7 +142,7 @@ def peak_axle(f, c, i, mu, mu_dot, motor_accel, torque_rate, torque_surge, torqu
     relative, envelope_tc, margin = c[C_RELATIVE], c[C_ENVELOPE_TC], c[C_MARGIN]
     direction_thr, settle, noise_factor = c[C_DIRECTION], c[C_SETTLE], c[C_NOISE_FACTOR]
     stall_time, speed_per_motor_speed = c[C_STALL_TIME], c[C_SPEED_PER_MOTOR_SPEED]
-    gravity = c[C_GRAVITY]
+    gravity, load_share = c[C_GRAVITY], c[C_LOAD_SHARE]
     accel = speed_per_motor_speed * motor_accel
     # traction (+1) or braking (-1): changes when the motor torque and mu both say so (an
     # estimate that overshoots through zero after a torque cut does not flip it)
@@ -151,8 +153,8 @@ def peak_axle(f, c, i, mu, mu_dot, motor_accel, torque_rate, torque_surge, torqu
     f[MU_ENV, i] = max(abs(mu), f[MU_ENV, i] * math.exp(-h / MU_ENVELOPE_DECAY))
     # the train is driven by every axle: the bounds take the largest recent |mu| of them all
     # (the others' as last seen)
-    low, high = train_accel_bounds(largest_of_others(f, MU_ENV, i, f[MU_ENV, i]), margin,
-                                   gravity)
+    low, high = train_accel_bounds(largest_of_others(f, MU_ENV, i, f[MU_ENV, i]), load_share,
+                                   margin, gravity)
     bounded_accel = sigma * min(max(sigma * accel, low), high)
     if f[F_STARTED, i] == 0.0:
         f[F_STARTED, i] = 1.0
@@ -272,8 +274,9 @@ def peak_axle(f, c, i, mu, mu_dot, motor_accel, torque_rate, torque_surge, torqu
         # A first-order tracker of the wheel's acceleration, frozen while the flag is up and
         # while a torque transient makes the acceleration estimate unreliable. By (6) the
         # train's acceleration grows only with the adhesion the axles transmit,
-        # d(a_t) ~ (W/M) g d|mu| with W/M <= 1, plus slow drift: the reference may rise
-        # (along the direction of the adhesion) by the budget g d|mu| accumulates (decaying
+        # d(a_t) ~ (W n/M) g d|mu| with W n/M <= 1, plus slow drift: the reference may rise
+        # (along the direction of the adhesion) by the budget (W n/M) g d|mu| accumulates
+        # (W n/M = 1 when the train mass is unknown; decaying
         # over MU_ENVELOPE_DECAY) + TRAIN_JERK_DRIFT h, so a wheel that accelerates away
         # while |mu| stalls or falls (a slip) cannot drag it along. It follows a falling
         # acceleration only while the creep is not falling: a wheel decelerating back onto
@@ -291,13 +294,14 @@ def peak_axle(f, c, i, mu, mu_dot, motor_accel, torque_rate, torque_surge, torqu
         f[BUDGET, i] = max(0.0, f[BUDGET, i] - max(step, 0.0))
         f[REFERENCE, i] += sigma * step
     # the train's acceleration grows with every axle's adhesion: by (6), d(a_t)/dt <=
-    # g sum_j (W_j / M) d|mu_j|/dt <= g max_j d|mu_j|/dt (sum_j W_j <= M). This axle counts
+    # g sum_j (W_j / M) d|mu_j|/dt <= (W n / M) g max_j d|mu_j|/dt. This axle counts
     # with its rise beyond its noise level (noise is no adhesion: the positive half of it fed
     # the budget, and so the reference, on noisy sensors), the other axles with their clear
     # rise only (beyond their noise thresholds), as last seen.
     f[CLEAR_RISE, i] = max(magnitude_rate - rate_thr, 0.0) if counting else 0.0
     rise = largest_of_others(f, CLEAR_RISE, i, max(magnitude_rate - rate_noise, 0.0))
-    f[BUDGET, i] = f[BUDGET, i] * math.exp(-h / MU_ENVELOPE_DECAY) + gravity * rise * h
+    f[BUDGET, i] = (f[BUDGET, i] * math.exp(-h / MU_ENVELOPE_DECAY)
+                    + load_share * gravity * rise * h)
     reference = sigma * f[REFERENCE, i]
     if reference < low or reference > high:
         f[REFERENCE, i] = sigma * min(max(reference, low), high)

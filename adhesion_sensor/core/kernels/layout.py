@@ -78,15 +78,16 @@ FLAG, F_STARTED, REFERENCE, STALL_T, ENV_UP, ENV_DOWN, RAISE_T, CLEAR_T, STEADY_
     DIRECTION, F_AGE, RATE_SLOW, RATE_NOISE, ACCEL_SLOW, ACCEL_NOISE, MU_ENV, BUDGET, \
     FALL_ENV, STALL_DV, STALL_DMU, EXCURSION, CLEAR_RISE, TORQUE_AT_RISE, MU_AT_RISE = range(24)
 
-#: Flag configuration vector (PeakFlagConfig fields plus r / R_g and g).
+#: Flag configuration vector (PeakFlagConfig fields plus r / R_g, g, the surge gain and
+#: W / train mass per axle).
 FLAG_CONFIG = ("mu_rate_threshold", "creep_accel_threshold", "dwell", "steady_clear_time",
                "reference_time_constant", "torque_rate_blanking", "relative_threshold",
                "envelope_time_constant", "train_accel_margin", "direction_threshold",
                "settle_time", "noise_factor", "stall_time", "speed_per_motor_speed", "gravity",
-               "surge_accel_gain")
+               "surge_accel_gain", "load_share")
 C_MU_RATE, C_ACCEL, C_DWELL, C_STEADY_CLEAR, C_REFERENCE_TC, C_BLANKING, C_RELATIVE, \
     C_ENVELOPE_TC, C_MARGIN, C_DIRECTION, C_SETTLE, C_NOISE_FACTOR, C_STALL_TIME, \
-    C_SPEED_PER_MOTOR_SPEED, C_GRAVITY, C_SURGE_ACCEL = range(len(FLAG_CONFIG))
+    C_SPEED_PER_MOTOR_SPEED, C_GRAVITY, C_SURGE_ACCEL, C_LOAD_SHARE = range(len(FLAG_CONFIG))
 
 #: Output rows of one sample (``Estimate`` fields, then the flag).
 OUT_ROWS = ("mu", "mu_dot", "load_torque", "load_torque_dot", "motor_speed", "motor_accel",
