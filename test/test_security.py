@@ -178,6 +178,9 @@ def _edit_signed(path: Path, old: bytes = b"<topic>rt/diagnostics</topic>",
      "governance.p7s: the content does not match"),
     (lambda ks, tmp, pol: (_observer(ks) / "permissions.p7s").write_bytes(b"garbage"),
      "not a multipart/signed"),
+    (lambda ks, tmp, pol: (_observer(ks) / "permissions.p7s").write_bytes(
+        (_observer(ks) / "permissions.p7s").read_bytes().replace(b"MII", b"MIX", 1)),
+     "not PKCS#7 signed data"),
     (lambda ks, tmp, pol: shutil.rmtree(ks / "enclaves" / "adhesion" / "monitor"),
      "enclave missing"),
 ])

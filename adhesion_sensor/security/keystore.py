@@ -36,6 +36,11 @@ CA_FILES = ("identity_ca", "permissions_ca")
 ENCLAVE_LINKS = ("identity_ca.cert.pem", "permissions_ca.cert.pem", "governance.p7s")
 
 
+def _link_source(keystore: Path, link: str) -> Path:
+    """The keystore file an enclave's ENCLAVE_LINKS entry points to."""
+    return keystore / ("enclaves" if link.endswith(".p7s") else "public") / link
+
+
 def _link(target: Path, link: Path) -> None:
     relative = os.path.relpath(target, link.parent)
     if link.is_symlink() or link.exists():
@@ -95,10 +100,8 @@ def create_keystore(keystore: str | Path, policy: dict[str, Grants], enclaves: l
                                         cert.not_valid_before_utc, cert.not_valid_after_utc)
         (folder / "permissions.xml").write_bytes(document)
         (folder / "permissions.p7s").write_bytes(pki.sign_smime(document, ca_cert, ca_key))
-        _link(keystore / "public" / "identity_ca.cert.pem", folder / "identity_ca.cert.pem")
-        _link(keystore / "public" / "permissions_ca.cert.pem",
-              folder / "permissions_ca.cert.pem")
-        _link(keystore / "enclaves" / "governance.p7s", folder / "governance.p7s")
+        for link in ENCLAVE_LINKS:
+            _link(_link_source(keystore, link), folder / link)
         folders.append(folder)
     return folders
 
@@ -135,8 +138,7 @@ def _verify_enclave(keystore: Path, name: str, ca, domains: set[str],
                     policy: dict[str, Grants], findings: list[str]) -> None:
     folder = enclave_dir(keystore, name)
     for link in ENCLAVE_LINKS:
-        source = (keystore / "enclaves" / link if link.endswith(".p7s")
-                  else keystore / "public" / link)
+        source = _link_source(keystore, link)
         if not (folder / link).exists() or (folder / link).read_bytes() != source.read_bytes():
             findings.append(f"{folder / link}: missing or not the keystore's {link}")
     try:
@@ -160,7 +162,11 @@ def _verify_enclave(keystore: Path, name: str, ca, domains: set[str],
     content = _signed(folder / "permissions.p7s", ca, findings)
     if content is None:
         return
-    subject, grants, grant_domains, default = read_permissions(content)
+    try:
+        subject, grants, grant_domains, default = read_permissions(content)
+    except (ValueError, ElementTree.ParseError) as error:
+        findings.append(f"{folder / 'permissions.p7s'}: not a permissions document: {error}")
+        return
     if subject != f"CN={name}" or default != "DENY" or grant_domains != domains:
         findings.append(f"{folder / 'permissions.p7s'}: subject {subject}, default {default}, "
                         f"domains {sorted(grant_domains)} (expected CN={name}, DENY, the "
@@ -195,7 +201,11 @@ def verify_keystore(keystore: str | Path, policy: dict[str, Grants],
     governance = _signed(keystore / "enclaves" / "governance.p7s", ca, findings)
     domains: set[str] = set()
     if governance is not None:
-        domains = {d.text for d in ElementTree.fromstring(governance).iterfind(".//domains/id")}
+        try:
+            domains = {d.text for d in
+                       ElementTree.fromstring(governance).iterfind(".//domains/id")}
+        except ElementTree.ParseError as error:
+            findings.append(f"{keystore / 'enclaves' / 'governance.p7s'}: not XML: {error}")
     present = keystore_enclaves(keystore)
     for name in present if enclaves is None else enclaves:
         if name not in present:

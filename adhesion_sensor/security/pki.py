@@ -158,8 +158,12 @@ def verify_smime(document: bytes, signer: x509.Certificate) -> bytes:
     canonical = content.replace(b"\n", b"\r\n")
     if not canonical.startswith(_TEXT_HEADER):
         raise SignatureError("the signed part is not text/plain")
-    der = base64.b64decode(parts[2].replace(b"\r\n", b"\n").split(b"\n\n", 1)[-1])
-    signed, digest, signature = _signer_info(der)
+    try:
+        der = base64.b64decode(parts[2].replace(b"\r\n", b"\n").split(b"\n\n", 1)[-1])
+        signed, digest, signature = _signer_info(der)
+    except (ValueError, IndexError) as error:      # bad base64, DER that is not SignedData
+        raise SignatureError(f"the signature part is not PKCS#7 signed data ({error})") \
+            from error
     if hashlib.sha256(canonical).digest() != digest:
         raise SignatureError("the content does not match its signed digest (edited after "
                              "signing)")
