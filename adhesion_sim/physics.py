@@ -172,6 +172,7 @@ class Plant:
         self.k_speed = v.wheel_radius / v.gear_ratio            # v_d per omega [m/rad]
         self.k_torque = v.normal_force * self.k_speed          # T_L per mu [N m]
         self.mass = v.train_mass_per_axle * self.n
+        self.transfer = v.transfer_shares(self.n)               # [-] N_i per N of adhesion
         self.gradient = float(gradient)   # rise over run [-], > 0 uphill
         self.constants = np.array([
             self.k_speed, self.k_torque, v.motor_inertia, v.normal_force, self.mass,
@@ -226,7 +227,7 @@ class Plant:
                 state, self.theta, self.omega, self.last_torque, t_end, self.h, t_start,
                 torque_start, torque_rate, self.model, self._padded(params_from),
                 self._padded(params_to), self.offsets, starts, self.track.blend_length,
-                self.constants, free)
+                self.constants, self.transfer, free)
             self.time, self.position, self.train_speed = (float(x) for x in state)
         self._curve = self.track.curve(self.axle_positions())
 
@@ -252,8 +253,9 @@ class Plant:
             state, self.theta, self.omega, self.last_torque, np.asarray(t_ends, float),
             np.ascontiguousarray(torque_ends, float), torque_start, self.h, self.model,
             self._padded(params_from), self._padded(params_to), self.offsets, starts, upper,
-            self.track.blend_length, self.constants, records["state"], records["theta"],
-            records["omega"], records["torque"], records["weight"], records["truth"])
+            self.track.blend_length, self.constants, self.transfer, records["state"],
+            records["theta"], records["omega"], records["torque"], records["weight"],
+            records["truth"])
         t_begin = self.time
         self.time, self.position, self.train_speed = (float(x) for x in state)
         if started:          # period m reached a patch: finish it with advance's own loop
@@ -276,7 +278,7 @@ class Plant:
         rows = np.empty((4, self.n))
         plant_kernel.truth(omega, v_t, torque, self.model, self._padded(curve.params_from),
                            self._padded(curve.params_to), np.asarray(curve.weight, float),
-                           self.constants, self.track.blend_length, rows)
+                           self.constants, self.transfer, self.track.blend_length, rows)
         return PlantTruth(
             time=self.time, **self.truth_arrays(rows, np.array(torque, float),
                                                 self.theta.copy(), omega.copy()),
@@ -289,8 +291,20 @@ class Plant:
         d(mu)/dt, slope, v_s: axis -2) and the motor torque, angle and speed: one sample or
         a block of them (``Simulation.step_block``)."""
         mu, mu_dot, slope, v_s = np.moveaxis(rows, -2, 0)
-        return {"mu": mu, "mu_dot": mu_dot, "load_torque": mu * self.k_torque,
-                "load_torque_dot": mu_dot * self.k_torque, "motor_torque": torque,
+        load_torque, load_torque_dot = mu * self.k_torque, mu_dot * self.k_torque
+        if self.transfer.size:      # T_L = mu N r / R_g with N_i = W g + transfer_i F
+            normal = self.vehicle.normal_force
+            total = np.sum(mu, axis=-1, keepdims=True)
+            shifted = 1.0 - np.sum(mu * self.transfer, axis=-1, keepdims=True)
+            force = normal * total / shifted
+            force_dot = normal * (np.sum(mu_dot, axis=-1, keepdims=True) * shifted + total
+                                  * np.sum(mu_dot * self.transfer, axis=-1, keepdims=True)) \
+                / shifted ** 2
+            load = np.maximum(normal + self.transfer * force, 0.0) * self.k_speed
+            load_torque = mu * load
+            load_torque_dot = mu_dot * load + mu * self.transfer * force_dot * self.k_speed
+        return {"mu": mu, "mu_dot": mu_dot, "load_torque": load_torque,
+                "load_torque_dot": load_torque_dot, "motor_torque": torque,
                 "motor_angle": theta, "motor_speed": omega, "wheel_speed": omega * self.k_speed,
                 "creep_speed": v_s, "slope": slope}
 

@@ -55,12 +55,26 @@ def applied_torque(torque, omega, k_speed):
 
 
 @jit
-def derivatives(omega, v_t, torque, model, p_from, p_to, weight, c, d_omega):
+def adhesion_force(mu, normal_force, transfer):
+    """Total adhesion force F [N] of the axles with adhesion coefficients ``mu`` when axle i
+    carries N_i = W g + transfer[i] F (weight transfer, ``transfer`` [-] summing to 0):
+    F = sum mu_i N_i = W g sum mu / (1 - sum mu_i transfer[i])."""
+    total, shifted = 0.0, 0.0
+    for i in range(mu.size):
+        total += mu[i]
+        shifted += mu[i] * transfer[i]
+    return normal_force * total / (1.0 - shifted)
+
+
+@jit
+def derivatives(omega, v_t, torque, model, p_from, p_to, weight, c, transfer, d_omega):
     """d(omega)/dt of every axle into d_omega [rad/s^2]; returns dv_t/dt [m/s^2].
 
-    (1) v_s = v_d - v_t with v_d = omega r / R_g; (2), (4) T_L = mu(v_s) W g r / R_g with mu
-    blended (1 - w) mu_from + w mu_to; (3) J_m d(omega)/dt = T_m - T_L; (6) M dv_t/dt =
-    sum(F_s) - F_d(v_t) - M g sin(gradient), F_d = n (a sgn~(v) + b v + c v |v|)."""
+    (1) v_s = v_d - v_t with v_d = omega r / R_g; (2), (4) T_L = mu(v_s) N r / R_g with mu
+    blended (1 - w) mu_from + w mu_to and N = W g, or with weight transfer (``transfer`` not
+    empty) N_i = W g + transfer[i] F (``adhesion_force``); (3) J_m d(omega)/dt = T_m - T_L;
+    (6) M dv_t/dt = sum(F_s) - F_d(v_t) - M g sin(gradient), F_d = n (a sgn~(v) + b v +
+    c v |v|)."""
     k_speed, k_torque, inertia, normal_force, mass = c[0], c[1], c[2], c[3], c[4]
     n = omega.size
     traction = 0.0
@@ -70,10 +84,21 @@ def derivatives(omega, v_t, torque, model, p_from, p_to, weight, c, d_omega):
         w = weight[i]
         if w < 1.0:
             mu = (1.0 - w) * axle_mu(model, p_from, i, v_s, v_t) + w * mu
-        d_omega[i] = (applied_torque(torque[i], omega[i], k_speed) - mu * k_torque) / inertia
+        d_omega[i] = mu
         traction += mu
+    if transfer.size == 0:
+        for i in range(n):
+            d_omega[i] = (applied_torque(torque[i], omega[i], k_speed)
+                          - d_omega[i] * k_torque) / inertia
+        force = traction * normal_force
+    else:
+        force = adhesion_force(d_omega, normal_force, transfer)
+        for i in range(n):
+            load = max(normal_force + transfer[i] * force, 0.0)
+            d_omega[i] = (applied_torque(torque[i], omega[i], k_speed)
+                          - d_omega[i] * load * k_speed) / inertia
     drag = n * (math.tanh(v_t / 0.05) * c[5] + c[6] * v_t + c[7] * v_t * abs(v_t))
-    return (traction * normal_force - drag) / mass - c[8]
+    return (force - drag) / mass - c[8]
 
 
 @jit
@@ -92,7 +117,7 @@ def blend_weights(position, offsets, starts, blend_length, weight):
 
 @jit
 def advance(state, theta, omega, last_torque, t_end, h, t_start, torque_start, torque_rate,
-            model, p_from, p_to, offsets, starts, blend_length, c, free_distance):
+            model, p_from, p_to, offsets, starts, blend_length, c, transfer, free_distance):
     """Fixed-step RK4 from state = [time, position, train_speed] to t_end [s] with T_m moving
     linearly from torque_start at t_start at torque_rate [N m/s]; stops early once the train
     has travelled ``free_distance`` [m] (an axle reached a new patch). theta, omega,
@@ -111,16 +136,18 @@ def advance(state, theta, omega, last_torque, t_end, h, t_start, torque_start, t
             tq1[i] = tq0[i] + torque_rate[i] * (0.5 * dt)
             tq2[i] = tq0[i] + torque_rate[i] * dt
         v0 = state[2]
-        b1 = derivatives(omega, v0, tq0, model, p_from, p_to, weight, c, a1)
+        b1 = derivatives(omega, v0, tq0, model, p_from, p_to, weight, c, transfer, a1)
         for i in range(n):
             w[i] = omega[i] + 0.5 * dt * a1[i]
-        b2 = derivatives(w, v0 + 0.5 * dt * b1, tq1, model, p_from, p_to, weight, c, a2)
+        b2 = derivatives(w, v0 + 0.5 * dt * b1, tq1, model, p_from, p_to, weight, c, transfer,
+                         a2)
         for i in range(n):
             w[i] = omega[i] + 0.5 * dt * a2[i]
-        b3 = derivatives(w, v0 + 0.5 * dt * b2, tq1, model, p_from, p_to, weight, c, a3)
+        b3 = derivatives(w, v0 + 0.5 * dt * b2, tq1, model, p_from, p_to, weight, c, transfer,
+                         a3)
         for i in range(n):
             w[i] = omega[i] + dt * a3[i]
-        b4 = derivatives(w, v0 + dt * b3, tq2, model, p_from, p_to, weight, c, a4)
+        b4 = derivatives(w, v0 + dt * b3, tq2, model, p_from, p_to, weight, c, transfer, a4)
         # theta' = omega and x' = v_t are linear in the speeds: their RK4 increments are the
         # Simpson sums of the speed stages.
         for i in range(n):
@@ -150,13 +177,13 @@ def blended_mu(model, p_from, p_to, weight, i, v_s, v_t):
 
 
 @jit
-def truth(omega, v_t, torque, model, p_from, p_to, weight, c, blend_length, out):
+def truth(omega, v_t, torque, model, p_from, p_to, weight, c, transfer, blend_length, out):
     """Ground truth of every axle into out rows (mu, d(mu)/dt [1/s], slope d(mu)/dv_s [s/m],
     creep speed [m/s]); returns dv_t/dt. d(mu)/dt = slope dv_s/dt + d(mu)/dv_t dv_t/dt +
     d(mu)/dw dw/dt, the partial derivatives by central differences of 1e-5 m/s."""
     n = omega.size
     d_omega = omega.copy()
-    d_v = derivatives(omega, v_t, torque, model, p_from, p_to, weight, c, d_omega)
+    d_v = derivatives(omega, v_t, torque, model, p_from, p_to, weight, c, transfer, d_omega)
     step = 1e-5
     for i in range(n):
         v_s = omega[i] * c[0] - v_t
@@ -177,8 +204,8 @@ def truth(omega, v_t, torque, model, p_from, p_to, weight, c, blend_length, out)
 
 @jit
 def advance_samples(state, theta, omega, last_torque, t_ends, torque_ends, torque_start, h,
-                    model, p_from, p_to, offsets, starts, upper, blend_length, c, out_state,
-                    out_theta, out_omega, out_torque, out_weight, out_truth):
+                    model, p_from, p_to, offsets, starts, upper, blend_length, c, transfer,
+                    out_state, out_theta, out_omega, out_torque, out_weight, out_truth):
     """Consecutive publish periods in one call, each exactly as ``physics.Plant.advance``
     integrates it: period k ends at t_ends[k] [s] with the motor torque moving linearly from
     the previous period's end (torque_start for the first) to torque_ends[k] [N m]. After each
@@ -204,7 +231,7 @@ def advance_samples(state, theta, omega, last_torque, t_ends, torque_ends, torqu
         for i in range(n):
             rate[i] = (torque_ends[k, i] - start[i]) / span
         if advance(state, theta, omega, last_torque, t_ends[k], h, t_start, start, rate, model,
-                   p_from, p_to, offsets, starts, blend_length, c, free):
+                   p_from, p_to, offsets, starts, blend_length, c, transfer, free):
             return k, True
         out_state[k, 0], out_state[k, 1], out_state[k, 2] = state[0], state[1], state[2]
         for i in range(n):
@@ -213,6 +240,6 @@ def advance_samples(state, theta, omega, last_torque, t_ends, torque_ends, torqu
             out_torque[k, i] = last_torque[i]
             start[i] = torque_ends[k, i]
             out_weight[k, i] = min(1.0, (state[1] + offsets[i] - starts[i]) / blend_length)
-        truth(omega, state[2], last_torque, model, p_from, p_to, out_weight[k], c,
+        truth(omega, state[2], last_torque, model, p_from, p_to, out_weight[k], c, transfer,
               blend_length, out_truth[k])
     return t_ends.size, False

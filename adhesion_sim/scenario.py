@@ -123,6 +123,9 @@ def parse_scenario(data: dict, source: str = "<scenario>", default_name: str = "
     duration = number("duration", data["duration"], 0.0, low_open=True)
     joints = parse_axles(data, source)
     vehicle = parse_vehicle(data.get("vehicle", {}), source)
+    if vehicle.load_transfer and len(vehicle.load_transfer) != len(joints):
+        raise ScenarioError(source, "vehicle.load_transfer", f"{len(vehicle.load_transfer)} "
+                            f"values for {len(joints)} axles (one per axle, axle 1 leading)")
     model = data.get("adhesion_model", "exponential")
     if model not in MODELS:
         raise ScenarioError(source, "adhesion_model", f"got {model!r}; allowed: "

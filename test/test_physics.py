@@ -193,3 +193,46 @@ def test_peak_cache_gives_the_peaks_of_a_search_over_all_axles():
         np.testing.assert_array_equal(plant.peak_at(curve, speed), expected)
     physics.PEAK_CACHE_SIZE = size
     assert len(plant._peak_cache) <= 8 + sc.n_axles
+
+
+def test_weight_transfer_moves_load_to_the_rear_and_keeps_the_total():
+    """Issue #30: with ``vehicle.load_transfer`` the axle loads shift with the total adhesion
+    force (N_i = W g + g c_i F / 1000), the total stays n W g, T_L = mu N_i r / R_g, and the
+    truth's dT_L/dt is the derivative of its T_L (finite differences)."""
+    scenario = load_scenario("weight_transfer_bobo")
+    v = scenario.vehicle
+    samples = list(Simulation(scenario).run())
+    t = np.array([s.truth.time for s in samples])
+    mu = np.array([s.truth.mu for s in samples])
+    load_torque = np.array([s.truth.load_torque for s in samples])
+    loads = load_torque / (mu * v.wheel_radius / v.gear_ratio * v.gravity)    # [kg]
+    k = int(np.searchsorted(t, 2.0))                   # steady pull on dry rail
+    force = float(np.sum(mu[k] * loads[k]) * v.gravity)
+    assert force > 150e3
+    assert loads[k].sum() == pytest.approx(4 * v.axle_load, rel=1e-9)
+    assert loads[k] == pytest.approx(v.axle_load + np.array(v.load_transfer) * force / 1e3,
+                                     rel=1e-9)
+    assert loads[k, 0] < loads[k, 1] < loads[k, 2] < loads[k, 3]
+    # the same torque on every axle: the unloaded leading axle needs the most adhesion
+    assert mu[k, 0] > mu[k, 3] * 1.1
+    rate = np.array([s.truth.load_torque_dot for s in samples])
+    ramp = slice(5, int(np.searchsorted(t, 0.5)))      # the torque ramp
+    assert rate[ramp] == pytest.approx(np.gradient(load_torque, t, axis=0)[ramp], rel=0.02,
+                                       abs=50.0)
+
+
+def test_weight_transfer_patterns_and_bad_values():
+    from adhesion_sim.scenario import ScenarioError
+    from adhesion_sim.vehicle import weight_transfer
+    assert weight_transfer("Bo-Bo", 5.0, 3.3) == pytest.approx((-8.3, -1.7, 1.7, 8.3))
+    assert weight_transfer("Co-Co", 4.0, 2.0) == pytest.approx((-6.0, -4.0, -2.0, 2.0, 4.0,
+                                                                6.0))
+    with pytest.raises(ValueError, match="must sum to 0"):
+        Vehicle(load_transfer=(-5.0, 3.0))
+    with pytest.raises(ValueError, match="list of finite numbers"):
+        Vehicle(load_transfer=(-5.0, float("nan")))
+    with pytest.raises(ScenarioError, match=r"vehicle\.load_transfer.*2 values for 4 axles"):
+        parse_scenario({"duration": 1.0, "n_axles": 4,
+                        "vehicle": {"load_transfer": [-1.0, 1.0]}}, "test")
+    # without weight transfer the plant takes its former path (no transfer shares)
+    assert Vehicle().transfer_shares(4).size == 0
