@@ -62,17 +62,25 @@ def feed_and_collect(context, bag, expected_outputs: int, window: int = 200,
     return sent, got
 
 
-@pytest.mark.parametrize(("name", "estimator"), [
-    ("case1_dry_to_wet", "smo"), ("case2_torque_ramp", "smo"), ("ramp_past_peak", "smo"),
-    ("wet_recovery", "smo"), ("noisy_sensors", "smo"), ("six_axles", "smo"),
-    ("ramp_past_peak", "smo_implicit")])
-def test_observer_node_agrees_with_replay_sample_for_sample(bags, params_file, settings,
-                                                           rclpy_context, tmp_path, name,
-                                                           estimator):
-    from dataclasses import replace
-    settings = replace(settings, estimator=replace(settings.estimator, estimator=estimator))
+#: the Bo-Bo's weight transfer as a ROS user writes it (integers, issue #30 item 3)
+TRANSFER = {"joints": [f"axle_{i}_motor_joint" for i in range(1, 5)],
+            "load_transfer": [-8, -2, 2, 8]}
+
+
+@pytest.mark.parametrize(("name", "estimator", "extra"), [
+    ("case1_dry_to_wet", "smo", {}), ("case2_torque_ramp", "smo", {}),
+    ("ramp_past_peak", "smo", {}), ("wet_recovery", "smo", {}), ("noisy_sensors", "smo", {}),
+    ("six_axles", "smo", {}), ("ramp_past_peak", "smo_implicit", {}),
+    ("weight_transfer_bobo", "smo", TRANSFER)])
+def test_observer_node_agrees_with_replay_sample_for_sample(bags, params_file, rclpy_context,
+                                                           tmp_path, name, estimator, extra):
+    from adhesion_sensor.core.parameters import load_params_file, settings_from
+    settings = settings_from({**load_params_file(params_file), "estimator": estimator,
+                              **extra})
     reference = replay(bags / name, settings)
-    proc, log = start_observer(tmp_path, params_file, ["-p", f"estimator:={estimator}"])
+    args = [a for key, value in extra.items()
+            for a in ("-p", f"{key}:=[{', '.join(map(str, value))}]")]
+    proc, log = start_observer(tmp_path, params_file, ["-p", f"estimator:={estimator}", *args])
     try:
         wait_for_text(log, "observing", proc)
         sent, got = feed_and_collect(rclpy_context, bags / name, len(reference.outputs))

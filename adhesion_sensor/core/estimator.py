@@ -62,10 +62,10 @@ class EstimatorConfig:
     @classmethod
     def from_parameters(cls, values: dict) -> EstimatorConfig:
         """Build from flat parameters: motor_inertia, gear_ratio, wheel_radius, axle_load,
-        gravity, max_load_torque, max_load_torque_rate, observer_bandwidth, gains.<name>,
-        peak.<name>. Unknown names raise ValueError naming them."""
+        gravity, load_transfer, max_load_torque, max_load_torque_rate, observer_bandwidth,
+        gains.<name>, peak.<name>. Unknown names raise ValueError naming them."""
         known = {"motor_inertia", "gear_ratio", "wheel_radius", "axle_load", "gravity",
-                 "train_mass_per_axle", "max_load_torque", "max_load_torque_rate",
+                 "load_transfer", "train_mass_per_axle", "max_load_torque", "max_load_torque_rate",
                  "observer_bandwidth", "estimator"}
         known |= {f"gains.{n}" for n in GAIN_NAMES} | {f"peak.{n}" for n in FLAG_NAMES}
         unknown = sorted(set(values) - known)
@@ -77,7 +77,8 @@ class EstimatorConfig:
             raise ValueError(f"missing physical parameter(s): {', '.join(missing)}")
         axle = AxleParameters(values["motor_inertia"], values["gear_ratio"],
                               values["wheel_radius"], values["axle_load"],
-                              values.get("gravity", 9.81))
+                              values.get("gravity", 9.81),
+                              tuple(values.get("load_transfer", ())))
 
         def optional(name: str) -> float:
             return checked_number(name, values.get(name, 0.0), non_negative=True,

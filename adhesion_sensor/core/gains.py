@@ -60,6 +60,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields
 
+import numpy as np
+
 from adhesion_sensor.core.checks import checked_number
 
 SQRT2 = math.sqrt(2.0)
@@ -71,20 +73,55 @@ MAX_MU_RATE = 5.0              # [1/s] bound behind the default max_load_torque_
 MATCHED_NOISE = 1e-3           # N(w_mu) of rule 6 [-]
 MATCHED_RANGE = (35.0, 150.0)  # [rad/s] limits of w_mu (rule 6), the upper also <= 0.2 / h
 
+#: A weight transfer may move at most this share of an axle's static load when every axle
+#: runs at the mu bound MAX_MU (``AxleParameters.load_transfer``).
+MAX_TRANSFER_SHARE = 0.5
+
 
 @dataclass(frozen=True)
 class AxleParameters:
-    """The four physical parameters (plus g) the observer needs, REP-103 units."""
+    """The four physical parameters (plus g) the observer needs, REP-103 units, and the
+    optional weight transfer: per axle, the load it gains [kg] per kN of the total adhesion
+    force of the observed axles (signed in the vehicle's frame, () = none; ``transfer_share``).
+    """
 
     motor_inertia: float       # J_m [kg m^2] at the motor shaft (rotor + reflected wheelset)
     gear_ratio: float          # R_g [-]
     wheel_radius: float        # r [m]
     axle_load: float           # W [kg]
     gravity: float = 9.81      # g [m/s^2]
+    load_transfer: tuple[float, ...] = ()   # [kg/kN] per axle
 
     def __post_init__(self) -> None:
         for f in fields(self):
-            checked_number(f.name, getattr(self, f.name), positive=True)
+            if f.name != "load_transfer":
+                checked_number(f.name, getattr(self, f.name), positive=True)
+        transfer = self.load_transfer
+        if not isinstance(transfer, (list, tuple)):
+            raise ValueError(f"load_transfer must be a list of numbers [kg per kN], one per "
+                             f"joint, got {transfer!r}")
+        transfer = tuple(checked_number("load_transfer value", c) for c in transfer)
+        object.__setattr__(self, "load_transfer", transfer)
+        # at |mu| = MAX_MU on every axle the total force is n MAX_MU W g [N]
+        limit = MAX_TRANSFER_SHARE * self.axle_load * 1000.0 / (
+            len(transfer) * MAX_MU * self.axle_load * self.gravity) if transfer else 0.0
+        worst = max((abs(c) for c in transfer), default=0.0)
+        if worst > limit:
+            raise ValueError(f"load_transfer {worst:g} kg per kN would move more than "
+                             f"{MAX_TRANSFER_SHARE:.0%} of axle_load={self.axle_load:g} kg at "
+                             f"mu = {MAX_MU} on all {len(transfer)} axles (at most {limit:.3g} "
+                             "kg per kN)")
+
+    def transfer_share(self, n_axles: int) -> np.ndarray:
+        """Per axle, c / (1000 W) [1/N]: the share of the total adhesion force F [N] by which
+        its normal load W g (1 + c F / (1000 W)) changes (``kernels.weight_transfer``); zeros
+        without a weight transfer. ValueError unless load_transfer has ``n_axles`` values."""
+        if not self.load_transfer:
+            return np.zeros(n_axles)
+        if len(self.load_transfer) != n_axles:
+            raise ValueError(f"load_transfer has {len(self.load_transfer)} values for "
+                             f"{n_axles} axles: give one per joint, in joints order")
+        return np.asarray(self.load_transfer) / (1000.0 * self.axle_load)
 
     @property
     def mu_per_load_torque(self) -> float:

@@ -74,7 +74,8 @@ class ObserverBase:
     ``ROWS``), the shared start-up and flag signals ``base`` (rows ``kernels.BASE_ROWS``:
     the first sample sets the angle, the second the speed by finite difference and the load
     torque to T_m; the convergence age; the motor acceleration delayed like d(mu)/dt and the
-    torque rate the peak flag reads) and the gain vector ``gain_vector`` (``kernels.GAINS``).
+    torque rate the peak flag reads), the gain vector ``gain_vector`` (``kernels.GAINS``) and
+    the weight transfer ``load`` (``kernels.LOAD_ROWS``).
     """
 
     ROWS: tuple[str, ...] = ()
@@ -95,9 +96,12 @@ class ObserverBase:
                   "settle_time": self.settle_time,
                   "mu_per_load_torque": params.mu_per_load_torque, **self.own_gains()}
         self.gain_vector = np.array([float(values.get(name, 0.0)) for name in kn.GAINS])
+        self.load = np.array([np.full(self.n, params.axle_load * params.gravity),
+                              params.transfer_share(self.n)])
         #: what the kernels take of this estimator (``kernels.Observer``; rebuilt with the
-        #: gain vector)
-        self.arrays = kn.plain(kn.Observer(self.KIND, self.state, self.base, self.gain_vector))
+        #: gain vector and the weight transfer)
+        self.arrays = kn.plain(kn.Observer(self.KIND, self.state, self.base, self.gain_vector,
+                                           self.load))
 
     def watch_arrays(self, watch: DivergenceWatch | None) -> tuple:
         """The divergence watch as the kernels take it (``kernels.Watch``; bound: this

@@ -73,6 +73,11 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("wheel_radius", 0.0, "[m] r", 0.05, 5.0, required=True),
     ParamSpec("axle_load", 0.0, "[kg] W, mass on the axle", 1.0, 1e6, required=True),
     ParamSpec("gravity", 9.81, "[m/s^2] g", 9.7, 9.9),
+    ParamSpec("load_transfer", [], "[kg per kN] weight transfer: per joint (joints order, "
+              "which must then be set), the load the axle gains per kN of the observed axles' "
+              "total adhesion force, signed in the vehicle's frame (a leading axle that "
+              "unloads in traction: negative); mu is then taken on each axle's dynamic load. "
+              "Empty: none"),
     ParamSpec("train_mass_per_axle", 0.0, "[kg] the whole train's mass (locomotive and load) "
               "per driven axle, >= axle_load; bounds the train's acceleration for the peak "
               "flag. 0: unknown (a light engine, as fast as mu g)", 0.0, 1e8),
@@ -160,6 +165,11 @@ def validate_value(name: str, value: object) -> object:
         return list(value)
     if name == "estimator":
         return estimator_name(value)
+    if name == "load_transfer":
+        if not isinstance(value, (list, tuple)):
+            raise ValueError(f"load_transfer must be a list of numbers [kg per kN], one per "
+                             f"joint, got {value!r}")
+        return [checked_number("load_transfer value", v) for v in value]
     if name == "lock_parameters":
         if not isinstance(value, bool):
             raise ValueError(f"lock_parameters must be true or false, got {value!r}")
@@ -184,10 +194,16 @@ def settings_from(values: dict) -> ObserverSettings:
     for spec in SPECS:
         if spec.required and not merged[spec.name]:
             raise ValueError(f"parameter {spec.name} is required: {spec.description}")
+    transfer = merged["load_transfer"]
+    if transfer and len(transfer) != len(merged["joints"]):
+        raise ValueError(f"load_transfer has {len(transfer)} values for "
+                         f"{len(merged['joints'])} joints: it is per joint, in joints order"
+                         + ("" if merged["joints"] else ", so set joints too"))
     estimator_values = {k: v for k, v in merged.items()
                         if k in ("motor_inertia", "gear_ratio", "wheel_radius", "axle_load",
-                                 "gravity", "train_mass_per_axle", "max_load_torque",
-                                 "max_load_torque_rate", "observer_bandwidth", "estimator")
+                                 "gravity", "load_transfer", "train_mass_per_axle",
+                                 "max_load_torque", "max_load_torque_rate",
+                                 "observer_bandwidth", "estimator")
                         or k.startswith(("gains.", "peak."))}
     gate = GateConfig(gap_threshold=merged["gap_threshold"],
                       time_reset_threshold=merged["time_reset_threshold"],

@@ -18,6 +18,7 @@ import os
 import sys
 import threading
 import time
+from array import array
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
@@ -88,6 +89,8 @@ def spec_descriptor(spec) -> ParameterDescriptor:
     bounds; ``lock_parameters`` is read-only."""
     if spec.name == "joints" or isinstance(spec.default, str):
         return ParameterDescriptor(description=spec.description)
+    if isinstance(spec.default, list):     # numbers per joint: integers or floats
+        return ParameterDescriptor(description=spec.description, dynamic_typing=True)
     if isinstance(spec.default, bool):
         return ParameterDescriptor(description=spec.description, read_only=True)
     d = ParameterDescriptor(description=spec.description, dynamic_typing=True)
@@ -99,13 +102,24 @@ def spec_descriptor(spec) -> ParameterDescriptor:
 
 def spec_declared_value(spec):
     """What a SPECS entry is declared with before overrides: a type for the joints, nothing
-    for a required number (unset until given), else its default."""
+    for a required number (unset until given) or a list of numbers (unset: empty), else its
+    default."""
     if spec.name == "joints":
         return Parameter.Type.STRING_ARRAY
-    if spec.required:
+    if spec.required or isinstance(spec.default, list):
         return None
     return float(spec.default) if isinstance(spec.default, (int, float)) \
         and not isinstance(spec.default, bool) else spec.default
+
+
+def spec_value(spec, value):
+    """A declared SPECS parameter's value as ``parameters.validate_value`` takes it: a list of
+    numbers per joint as a list (rclpy hands arrays as ``array.array``; unset: empty), others
+    as they are."""
+    if isinstance(spec.default, list) and spec.name != "joints":
+        return [] if value is None else list(value) if isinstance(value, (list, tuple, array)) \
+            else value
+    return value
 
 
 def sensor_data_qos() -> QoSProfile:

@@ -50,6 +50,7 @@ from adhesion_sensor.nodes.node_main import (
     serve_stream,
     spec_declared_value,
     spec_descriptor,
+    spec_value,
     usage,
 )
 
@@ -101,8 +102,8 @@ class ObserverMixin:
         """Validate the parameters and design the gains (ValueError says which and why)."""
         if self._declaration_errors:
             raise ValueError(next(iter(self._declaration_errors.values())))
-        values = {spec.name: self.get_parameter(spec.name).value for spec in SPECS
-                  if spec.name != "joints"}
+        values = {spec.name: spec_value(spec, self.get_parameter(spec.name).value)
+                  for spec in SPECS if spec.name != "joints"}
         for spec in SPECS:
             if spec.required and values[spec.name] is None:
                 raise ValueError(
@@ -183,7 +184,9 @@ class ObserverMixin:
             reason = ("lock_parameters is true (production profile): runtime parameter "
                       "changes are refused; restart the node with the new values")
             return SetParametersResult(successful=False, reason=reason)
-        changes = {p.name: (list(p.value or []) if p.name == "joints" else p.value)
+        changes = {p.name: (list(p.value or []) if p.name == "joints" else
+                            spec_value(SPEC_BY_NAME[p.name], p.value)
+                            if p.name in SPEC_BY_NAME else p.value)
                    for p in params
                    if p.name != "use_sim_time" and not p.name.startswith("qos_overrides.")}
         try:

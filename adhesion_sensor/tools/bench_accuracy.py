@@ -14,7 +14,7 @@ from adhesion_sensor.core.metrics import axle_metrics, flag_metrics, score_mask
 from adhesion_sensor.tools.bench_common import PARAMETER_ERRORS, machine, settings_for
 from adhesion_sensor.tools.replay_report import build_metrics
 from adhesion_sensor.tools.replay_run import replay
-from adhesion_sim.scenario import list_scenarios, parse_scenario
+from adhesion_sim.scenario import list_scenarios, load_scenario, parse_scenario
 from adhesion_sim.simulation import Simulation
 
 DEFAULT_BAGS = Path("test/data/bags")   # the shipped bags, relative to a source checkout
@@ -33,6 +33,9 @@ SWEEP = [
     ("5 kHz", 5000.0, 4096, 0.01), ("20 kHz", 20000.0, 4096, 0.01),
 ]
 
+
+#: the parameter error of a vehicle with weight transfer whose coefficients are not given
+NO_TRANSFER = ("load_transfer not given", 1.0, 1.0)
 
 #: shipped scenarios the parameter errors (``bench_common.PARAMETER_ERRORS``) are run on
 #: (steady pull, ramps, slips, braking)
@@ -88,11 +91,17 @@ def sweep_case(label: str, rate: float, counts: int, noise: float) -> list[dict]
 def scenario_rows(name: str, bags: Path, error: tuple[str, float, float] = ("", 1.0, 1.0)
                   ) -> list[dict]:
     """Metrics of every estimator on the bag ``name`` (worst axle), with the observer's J_m
-    and W scaled by ``error`` (label, J_m factor, W factor)."""
+    and W scaled by ``error`` (label, J_m factor, W factor); a vehicle's weight transfer is
+    given to the observer (joints and load_transfer) unless ``error`` is NO_TRANSFER."""
     rows = []
     label, inertia, load = error
+    scenario = load_scenario(name)
+    given = {"joints": list(scenario.joints),
+             "load_transfer": list(scenario.vehicle.load_transfer)} \
+        if scenario.vehicle.load_transfer and error != NO_TRANSFER else {}
     for est in ESTIMATOR_NAMES:
-        result = replay(bags / name, settings_for(est, inertia, load), keep_outputs=False)
+        result = replay(bags / name, settings_for(est, inertia, load, **given),
+                        keep_outputs=False)
         metrics = build_metrics(result.series, result.truth)
         worst = max(metrics.values(), key=lambda m: m["mu_rmse"])
         delays = [d for m in metrics.values() for d in m["flag"]["detection_delays"]]
@@ -163,7 +172,8 @@ def write_accuracy(rows, out: Path, header: str, cpu: list[str] = ()) -> None:
     if erred:
         lines += ["", "## Parameter error", "",
                   "The observer's J_m or W off from the simulated vehicle's (the plant keeps "
-                  "the true values), same bags; compare each with its nominal row above.", "",
+                  "the true values), or its weight transfer not given, same bags; compare "
+                  "each with its nominal row above.", "",
                   columns, "|---|---|---|---|---|---|---|---|---|---|"]
         lines += [_row(r, f"{r['case']} [{r['parameter_error']}]") for r in erred]
     if cpu:
@@ -222,6 +232,9 @@ def run_accuracy(out: Path, bags: Path = DEFAULT_BAGS) -> None:
     for case in SWEEP:
         rows += sweep_case(*case)
         print(f"  sweep {case[0]} done ({time.perf_counter() - t0:.0f} s)", flush=True)
+    for name in list_scenarios():
+        if load_scenario(name).vehicle.load_transfer:
+            rows += scenario_rows(name, bags, NO_TRANSFER)
     for error in PARAMETER_ERRORS:
         for name in PARAMETER_ERROR_CASES:
             rows += scenario_rows(name, bags, error)

@@ -45,13 +45,14 @@ PARAMETER_ERRORS = [("J_m -20 %", 0.8, 1.0), ("J_m +20 %", 1.2, 1.0), ("W -10 %"
                     ("W +10 %", 1.0, 1.1)]
 
 
-def settings_for(estimator: str, inertia_factor: float = 1.0, load_factor: float = 1.0
-                 ) -> ObserverSettings:
+def settings_for(estimator: str, inertia_factor: float = 1.0, load_factor: float = 1.0,
+                 **given) -> ObserverSettings:
     """The shipped observer parameters (config/observer.yaml) with ``estimator``; the factors
     scale the observer's J_m and W away from the simulated vehicle's (a user who does not know
-    them exactly)."""
+    them exactly); ``given`` adds parameters by name (joints and load_transfer of a vehicle
+    with weight transfer)."""
     params = load_params_file(config_path("observer.yaml"))
     params["estimator"] = estimator
     params["motor_inertia"] *= inertia_factor
     params["axle_load"] *= load_factor
-    return settings_from(params)
+    return settings_from({**params, **given})

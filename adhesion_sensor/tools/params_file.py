@@ -21,7 +21,8 @@ WRITTEN = ("motor_inertia", "gear_ratio", "wheel_radius", "axle_load", "train_ma
 
 
 def params_yaml(values: dict, note: str = "") -> str:
-    """The params file's text for ``values`` (joints and the WRITTEN names)."""
+    """The params file's text for ``values`` (joints, load_transfer if given, and the
+    WRITTEN names)."""
     lines = ["# Observer parameters (adhesion_sensor), written by adhesion-params." +
              (f" {note}" if note else ""),
              "# Keyed '/**': applies to the observer under any node name or namespace.",
@@ -30,6 +31,10 @@ def params_yaml(values: dict, note: str = "") -> str:
              "/**:", "  ros__parameters:"]
     joints = ", ".join(values["joints"])
     lines.append(f"    joints: [{joints}]  # the axle motor joints of joint_states, in order")
+    if values.get("load_transfer"):
+        transfer = ", ".join(repr(float(c)) for c in values["load_transfer"])
+        lines.append(f"    load_transfer: [{transfer}]  # "
+                     f"{SPEC_BY_NAME['load_transfer'].description}")
     for name in WRITTEN:
         value = values[name]
         text = ("true" if value else "false") if isinstance(value, bool) else repr(float(value))
@@ -51,6 +56,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--train-mass-per-axle", type=float, default=0.0,
                         help="[kg] the whole train's mass per driven axle, if known (tightens "
                              "the peak flag; default 0: unknown)")
+    parser.add_argument("--load-transfer", type=float, nargs="+", default=[],
+                        metavar="KG_PER_KN",
+                        help="[kg per kN] weight transfer, one per joint in --joints order: the "
+                             "load each axle gains per kN of the total tractive effort "
+                             "(negative: it unloads; default: none)")
     parser.add_argument("--expected-rate", type=float, default=1000.0,
                         help="[Hz] your joint_states rate (default 1000)")
     parser.add_argument("--unwrap-period", type=float, default=0.0,
@@ -63,7 +73,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, required=True, help="the params file to write")
     parser.add_argument("--force", action="store_true", help="replace an existing --out")
     args = parser.parse_args(argv)
-    values = {"joints": args.joints, **{name: getattr(args, name) for name in WRITTEN}}
+    values = {"joints": args.joints, "load_transfer": args.load_transfer,
+              **{name: getattr(args, name) for name in WRITTEN}}
     try:
         settings = settings_from(values)
     except ValueError as exc:

@@ -51,6 +51,12 @@ G_K1, G_DELTA1, G_K2, G_DELTA2, G_KAPPA1, G_DELTA3, G_KAPPA2, G_DELTA4, G_KAPPA3
     G_BANDWIDTH, G_LOAD_BANDWIDTH, G_LAG, G_INERTIA, G_SETTLE, G_MU_PER_LOAD, G_STO0, G_STO1, \
     G_STO2, G_ENCODER_VARIANCE, G_KALMAN_BANDWIDTH = range(len(GAINS))
 
+#: Weight transfer rows of every estimator kernel (``run.weight_transfer``), one column per
+#: axle: the static axle weight W g [N] and the share c / (1000 W) [1/N] of the total adhesion
+#: force by which the axle's normal load changes (``AxleParameters.transfer_share``).
+LOAD_ROWS = ("axle_weight", "transfer_share")
+L_WEIGHT, L_SHARE = range(len(LOAD_ROWS))
+
 #: DisturbanceObserver state rows: the last angle, the differenced speed, the inner filter
 #: stage (T_m + W J_m omega), T_L and its previous value, dT_L/dt.
 DOB_ROWS = ("last_theta", "speed", "inner", "load_torque", "load_torque_prev",
@@ -114,6 +120,7 @@ class Observer(NamedTuple):
     state: np.ndarray       # its own rows (e.g. SMO_ROWS) x axles
     base: np.ndarray        # BASE_ROWS x axles: start-up and the flag's signals
     gains: np.ndarray       # GAINS
+    load: np.ndarray        # LOAD_ROWS x axles: the weight transfer
 
 
 class Flag(NamedTuple):
