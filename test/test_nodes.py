@@ -65,22 +65,31 @@ def feed_and_collect(context, bag, expected_outputs: int, window: int = 200,
 #: the Bo-Bo's weight transfer as a ROS user writes it (integers, issue #30 item 3)
 TRANSFER = {"joints": [f"axle_{i}_motor_joint" for i in range(1, 5)],
             "load_transfer": [-8, -2, 2, 8]}
+#: per-axle J_m (integers: rcl refuses a list mixing integers and floats) and r (issue #30
+#: item 2)
+PER_AXLE = {"joints": [f"axle_{i}_motor_joint" for i in range(1, 7)],
+            "motor_inertia": [40, 44, 40, 35, 40, 40],
+            "wheel_radius": [0.625, 0.61, 0.625, 0.59, 0.625, 0.64]}
 
 
 @pytest.mark.parametrize(("name", "estimator", "extra"), [
     ("case1_dry_to_wet", "smo", {}), ("case2_torque_ramp", "smo", {}),
     ("ramp_past_peak", "smo", {}), ("wet_recovery", "smo", {}), ("noisy_sensors", "smo", {}),
     ("six_axles", "smo", {}), ("ramp_past_peak", "smo_implicit", {}),
-    ("weight_transfer_bobo", "smo", TRANSFER)])
+    ("weight_transfer_bobo", "smo", TRANSFER), ("six_axles", "smo", PER_AXLE)])
 def test_observer_node_agrees_with_replay_sample_for_sample(bags, params_file, rclpy_context,
                                                            tmp_path, name, estimator, extra):
-    from adhesion_sensor.core.parameters import load_params_file, settings_from
+    from adhesion_sensor.core.parameters import config_path, load_params_file, settings_from
     settings = settings_from({**load_params_file(params_file), "estimator": estimator,
                               **extra})
     reference = replay(bags / name, settings)
-    args = [a for key, value in extra.items()
-            for a in ("-p", f"{key}:=[{', '.join(map(str, value))}]")]
-    proc, log = start_observer(tmp_path, params_file, ["-p", f"estimator:={estimator}", *args])
+    if extra:       # a params file, as users give lists (rcl drops a command-line value of
+        #             another type than the same key's in a params file)
+        import yaml
+        params_file = tmp_path / "params.yaml"
+        params_file.write_text(yaml.safe_dump({"/**": {"ros__parameters": {
+            **load_params_file(config_path("observer.yaml")), **extra}}}))
+    proc, log = start_observer(tmp_path, params_file, ["-p", f"estimator:={estimator}"])
     try:
         wait_for_text(log, "observing", proc)
         sent, got = feed_and_collect(rclpy_context, bags / name, len(reference.outputs))

@@ -36,8 +36,8 @@ class EstimatorConfig:
     """Validated configuration of the estimator (physical parameters, bounds, gains, flag)."""
 
     axle: AxleParameters
-    max_load_torque: float
-    max_load_torque_rate: float
+    max_load_torque: float | np.ndarray        # [N m], per axle if derived per axle
+    max_load_torque_rate: float | np.ndarray   # [N m/s]
     bandwidth: float = 0.0                  # [rad/s] observer bandwidth; 0 = default rule
     gain_overrides: dict = field(default_factory=dict)
     flag: PeakFlagConfig = field(default_factory=PeakFlagConfig)
@@ -47,15 +47,17 @@ class EstimatorConfig:
     def __post_init__(self) -> None:
         mass = checked_number("train_mass_per_axle", self.train_mass_per_axle,
                               non_negative=True, note=" (0 = unknown)")
-        if 0.0 < mass < self.axle.axle_load:
+        heaviest = float(np.max(self.axle.axle_load))
+        if 0.0 < mass < heaviest:
             raise ValueError(f"train_mass_per_axle={mass} is below axle_load="
-                             f"{self.axle.axle_load}: the train's mass per driven axle "
+                             f"{heaviest}: the train's mass per driven axle "
                              "includes the locomotive's own (0: unknown)")
 
     @property
-    def load_share(self) -> float:
-        """W / (M / n_axles) [-]: the train acceleration per unit of every axle's |mu| g, by
-        (6); 1 when the train mass is unknown (a light engine)."""
+    def load_share(self) -> float | np.ndarray:
+        """W / (M / n_axles) [-] (per axle with per-axle loads): the train acceleration per
+        unit of every axle's |mu| g, by (6); 1 when the train mass is unknown (a light
+        engine)."""
         mass = self.train_mass_per_axle
         return self.axle.axle_load / mass if mass > 0.0 else 1.0
 
@@ -183,6 +185,7 @@ class AdhesionEstimator:
 
     def __init__(self, config: EstimatorConfig, n_axles: int, sample_period: float,
                  divergence_samples: int = 0):
+        config.axle.check_axles(n_axles)
         self.config = config
         self.sample_period = sample_period
         gains = config.gains(sample_period)
@@ -248,6 +251,8 @@ class AdhesionEstimator:
         """ValueError if ``config`` cannot be applied to this running estimator."""
         if config.estimator != self.config.estimator:
             raise ValueError("estimator is read at start-up; restart the node to change it")
+        config.axle.check_axles(self.n)
+        config.axle.transfer_share(self.n)
 
     def retune(self, config: EstimatorConfig) -> None:
         """Apply a new configuration between samples, keeping the state (bumpless)."""
@@ -307,13 +312,13 @@ class AdhesionEstimator:
         return out
 
 
-def _flag_physics(config: EstimatorConfig,
-                  gains: SmoGains) -> tuple[float, float, float, float]:
+def _flag_physics(config: EstimatorConfig, gains: SmoGains) -> tuple:
     """(r / R_g [m/rad], g [m/s^2], surge acceleration gain [m/s^2 per 1/s], W / train mass
-    per axle [-]) of the flag. A change of torque ramp leaves the estimated T_L behind by
-    about the derivative observer's lag 3/w_o times the change, which (T_m - T_L)/J_m reads as
-    a wheel acceleration: a torque surge s (in mu units, ``kernels.flag_signals``) fakes about
-    (r/R_g) (3/w_o) s / (mu per N m x J_m) of creep acceleration."""
+    per axle [-]) of the flag, each per axle with per-axle parameters. A change of torque ramp
+    leaves the estimated T_L behind by about the derivative observer's lag 3/w_o times the
+    change, which (T_m - T_L)/J_m reads as a wheel acceleration: a torque surge s (in mu
+    units, ``kernels.flag_signals``) fakes about (r/R_g) (3/w_o) s / (mu per N m x J_m) of
+    creep acceleration."""
     axle = config.axle
     speed = axle.wheel_radius / axle.gear_ratio
     lag = 3.0 / gains.filter_bandwidth

@@ -58,7 +58,7 @@ Rule (docs/method.md "The method and the choices the paper leaves open"):
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
@@ -78,39 +78,93 @@ MATCHED_RANGE = (35.0, 150.0)  # [rad/s] limits of w_mu (rule 6), the upper also
 MAX_TRANSFER_SHARE = 0.5
 
 
+#: The physical parameters that may take one value per axle (``AxleParameters``).
+PER_AXLE = ("motor_inertia", "wheel_radius", "axle_load")
+
+
 @dataclass(frozen=True)
 class AxleParameters:
     """The four physical parameters (plus g) the observer needs, REP-103 units, and the
     optional weight transfer: per axle, the load it gains [kg] per kN of the total adhesion
     force of the observed axles (signed in the vehicle's frame, () = none; ``transfer_share``).
+    J_m, r and W (``PER_AXLE``) are one value for every axle or one per axle: then a read-only
+    array, and every quantity derived from them (mu per N m, the gains) is one per axle too.
     """
 
-    motor_inertia: float       # J_m [kg m^2] at the motor shaft (rotor + reflected wheelset)
+    motor_inertia: float | np.ndarray  # J_m [kg m^2] at the motor shaft (rotor + wheelset)
     gear_ratio: float          # R_g [-]
-    wheel_radius: float        # r [m]
-    axle_load: float           # W [kg]
+    wheel_radius: float | np.ndarray   # r [m]
+    axle_load: float | np.ndarray      # W [kg]
     gravity: float = 9.81      # g [m/s^2]
     load_transfer: tuple[float, ...] = ()   # [kg/kN] per axle
 
     def __post_init__(self) -> None:
         for f in fields(self):
-            if f.name != "load_transfer":
-                checked_number(f.name, getattr(self, f.name), positive=True)
+            value = getattr(self, f.name)
+            if f.name in PER_AXLE and isinstance(value, (list, tuple, np.ndarray)):
+                if len(value) == 0:
+                    raise ValueError(f"{f.name} must be a number or one number per joint, "
+                                     "got an empty list")
+                values = np.array([checked_number(f"{f.name} value", v, positive=True)
+                                   for v in value])
+                values.flags.writeable = False
+                object.__setattr__(self, f.name, values)
+            elif f.name != "load_transfer":
+                object.__setattr__(self, f.name, checked_number(f.name, value, positive=True))
+        counts = {len(getattr(self, n)) for n in PER_AXLE
+                  if isinstance(getattr(self, n), np.ndarray)}
+        if len(counts) > 1:
+            raise ValueError(f"{', '.join(PER_AXLE)} given per joint must have as many values "
+                             f"each, got {sorted(counts)}")
         transfer = self.load_transfer
         if not isinstance(transfer, (list, tuple)):
             raise ValueError(f"load_transfer must be a list of numbers [kg per kN], one per "
                              f"joint, got {transfer!r}")
         transfer = tuple(checked_number("load_transfer value", c) for c in transfer)
         object.__setattr__(self, "load_transfer", transfer)
-        # at |mu| = MAX_MU on every axle the total force is n MAX_MU W g [N]
-        limit = MAX_TRANSFER_SHARE * self.axle_load * 1000.0 / (
-            len(transfer) * MAX_MU * self.axle_load * self.gravity) if transfer else 0.0
-        worst = max((abs(c) for c in transfer), default=0.0)
-        if worst > limit:
-            raise ValueError(f"load_transfer {worst:g} kg per kN would move more than "
-                             f"{MAX_TRANSFER_SHARE:.0%} of axle_load={self.axle_load:g} kg at "
-                             f"mu = {MAX_MU} on all {len(transfer)} axles (at most {limit:.3g} "
-                             "kg per kN)")
+        # at |mu| = MAX_MU on every axle the total force is n MAX_MU W g [N]: each axle may
+        # move at most MAX_TRANSFER_SHARE of its load
+        if transfer:
+            force = len(transfer) * MAX_MU * np.mean(self.axle_load) * self.gravity
+            limit = MAX_TRANSFER_SHARE * np.broadcast_to(self.axle_load, len(transfer)) \
+                * 1000.0 / force
+            worst = int(np.argmax(np.abs(transfer) / limit))
+            if abs(transfer[worst]) > limit[worst]:
+                raise ValueError(f"load_transfer {transfer[worst]:g} kg per kN would move more "
+                                 f"than {MAX_TRANSFER_SHARE:.0%} of the axle's load at mu = "
+                                 f"{MAX_MU} on all {len(transfer)} axles (at most "
+                                 f"{limit[worst]:.3g} kg per kN)")
+
+    @property
+    def axles(self) -> int:
+        """The number of per-axle values (0: one value for every axle)."""
+        return next((len(getattr(self, n)) for n in PER_AXLE
+                     if isinstance(getattr(self, n), np.ndarray)), 0)
+
+    def check_axles(self, n_axles: int) -> None:
+        """ValueError unless the per-axle values (if any) are ``n_axles`` each."""
+        if self.axles and self.axles != n_axles:
+            raise ValueError(f"{', '.join(PER_AXLE)} have {self.axles} values per joint for "
+                             f"{n_axles} axles: give one, or one per joint in joints order")
+
+    def axle(self, i: int) -> AxleParameters:
+        """Axle i's parameters, one value each (the same for every i without per-axle ones)."""
+        return replace(self, load_transfer=(), **{
+            n: float(getattr(self, n)[i]) for n in PER_AXLE
+            if isinstance(getattr(self, n), np.ndarray)})
+
+    @property
+    def mu_per_load_torque(self) -> float | np.ndarray:
+        """R_g / (W g r), paper eqs. (9)-(10) [1/(N m)]."""
+        return self.gear_ratio / (self.axle_load * self.gravity * self.wheel_radius)
+
+    def default_max_load_torque(self) -> float | np.ndarray:
+        """|T_L| bound for mu = 0.6, beyond any rail [N m]."""
+        return MAX_MU / self.mu_per_load_torque
+
+    def default_max_load_torque_rate(self) -> float | np.ndarray:
+        """|dT_L/dt| bound for |d(mu)/dt| = 5 /s, faster than a slip onset [N m/s]."""
+        return MAX_MU_RATE / self.mu_per_load_torque
 
     def transfer_share(self, n_axles: int) -> np.ndarray:
         """Per axle, c / (1000 W) [1/N]: the share of the total adhesion force F [N] by which
@@ -123,23 +177,11 @@ class AxleParameters:
                              f"{n_axles} axles: give one per joint, in joints order")
         return np.asarray(self.load_transfer) / (1000.0 * self.axle_load)
 
-    @property
-    def mu_per_load_torque(self) -> float:
-        """R_g / (W g r), paper eqs. (9)-(10) [1/(N m)]."""
-        return self.gear_ratio / (self.axle_load * self.gravity * self.wheel_radius)
-
-    def default_max_load_torque(self) -> float:
-        """|T_L| bound for mu = 0.6, beyond any rail [N m]."""
-        return MAX_MU / self.mu_per_load_torque
-
-    def default_max_load_torque_rate(self) -> float:
-        """|dT_L/dt| bound for |d(mu)/dt| = 5 /s, faster than a slip onset [N m/s]."""
-        return MAX_MU_RATE / self.mu_per_load_torque
-
 
 @dataclass(frozen=True)
 class SmoGains:
-    """Relay heights k, kappa and boundary layers delta of eqs. (16), (32); filter bandwidth."""
+    """Relay heights k, kappa and boundary layers delta of eqs. (16), (32); filter bandwidth.
+    A gain derived from per-axle parameters is one value per axle (an array)."""
 
     k1: float            # [rad/s]
     k2: float            # [rad/s^2]
@@ -157,8 +199,15 @@ class SmoGains:
 
     def __post_init__(self) -> None:
         for f in fields(self):
-            checked_number(f"gain {f.name}", getattr(self, f.name),
-                           positive=f.name != "lag_compensation", non_negative=True)
+            for value in np.ravel(getattr(self, f.name)):
+                checked_number(f"gain {f.name}", value.item() if isinstance(value, np.generic)
+                               else value, positive=f.name != "lag_compensation",
+                               non_negative=True)
+
+    def axle(self, i: int) -> SmoGains:
+        """Axle i's gains, one value each."""
+        return replace(self, **{f.name: float(getattr(self, f.name)[i])
+                                for f in fields(self) if np.ndim(getattr(self, f.name))})
 
 
 def default_bandwidth(sample_period: float) -> float:
@@ -168,12 +217,18 @@ def default_bandwidth(sample_period: float) -> float:
 
 def matched_bandwidth(params: AxleParameters, encoder_step: float,
                       sample_period: float) -> float:
-    """w_mu [rad/s] of rule 6 for an encoder step q [rad] at sample period h [s]."""
+    """w_mu [rad/s] of rule 6 for an encoder step q [rad] at sample period h [s]; with
+    per-axle parameters that of the noisiest axle (the lowest), as one observer serves all."""
     noise_per_bandwidth = (params.mu_per_load_torque * params.motor_inertia * encoder_step
                            * math.sqrt(sample_period))          # N(w) / w^2.5
     low, high = MATCHED_RANGE
-    return min(max((MATCHED_NOISE / noise_per_bandwidth) ** 0.4, low), high,
+    return min(max(float(np.min(MATCHED_NOISE / noise_per_bandwidth)) ** 0.4, low), high,
                0.2 / sample_period)
+
+
+def _or_default(value, default):
+    """``value`` unless it is None or 0 (the parameters' 'designed' marker)."""
+    return default if value is None or (np.ndim(value) == 0 and value == 0) else value
 
 
 def design_gains(params: AxleParameters, sample_period: float,
@@ -185,8 +240,8 @@ def design_gains(params: AxleParameters, sample_period: float,
         raise ValueError(f"sample period must be > 0, got {sample_period}")
     if margin <= 1.0:
         raise ValueError(f"gain margin must be > 1, got {margin}")
-    t_max = max_load_torque or params.default_max_load_torque()
-    rate_max = max_load_torque_rate or params.default_max_load_torque_rate()
+    t_max = _or_default(max_load_torque, params.default_max_load_torque())
+    rate_max = _or_default(max_load_torque_rate, params.default_max_load_torque_rate())
     w = bandwidth or default_bandwidth(sample_period)
     j = params.motor_inertia
     w_load = LOAD_BANDWIDTH_FACTOR * w
@@ -203,8 +258,16 @@ def design_gains(params: AxleParameters, sample_period: float,
 
 
 def check_gains(gains: SmoGains, params: AxleParameters, sample_period: float,
-                max_load_torque: float, max_load_torque_rate: float) -> list[str]:
-    """Warnings, each naming the violated condition, for user-chosen gains."""
+                max_load_torque: float | np.ndarray,
+                max_load_torque_rate: float | np.ndarray) -> list[str]:
+    """Warnings, each naming the violated condition, for user-chosen gains; with per-axle
+    parameters each axle's, prefixed by its index in joints."""
+    if params.axles:
+        return [f"axle {i}: {warning}" for i in range(params.axles)
+                for warning in check_gains(
+                    gains.axle(i), params.axle(i), sample_period,
+                    float(np.broadcast_to(max_load_torque, params.axles)[i]),
+                    float(np.broadcast_to(max_load_torque_rate, params.axles)[i]))]
     j = params.motor_inertia
     g = gains
     out = []

@@ -95,7 +95,8 @@ class ObserverBase:
         values = {**vars(gains), "motor_inertia": params.motor_inertia,
                   "settle_time": self.settle_time,
                   "mu_per_load_torque": params.mu_per_load_torque, **self.own_gains()}
-        self.gain_vector = np.array([float(values.get(name, 0.0)) for name in kn.GAINS])
+        self.gain_vector = np.array([np.broadcast_to(np.asarray(values.get(name, 0.0), float),
+                                                     self.n) for name in kn.GAINS])
         self.load = np.array([np.full(self.n, params.axle_load * params.gravity),
                               params.transfer_share(self.n)])
         #: what the kernels take of this estimator (``kernels.Observer``; rebuilt with the
@@ -107,8 +108,8 @@ class ObserverBase:
         """The divergence watch as the kernels take it (``kernels.Watch``; bound: this
         estimator's delta3; None: a watch that never fires)."""
         if watch is None:
-            return tuple(kn.Watch(np.zeros(self.n), 0.0, 0))
-        return tuple(kn.Watch(watch.over, self.gains.delta3, watch.samples))
+            return tuple(kn.Watch(np.zeros(self.n), np.zeros(self.n), 0))
+        return tuple(kn.Watch(watch.over, self.gain_vector[kn.G_DELTA3], watch.samples))
 
     def own_gains(self) -> dict[str, float]:
         """This estimator's entries of ``kernels.GAINS`` beyond the SMO gains' (by name)."""
@@ -231,5 +232,5 @@ class ImplicitCascadedSMO(CascadedSMO):
 
 
 #: the kernels' flag argument when no flag is run
-NO_FLAG = kn.plain(kn.Flag(np.zeros((len(kn.FLAG_ROWS), 0)), np.ones(len(kn.FLAG_CONFIG)),
-                           False))
+NO_FLAG = kn.plain(kn.Flag(np.zeros((len(kn.FLAG_ROWS), 0)),
+                           np.ones((len(kn.FLAG_CONFIG), 0)), False))

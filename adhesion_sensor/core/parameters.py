@@ -6,11 +6,12 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 from pathlib import Path
 
+import numpy as np
 import yaml
 
 from adhesion_sensor.core.checks import checked_number
 from adhesion_sensor.core.estimator import ESTIMATORS, EstimatorConfig, estimator_name
-from adhesion_sensor.core.gains import SmoGains
+from adhesion_sensor.core.gains import PER_AXLE, SmoGains
 from adhesion_sensor.core.input_gate import GateConfig
 from adhesion_sensor.core.paths import SOURCE_ROOT, share_candidates
 from adhesion_sensor.core.peak import PeakFlagConfig
@@ -67,11 +68,14 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("joints", [], "axle motor joints to observe (empty: those of the first message)"),
     ParamSpec("estimator", "smo", "; ".join(f"{e.name}: {e.summary}" for e in ESTIMATORS)),
     ParamSpec("motor_inertia", 0.0, "[kg m^2] J_m at the motor shaft (rotor + reflected "
-              "wheelset)", 1e-6, 1e6, required=True),
+              "wheelset); one value, or one per joint (joints order)", 1e-6, 1e6,
+              required=True),
     ParamSpec("gear_ratio", 0.0, "[-] R_g, motor turns per wheel turn", 1e-3, 1e3,
               required=True),
-    ParamSpec("wheel_radius", 0.0, "[m] r", 0.05, 5.0, required=True),
-    ParamSpec("axle_load", 0.0, "[kg] W, mass on the axle", 1.0, 1e6, required=True),
+    ParamSpec("wheel_radius", 0.0, "[m] r; one value, or one per joint (joints order)", 0.05,
+              5.0, required=True),
+    ParamSpec("axle_load", 0.0, "[kg] W, mass on the axle; one value, or one per joint "
+              "(joints order)", 1.0, 1e6, required=True),
     ParamSpec("gravity", 9.81, "[m/s^2] g", 9.7, 9.9),
     ParamSpec("load_transfer", [], "[kg per kN] weight transfer: per joint (joints order, "
               "which must then be set), the load the axle gains per kN of the observed axles' "
@@ -139,16 +143,18 @@ EFFECTIVE_DOCS = {
 }
 
 
-def effective_values(settings: ObserverSettings) -> dict[str, float]:
+def effective_values(settings: ObserverSettings) -> dict[str, float | list[float]]:
     """The values in use, keyed as ``EFFECTIVE_DOCS``: what the node publishes as its
-    read-only ``effective.*`` parameters."""
+    read-only ``effective.*`` parameters. A value derived from per-joint parameters is a list,
+    one per joint."""
     config = settings.estimator
     gains = config.gains(settings.nominal_period)
-    return {"observer_bandwidth": gains.filter_bandwidth,
-            "sample_period": settings.nominal_period,
-            "max_load_torque": config.max_load_torque,
-            "max_load_torque_rate": config.max_load_torque_rate,
-            **{f"gains.{f.name}": getattr(gains, f.name) for f in fields(SmoGains)}}
+    values = {"observer_bandwidth": gains.filter_bandwidth,
+              "sample_period": settings.nominal_period,
+              "max_load_torque": config.max_load_torque,
+              "max_load_torque_rate": config.max_load_torque_rate,
+              **{f"gains.{f.name}": getattr(gains, f.name) for f in fields(SmoGains)}}
+    return {k: [float(x) for x in v] if np.ndim(v) else float(v) for k, v in values.items()}
 
 
 def validate_value(name: str, value: object) -> object:
@@ -174,6 +180,10 @@ def validate_value(name: str, value: object) -> object:
         if not isinstance(value, bool):
             raise ValueError(f"lock_parameters must be true or false, got {value!r}")
         return value
+    if name in PER_AXLE and isinstance(value, (list, tuple)):
+        if not value:
+            raise ValueError(f"{name} must be a number or one number per joint, got []")
+        return [validate_value(name, v) for v in value]
     value = checked_number(name, value)
     zero_means_default = spec.default == 0.0 and not spec.required
     if not (zero_means_default and value == 0.0):
@@ -194,11 +204,12 @@ def settings_from(values: dict) -> ObserverSettings:
     for spec in SPECS:
         if spec.required and not merged[spec.name]:
             raise ValueError(f"parameter {spec.name} is required: {spec.description}")
-    transfer = merged["load_transfer"]
-    if transfer and len(transfer) != len(merged["joints"]):
-        raise ValueError(f"load_transfer has {len(transfer)} values for "
-                         f"{len(merged['joints'])} joints: it is per joint, in joints order"
-                         + ("" if merged["joints"] else ", so set joints too"))
+    for name in ("load_transfer", *PER_AXLE):
+        values = merged[name]
+        if isinstance(values, list) and values and len(values) != len(merged["joints"]):
+            raise ValueError(f"{name} has {len(values)} values for "
+                             f"{len(merged['joints'])} joints: one per joint, in joints order"
+                             + ("" if merged["joints"] else ", so set joints too"))
     estimator_values = {k: v for k, v in merged.items()
                         if k in ("motor_inertia", "gear_ratio", "wheel_radius", "axle_load",
                                  "gravity", "load_transfer", "train_mass_per_axle",

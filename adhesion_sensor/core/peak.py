@@ -71,25 +71,29 @@ class PeakFlag:
     """Per-axle peak-adhesion flag with hysteresis (evidence thresholds) and a minimum dwell
     (``kernels.peak_axle``); ``state`` rows are ``kernels.FLAG_ROWS``."""
 
-    def __init__(self, config: PeakFlagConfig, n_axles: int, speed_per_motor_speed: float,
-                 gravity: float = 9.81, surge_accel_gain: float = 0.0,
-                 load_share: float = 1.0):
+    def __init__(self, config: PeakFlagConfig, n_axles: int,
+                 speed_per_motor_speed: float | np.ndarray, gravity: float = 9.81,
+                 surge_accel_gain: float | np.ndarray = 0.0,
+                 load_share: float | np.ndarray = 1.0):
         self.state = np.zeros((len(kn.FLAG_ROWS), n_axles))
         self.configure(config, speed_per_motor_speed, gravity, surge_accel_gain, load_share)
 
-    def configure(self, config: PeakFlagConfig, speed_per_motor_speed: float,
-                  gravity: float = 9.81, surge_accel_gain: float = 0.0,
-                  load_share: float = 1.0) -> None:
+    def configure(self, config: PeakFlagConfig, speed_per_motor_speed: float | np.ndarray,
+                  gravity: float = 9.81, surge_accel_gain: float | np.ndarray = 0.0,
+                  load_share: float | np.ndarray = 1.0) -> None:
         """New thresholds, r / R_g [m/rad], g [m/s^2], the creep acceleration a torque surge
         of 1 /s can fake [m/s^2 per 1/s] (``surge_accel_gain``) and the axle load's share of
-        the train's mass per axle (``load_share``, 1: a light engine), keeping the state."""
+        the train's mass per axle (``load_share``, 1: a light engine), keeping the state;
+        each one value or one per axle."""
         self.config = config
         values = {**vars(config), "speed_per_motor_speed": speed_per_motor_speed,
                   "gravity": gravity, "surge_accel_gain": surge_accel_gain,
                   "load_share": load_share}
-        self.config_vector = np.array([float(values[name]) for name in kn.FLAG_CONFIG])
+        n = self.state.shape[1]
+        self.config_vector = np.array([np.broadcast_to(np.asarray(values[name], float), n)
+                                       for name in kn.FLAG_CONFIG])
         #: what the kernels take of this flag (``kernels.Flag``; rebuilt with the
-        #: configuration vector)
+        #: configuration, FLAG_CONFIG x axles: r / R_g and the surge gain per axle)
         self.arrays = kn.plain(kn.Flag(self.state, self.config_vector, True))
 
     @property

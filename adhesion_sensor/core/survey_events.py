@@ -36,6 +36,8 @@ class EventSettings:
     min_low_mu_duration: float = 0.1  # longer than the observer's transient after a notch
     accel_to_mu: float = 0.0         # [s^2/rad] R_g J_m / (W g r): mu per rad/s^2 of motor
     #                                  acceleration (from the observer's physical parameters)
+    joint_accel_to_mu: dict = field(default_factory=dict)   # the same per joint, where the
+    #                                  physical parameters are given per joint
 
 
 @dataclass
@@ -123,7 +125,7 @@ class EventTracker:
         st = self.joints.setdefault(joint, _JointStats())
         mag = np.abs(mu)
         flagged = peak & valid
-        demand = np.abs(mu + s.accel_to_mu * motor_accel)
+        demand = np.abs(mu + s.joint_accel_to_mu.get(joint, s.accel_to_mu) * motor_accel)
         low = valid & (mag < s.low_mu) & (demand > mag + s.demand_margin)
         # flagged time: each sample's flag holds until the next sample of the joint
         t = np.concatenate([[st.last_stamp], stamp]) if st.last_stamp is not None else stamp

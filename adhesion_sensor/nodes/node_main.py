@@ -113,12 +113,13 @@ def spec_declared_value(spec):
 
 
 def spec_value(spec, value):
-    """A declared SPECS parameter's value as ``parameters.validate_value`` takes it: a list of
-    numbers per joint as a list (rclpy hands arrays as ``array.array``; unset: empty), others
-    as they are."""
-    if isinstance(spec.default, list) and spec.name != "joints":
-        return [] if value is None else list(value) if isinstance(value, (list, tuple, array)) \
-            else value
+    """A declared SPECS parameter's value as ``parameters.validate_value`` takes it: an array
+    (rclpy hands them as ``array.array``; J_m, r and W may be one per joint) as a list, an
+    unset list of numbers per joint as empty, others as they are."""
+    if isinstance(value, array):
+        return list(value)
+    if value is None and isinstance(spec.default, list):
+        return []
     return value
 
 

@@ -84,8 +84,9 @@ class ObserverMixin:
         for name, description in EFFECTIVE_DOCS.items():
             source = EFFECTIVE_SOURCE.get(name, name)
             self.declare_parameter(EFFECTIVE + name, 0.0, ParameterDescriptor(
-                description=f"(read-only: the value in use; set {source}) {description}",
-                read_only=True))
+                description=f"(read-only: the value in use; set {source}) {description}; "
+                            "one per joint where derived from per-joint parameters",
+                read_only=True, dynamic_typing=True))
         self._internal = False                  # the node writes its own parameters
         self._floats_as_floats([self.get_parameter(s.name) for s in SPECS
                                 if s.name != "joints"])
@@ -147,7 +148,7 @@ class ObserverMixin:
         """Log gain warnings and publish the effective parameters of ``settings``."""
         for warning in settings.estimator.gain_warnings(settings.nominal_period):
             self.get_logger().warning(warning)
-        self._write_own([Parameter(EFFECTIVE + name, value=float(value))
+        self._write_own([Parameter(EFFECTIVE + name, value=value)
                          for name, value in effective_values(settings).items()])
 
     def _open(self, create_publisher) -> None:

@@ -13,6 +13,9 @@ import argparse
 import sys
 from pathlib import Path
 
+import numpy as np
+
+from adhesion_sensor.core.gains import PER_AXLE
 from adhesion_sensor.core.parameters import SPEC_BY_NAME, effective_values, settings_from
 
 #: the parameters the file sets, in order: the four required ones, then the sensor settings
@@ -37,7 +40,9 @@ def params_yaml(values: dict, note: str = "") -> str:
                      f"{SPEC_BY_NAME['load_transfer'].description}")
     for name in WRITTEN:
         value = values[name]
-        text = ("true" if value else "false") if isinstance(value, bool) else repr(float(value))
+        text = ("true" if value else "false") if isinstance(value, bool) else \
+            f"[{', '.join(repr(float(v)) for v in value)}]" if isinstance(value, list) \
+            else repr(float(value))
         lines.append(f"    {name}: {text}  # {SPEC_BY_NAME[name].description}")
     return "\n".join(lines) + "\n"
 
@@ -46,13 +51,16 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="adhesion-params", description=__doc__.split("\n")[0])
     parser.add_argument("--joints", nargs="+", required=True,
                         help="the axle motor joints, as named in your joint_states")
-    parser.add_argument("--motor-inertia", type=float, required=True,
+    parser.add_argument("--motor-inertia", type=float, nargs="+", required=True,
                         help="[kg m^2] J_m at the motor shaft: rotor plus the wheelset and "
-                             "gearbox reflected through the gear ratio")
+                             "gearbox reflected through the gear ratio (one value, or one per "
+                             "joint)")
     parser.add_argument("--gear-ratio", type=float, required=True,
                         help="[-] R_g, motor turns per wheel turn")
-    parser.add_argument("--wheel-radius", type=float, required=True, help="[m] r")
-    parser.add_argument("--axle-load", type=float, required=True, help="[kg] W per axle")
+    parser.add_argument("--wheel-radius", type=float, nargs="+", required=True,
+                        help="[m] r (one value, or one per joint)")
+    parser.add_argument("--axle-load", type=float, nargs="+", required=True,
+                        help="[kg] W per axle (one value, or one per joint)")
     parser.add_argument("--train-mass-per-axle", type=float, default=0.0,
                         help="[kg] the whole train's mass per driven axle, if known (tightens "
                              "the peak flag; default 0: unknown)")
@@ -75,6 +83,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     values = {"joints": args.joints, "load_transfer": args.load_transfer,
               **{name: getattr(args, name) for name in WRITTEN}}
+    for name in PER_AXLE:          # one value for every axle, or a list per joint
+        if len(values[name]) == 1:
+            values[name] = values[name][0]
     try:
         settings = settings_from(values)
     except ValueError as exc:
@@ -88,7 +99,7 @@ def main(argv: list[str] | None = None) -> int:
     designed = effective_values(settings)
     print(f"adhesion-params: wrote {args.out}: {len(args.joints)} axle(s) at "
           f"{args.expected_rate:g} Hz, observer bandwidth {designed['observer_bandwidth']:.1f} "
-          f"rad/s, |T_L| bound {designed['max_load_torque']:.0f} N m")
+          f"rad/s, |T_L| bound {max(np.ravel(designed['max_load_torque'])):.0f} N m")
     for warning in settings.estimator.gain_warnings(settings.nominal_period):
         print(f"adhesion-params: warning: {warning}")
     return 0

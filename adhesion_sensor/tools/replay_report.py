@@ -90,7 +90,8 @@ def build_report(result: ReplayResult, bag: str | Path, settings: ObserverSettin
         "replay_seconds": round(result.seconds, 3),
         "messages_per_second": round(result.messages / result.seconds, 1)
         if result.seconds > 0 else None,
-        "gains": vars(result.pipeline.estimator.observer.gains)
+        "gains": {name: np.asarray(value).tolist() for name, value in
+                  vars(result.pipeline.estimator.observer.gains).items()}
         if result.pipeline.estimator else None,
         # gains rule 6: the bandwidth mu came at in the end, from the learnt encoder steps
         "mu_bandwidth": result.pipeline.estimator.mu_bandwidth

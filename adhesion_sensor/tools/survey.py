@@ -30,6 +30,8 @@ import time
 from dataclasses import asdict
 from pathlib import Path
 
+import numpy as np
+
 from adhesion_sensor.core.parameters import load_params_file, settings_from
 from adhesion_sensor.core.survey_events import (
     EventSettings,
@@ -195,9 +197,13 @@ def run_survey(inputs: list[str], params_file: str | Path, out_dir: str | Path,
 
 def event_settings(params: dict, low_mu: float = EventSettings.low_mu) -> EventSettings:
     """Event thresholds, with mu per motor acceleration from the physical parameters."""
-    axle = settings_from(params).estimator.axle
-    return EventSettings(low_mu=low_mu,
-                         accel_to_mu=axle.mu_per_load_torque * axle.motor_inertia)
+    settings = settings_from(params)
+    axle = settings.estimator.axle
+    ratio = axle.mu_per_load_torque * axle.motor_inertia
+    if np.ndim(ratio):
+        return EventSettings(low_mu=low_mu, accel_to_mu=float(np.max(ratio)),
+                             joint_accel_to_mu=dict(zip(settings.joints, map(float, ratio))))
+    return EventSettings(low_mu=low_mu, accel_to_mu=ratio)
 
 
 def main(argv: list[str] | None = None) -> int:

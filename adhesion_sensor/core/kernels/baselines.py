@@ -64,7 +64,7 @@ def baseline_out(base, g, i, torque, h, load, load_dot, speed, residual, advance
     """Output rows of axle i of a baseline: T_L [N m], dT_L/dt [N m/s], mu (9), d(mu)/dt (10),
     the speed [rad/s], the residual [rad] and, if ``advanced`` (by h [s] with torque [N m]),
     the flag's signals from T_L (``flag_signals``), else those held."""
-    k = g[G_MU_PER_LOAD]
+    k = g[G_MU_PER_LOAD, i]
     out[MU] = k * load
     out[MU_DOT] = k * load_dot
     out[OUT_LOAD] = load
@@ -73,11 +73,11 @@ def baseline_out(base, g, i, torque, h, load, load_dot, speed, residual, advance
     out[RESIDUAL] = residual
     if advanced:
         out[ACCEL], out[TORQUE_RATE], out[TORQUE_SURGE], converged = flag_signals(
-            base, i, torque, h, load, 0.0, g[G_INERTIA], g[G_BANDWIDTH], g[G_SETTLE], k)
+            base, i, torque, h, load, 0.0, g[G_INERTIA, i], g[G_BANDWIDTH, i], g[G_SETTLE, i], k)
     else:
         out[ACCEL] = base[ACCEL_MATCHED, i]
         out[TORQUE_RATE] = out[TORQUE_SURGE] = 0.0
-        converged = converged_axle(base, i, g[G_SETTLE])
+        converged = converged_axle(base, i, g[G_SETTLE, i])
     out[CONVERGED] = 1.0 if converged else 0.0
 
 
@@ -87,7 +87,7 @@ def dob_axle(s, base, g, i, theta, torque, dt, out):
     differencing the angle, T_L = W/(s+W) (T_m - J_m s omega) (the filter on T_m + W J_m
     omega, W J_m omega subtracted) through a second stage at W, dT_L/dt by differencing T_L
     through a first-order filter at omega_o (exact discretisation per dt)."""
-    w, j = g[G_LOAD_BANDWIDTH], g[G_INERTIA]
+    w, j = g[G_LOAD_BANDWIDTH, i], g[G_INERTIA, i]
     phase, speed = start_axle(base, i, theta, torque, dt)
     if phase == FRESH:
         s[D_LAST_THETA, i] = theta
@@ -108,7 +108,7 @@ def dob_axle(s, base, g, i, theta, torque, dt, out):
         s[D_LOAD_PREV, i] = s[D_LOAD, i]
     s[D_LOAD, i] += a * (raw - s[D_LOAD, i])
     rate = (s[D_LOAD, i] - s[D_LOAD_PREV, i]) / dt if run else 0.0
-    s[D_LOAD_DOT, i] += (1.0 - math.exp(-g[G_BANDWIDTH] * h)) * (rate - s[D_LOAD_DOT, i])
+    s[D_LOAD_DOT, i] += (1.0 - math.exp(-g[G_BANDWIDTH, i] * h)) * (rate - s[D_LOAD_DOT, i])
     baseline_out(base, g, i, torque, h, s[D_LOAD, i], s[D_LOAD_DOT, i], speed, 0.0, True, out)
 
 
@@ -120,14 +120,14 @@ def kalman_axle(s, base, g, i, theta, torque, dt, work, out):
     A^3 dt^3/6; Q = q int_0^dt f f^T, f(t) = (-t^3/(6 J_m), -t^2/(2 J_m), t, 1) the response
     to the jerk noise, q = J_m^2 r dt w_c^8: a bandwidth of about 2 w_c), then the update
     with the variance r of a 16-bit encoder's quantisation. ``work``: (3, 4, 4) scratch."""
-    r, j = g[G_ENCODER_VARIANCE], g[G_INERTIA]
+    r, j = g[G_ENCODER_VARIANCE, i], g[G_INERTIA, i]
     phase, speed = start_axle(base, i, theta, torque, dt)
     x, p = K_X, K_P
     if phase == FRESH:
         s[x, i], s[x + 1, i], s[x + 2, i], s[x + 3, i] = theta, 0.0, torque, 0.0
     elif phase == SECOND:
         s[x, i], s[x + 1, i] = theta, speed
-        k = g[G_MU_PER_LOAD]
+        k = g[G_MU_PER_LOAD, i]
         for n in range(16):
             s[p + n, i] = 0.0
         s[p, i], s[p + 5, i] = r, 10.0
@@ -142,7 +142,7 @@ def kalman_axle(s, base, g, i, theta, torque, dt, work, out):
         f[0, 3] = -dt ** 3 / (6.0 * j)
         f[1, 2] = -dt / j
         b0, b1 = dt * dt / (2.0 * j), dt / j
-        q = j * j * r * dt * g[G_KALMAN_BANDWIDTH] ** 8
+        q = j * j * r * dt * g[G_KALMAN_BANDWIDTH, i] ** 8
         # q int_0^dt f f^T, upper triangle (row <= col)
         q_d = ((dt ** 7 / (252.0 * j * j), dt ** 6 / (72.0 * j * j), -dt ** 5 / (30.0 * j),
                 -dt ** 4 / (24.0 * j)),
@@ -208,8 +208,8 @@ def sto_axle(s, base, g, i, theta, torque, dt, implicit, out):
     the step would have uncorrected, e' + h v0(e') + h^2 v1(e') + h^3 v2(e') = p, so
     |e'|^(1/3) is the root of ``implicit_root``; inside the set e' = 0, v2 = p / h^3). T_L =
     -J_m z2 and dT_L/dt = -J_m v2 through the SMO's filters at W and omega_o."""
-    j = g[G_INERTIA]
-    a0, a1, a2 = g[G_STO0], g[G_STO1], g[G_STO2]
+    j = g[G_INERTIA, i]
+    a0, a1, a2 = g[G_STO0, i], g[G_STO1, i], g[G_STO2, i]
     phase, speed = start_axle(base, i, theta, torque, dt)
     if phase == FRESH:
         s[S_Z0, i], s[S_Z1, i], s[S_Z2, i] = theta, 0.0, -torque / j
@@ -237,8 +237,9 @@ def sto_axle(s, base, g, i, theta, torque, dt, implicit, out):
         s[S_Z0, i] += h * (s[S_Z1, i] + v0)
         s[S_Z1, i] += h * (torque / j + s[S_Z2, i] + v1)
         s[S_Z2, i] += h * v2
-    s[S_LOAD, i] += (1.0 - math.exp(-g[G_LOAD_BANDWIDTH] * h)) * (-j * s[S_Z2, i] - s[S_LOAD, i])
-    s[S_RATE, i] += (1.0 - math.exp(-g[G_BANDWIDTH] * h)) * (-j * v2 - s[S_RATE, i])
+    s[S_LOAD, i] += (1.0 - math.exp(-g[G_LOAD_BANDWIDTH, i] * h)) * (
+        -j * s[S_Z2, i] - s[S_LOAD, i])
+    s[S_RATE, i] += (1.0 - math.exp(-g[G_BANDWIDTH, i] * h)) * (-j * v2 - s[S_RATE, i])
     baseline_out(base, g, i, torque, h, s[S_LOAD, i], s[S_RATE, i], s[S_Z1, i], e, True, out)
 
 

@@ -137,12 +137,14 @@ def peak_axle(f, c, i, mu, mu_dot, motor_accel, torque_rate, torque_surge, torqu
     Sign-symmetric: evidence is read in the direction of the adhesion, d|mu|/dt against
     d|v_s|/dt = direction x (wheel acceleration - train-acceleration reference), so braking
     slides flag as traction slips do."""
-    mu_rate_thr, accel_thr, dwell = c[C_MU_RATE], c[C_ACCEL], c[C_DWELL]
-    steady_clear, reference_tc, blanking = c[C_STEADY_CLEAR], c[C_REFERENCE_TC], c[C_BLANKING]
-    relative, envelope_tc, margin = c[C_RELATIVE], c[C_ENVELOPE_TC], c[C_MARGIN]
-    direction_thr, settle, noise_factor = c[C_DIRECTION], c[C_SETTLE], c[C_NOISE_FACTOR]
-    stall_time, speed_per_motor_speed = c[C_STALL_TIME], c[C_SPEED_PER_MOTOR_SPEED]
-    gravity, load_share = c[C_GRAVITY], c[C_LOAD_SHARE]
+    mu_rate_thr, accel_thr, dwell = c[C_MU_RATE, i], c[C_ACCEL, i], c[C_DWELL, i]
+    steady_clear, reference_tc = c[C_STEADY_CLEAR, i], c[C_REFERENCE_TC, i]
+    blanking, relative = c[C_BLANKING, i], c[C_RELATIVE, i]
+    envelope_tc, margin = c[C_ENVELOPE_TC, i], c[C_MARGIN, i]
+    direction_thr, settle = c[C_DIRECTION, i], c[C_SETTLE, i]
+    noise_factor, stall_time = c[C_NOISE_FACTOR, i], c[C_STALL_TIME, i]
+    speed_per_motor_speed = c[C_SPEED_PER_MOTOR_SPEED, i]
+    gravity, load_share = c[C_GRAVITY, i], c[C_LOAD_SHARE, i]
     accel = speed_per_motor_speed * motor_accel
     # traction (+1) or braking (-1): changes when the motor torque and mu both say so (an
     # estimate that overshoots through zero after a torque cut does not flip it)
@@ -195,7 +197,7 @@ def peak_axle(f, c, i, mu, mu_dot, motor_accel, torque_rate, torque_surge, torqu
     # acceleration of about surge_accel_gain x surge, in the direction of the surge: no slip
     # evidence while that could pass for a growing creep (a surge against the adhesion, the
     # torque eased, fakes none; the reference still tracks: the transient is slow)
-    ramp_settled = c[C_SURGE_ACCEL] * sigma * torque_surge < acc_thr
+    ramp_settled = c[C_SURGE_ACCEL, i] * sigma * torque_surge < acc_thr
     plausible = low <= sigma * accel <= high    # the wheel moves as a train can
     # The slope d|mu|/d|v_s| = (d|mu|/dt) / (d|v_s|/dt), eq. (7), read with the noise margins:
     # while the creep grows (rising), the evidence bounds it between

@@ -40,9 +40,10 @@ IMPLICIT_LOAD_ORDER = 2
 ESTIMATOR_KINDS = ("smo", "smo_implicit", "dob", "kalman", "sto", "sto_implicit")
 SMO, SMO_IMPLICIT, DOB, KALMAN, STO, STO_IMPLICIT = range(len(ESTIMATOR_KINDS))
 
-#: Gain vector of every estimator kernel, filled by name (``ObserverBase.set_gain_vector``;
-#: an estimator that does not read a name leaves it 0) and read by the index constants below:
-#: the SMO's gains, its shared values, then the baselines' own (``baselines``).
+#: Gain rows of every estimator kernel, one column per axle (physical parameters may differ
+#: between axles), filled by name (``ObserverBase._tune``; an estimator that does not read a
+#: name leaves it 0) and read by the index constants below: the SMO's gains, its shared
+#: values, then the baselines' own (``baselines``).
 GAINS = ("k1", "delta1", "k2", "delta2", "kappa1", "delta3", "kappa2", "delta4", "kappa3",
          "delta5", "filter_bandwidth", "load_filter_bandwidth", "lag_compensation",
          "motor_inertia", "settle_time", "mu_per_load_torque", "sto_gain0", "sto_gain1",
@@ -84,8 +85,8 @@ FLAG, F_STARTED, REFERENCE, STALL_T, ENV_UP, ENV_DOWN, RAISE_T, CLEAR_T, STEADY_
     DIRECTION, F_AGE, RATE_SLOW, RATE_NOISE, ACCEL_SLOW, ACCEL_NOISE, MU_ENV, BUDGET, \
     FALL_ENV, STALL_DV, STALL_DMU, EXCURSION, CLEAR_RISE, TORQUE_AT_RISE, MU_AT_RISE = range(24)
 
-#: Flag configuration vector (PeakFlagConfig fields plus r / R_g, g, the surge gain and
-#: W / train mass per axle).
+#: Flag configuration rows, one column per axle (PeakFlagConfig fields plus r / R_g, g, the
+#: surge gain and W / train mass per axle).
 FLAG_CONFIG = ("mu_rate_threshold", "creep_accel_threshold", "dwell", "steady_clear_time",
                "reference_time_constant", "torque_rate_blanking", "relative_threshold",
                "envelope_time_constant", "train_accel_margin", "direction_threshold",
@@ -119,7 +120,7 @@ class Observer(NamedTuple):
     kind: int               # its index in ESTIMATOR_KINDS
     state: np.ndarray       # its own rows (e.g. SMO_ROWS) x axles
     base: np.ndarray        # BASE_ROWS x axles: start-up and the flag's signals
-    gains: np.ndarray       # GAINS
+    gains: np.ndarray       # GAINS x axles
     load: np.ndarray        # LOAD_ROWS x axles: the weight transfer
 
 
@@ -127,7 +128,7 @@ class Flag(NamedTuple):
     """The peak flag's arrays (``PeakFlag.arrays``); ``on`` false: no flag is run."""
 
     state: np.ndarray       # FLAG_ROWS x axles
-    config: np.ndarray      # FLAG_CONFIG
+    config: np.ndarray      # FLAG_CONFIG x axles
     on: bool
 
 
@@ -135,7 +136,7 @@ class Watch(NamedTuple):
     """The divergence watch of one estimator (``DivergenceWatch``, ``kernels.diverged``)."""
 
     over: np.ndarray        # per axle, samples in a row beyond ``bound``
-    bound: float            # [rad] the relay boundary layer delta3
+    bound: np.ndarray       # [rad] per axle, the relay boundary layer delta3
     needed: int             # samples in a row that reset an axle (0: off)
 
 

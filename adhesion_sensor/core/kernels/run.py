@@ -102,7 +102,7 @@ def estimator_run(observer, flag, watch, samples, out):
             else:
                 row[PEAK] = 0.0
             row[DIVERGED] = 0.0
-            if active[k, i] and diverged(over, i, row[RESIDUAL], bound, needed):
+            if active[k, i] and diverged(over, i, row[RESIDUAL], bound[i], needed):
                 reset_start(base, i)
                 if with_flag:
                     reset_flag(f, i)

@@ -119,9 +119,9 @@ def observers(s, g, i, o, theta, tq, h, a, b):
     observer (30)-(32), (43), (48), (53) of axle i in rows offset by o (0, or SHADOW for the
     shadow) with the angle theta and the previous sample's torque tq over h; a, b the gains
     of (29)'s and (53)'s filters over h (``filter_gains``). Returns the residual E1 (33)."""
-    k1, d1, k2, d2 = g[G_K1], g[G_DELTA1], g[G_K2], g[G_DELTA2]
-    kappa1, d3, kappa2, d4 = g[G_KAPPA1], g[G_DELTA3], g[G_KAPPA2], g[G_DELTA4]
-    kappa3, d5, j = g[G_KAPPA3], g[G_DELTA5], g[G_INERTIA]
+    k1, d1, k2, d2 = g[G_K1, i], g[G_DELTA1, i], g[G_K2, i], g[G_DELTA2, i]
+    kappa1, d3, kappa2, d4 = g[G_KAPPA1, i], g[G_DELTA3, i], g[G_KAPPA2, i], g[G_DELTA4, i]
+    kappa3, d5, j = g[G_KAPPA3, i], g[G_DELTA5, i], g[G_INERTIA, i]
     # Predict from the previous sample to this one with the previous torque and switching
     # terms: observers (14) and (30)-(31), forward Euler.
     s[X1 + o, i] += h * (s[X2 + o, i] + s[V1 + o, i])                  # (14)
@@ -146,10 +146,10 @@ def observers(s, g, i, o, theta, tq, h, a, b):
 
 
 @jit
-def filter_gains(g, h):
+def filter_gains(g, i, h):
     """Gains over h [s] of the first-order filters at W ((29)) and at omega_o ((53)), exact
     discretisation: computed once per step for the observers and their shadow."""
-    return 1.0 - math.exp(-g[G_LOAD_BANDWIDTH] * h), 1.0 - math.exp(-g[G_BANDWIDTH] * h)
+    return 1.0 - math.exp(-g[G_LOAD_BANDWIDTH, i] * h), 1.0 - math.exp(-g[G_BANDWIDTH, i] * h)
 
 
 @jit
@@ -161,7 +161,7 @@ def smo_axle(s, base, g, i, theta, torque, dt, out):
     out[CONVERGED]."""
     phase, h = smo_start(s, base, i, theta, torque, dt, False)
     tq = s[TORQUE_PREV, i]
-    a, b = filter_gains(g, h)
+    a, b = filter_gains(g, i, h)
     residual = observers(s, g, i, 0, theta, tq, h, a, b)
     observers(s, g, i, SHADOW, 0.0, tq, h, a, b)
     s[TORQUE_PREV, i] = torque
@@ -174,13 +174,13 @@ def smo_outputs(s, base, g, i, tq, torque, h, residual, implicit, out):
     """Advance the torque path with the previous sample's torque tq and the inertia rate
     (gains rule 5), and fill out with the estimates and the flag signals of axle i (this
     sample's torque ``torque``) after a step of either SMO."""
-    torque_path(s, i, tq, g[G_LOAD_BANDWIDTH], h)
+    torque_path(s, i, tq, g[G_LOAD_BANDWIDTH, i], h)
     lag_time = load_lag(s, g, i, implicit)
     slow_inertia_rate(s, i, lag_time, h)
     smo_estimates(s, g, i, lag_time, out)
     out[ACCEL], out[TORQUE_RATE], out[TORQUE_SURGE], converged = flag_signals(
-        base, i, torque, h, s[LOAD, i], lag_time, g[G_INERTIA], g[G_BANDWIDTH], g[G_SETTLE],
-        g[G_MU_PER_LOAD])
+        base, i, torque, h, s[LOAD, i], lag_time, g[G_INERTIA, i], g[G_BANDWIDTH, i],
+        g[G_SETTLE, i], g[G_MU_PER_LOAD, i])
     out[RESIDUAL] = residual
     out[CONVERGED] = 1.0 if converged else 0.0
 
@@ -191,8 +191,8 @@ def load_lag(s, g, i, implicit):
     operating point v1 for the smo; IMPLICIT_LOAD_ORDER / W, its filter's, for the implicit
     SMO."""
     if implicit:
-        return IMPLICIT_LOAD_ORDER / g[G_LOAD_BANDWIDTH]
-    return lag(s[V1, i], g[G_K2], g[G_DELTA2], g[G_LOAD_BANDWIDTH])
+        return IMPLICIT_LOAD_ORDER / g[G_LOAD_BANDWIDTH, i]
+    return lag(s[V1, i], g[G_K2, i], g[G_DELTA2, i], g[G_LOAD_BANDWIDTH, i])
 
 
 @jit
@@ -238,9 +238,9 @@ def smo_estimates(s, g, i, lag_time, out):
     (29), which is T_m through the load-torque observer)) and its lag on the inertia torque
     led by ``lag_time`` times the steady part of that torque's rate."""
     lead = lag_time * lead_rate(inertia_rate(s, i), s[INERTIA_RATE_SLOW, i])
-    load = s[LOAD, i] + g[G_LAG] * (s[TORQUE_PATH2, i] - s[LOAD + SHADOW, i] + lead)
-    out[MU] = g[G_MU_PER_LOAD] * load
-    out[MU_DOT] = g[G_MU_PER_LOAD] * s[LOAD_DOT, i]
+    load = s[LOAD, i] + g[G_LAG, i] * (s[TORQUE_PATH2, i] - s[LOAD + SHADOW, i] + lead)
+    out[MU] = g[G_MU_PER_LOAD, i] * load
+    out[MU_DOT] = g[G_MU_PER_LOAD, i] * s[LOAD_DOT, i]
     out[OUT_LOAD] = load
     out[OUT_LOAD_DOT] = s[LOAD_DOT, i]
 
@@ -255,7 +255,7 @@ def smo_hold(s, base, g, i, implicit, out):
     out[ACCEL] = base[ACCEL_MATCHED, i]
     out[TORQUE_RATE] = out[TORQUE_SURGE] = 0.0
     out[RESIDUAL] = 0.0
-    out[CONVERGED] = 1.0 if converged_axle(base, i, g[G_SETTLE]) else 0.0
+    out[CONVERGED] = 1.0 if converged_axle(base, i, g[G_SETTLE, i]) else 0.0
 
 
 @jit
@@ -286,7 +286,7 @@ def smo_implicit_axle(s, base, g, i, theta, torque, dt, out):
     the roll-off orders of the smo's own error dynamics (gains rule 1)."""
     h = smo_start(s, base, i, theta, torque, dt, True)[1]
     tq = s[TORQUE_PREV, i]
-    a, b = filter_gains(g, h)
+    a, b = filter_gains(g, i, h)
     residual = implicit_observers(s, g, i, 0, 0, theta, tq, h, a, b)
     implicit_observers(s, g, i, SHADOW, SHADOW_STAGES, 0.0, tq, h, a, b)
     s[TORQUE_PREV, i] = torque
@@ -298,8 +298,8 @@ def smo_implicit_axle(s, base, g, i, theta, torque, dt, out):
 def implicit_observers(s, g, i, o, so, theta, tq, h, a, b):
     """``observers`` with implicit relays (``smo_implicit_axle``): rows offset by o, filter
     stages by so (0, 0 or SHADOW, SHADOW_STAGES for the shadow); returns the residual."""
-    k1, k2, kappa1, kappa2, kappa3 = g[G_K1], g[G_K2], g[G_KAPPA1], g[G_KAPPA2], g[G_KAPPA3]
-    j = g[G_INERTIA]
+    k1, k2, kappa1 = g[G_K1, i], g[G_K2, i], g[G_KAPPA1, i]
+    kappa2, kappa3, j = g[G_KAPPA2, i], g[G_KAPPA3, i], g[G_INERTIA, i]
     # (14), (16): x1' = x1 + h (x2 + v1), v1 in k1 Sgn(theta - x1')
     v1 = implicit_relay(theta - s[X1 + o, i] - h * s[X2 + o, i], h, k1)
     s[X1 + o, i] += h * (s[X2 + o, i] + v1)
