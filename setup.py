@@ -44,6 +44,7 @@ setup(
             "adhesion-make-fleet = adhesion_sim.fleet:main",
             "adhesion-params = adhesion_sensor.tools.params_file:main",
             "adhesion-keystore = adhesion_sensor.tools.keystore:main",
+            "adhesion-calibrate = adhesion_sensor.tools.calibrate:main",
         ],
     },
 )

@@ -1,11 +1,14 @@
-"""``adhesion-benchmark accuracy|performance|campaign|survey``: the evidence behind the
-README's figures. This module is the command line; each section is its own module
-(``bench_accuracy``, ``bench_performance``, ``campaign``, ``survey_benchmark``).
+"""``adhesion-benchmark accuracy|performance|campaign|calibration|survey``: the evidence behind
+the README's figures. This module is the command line; each section is its own module
+(``bench_accuracy``, ``bench_performance``, ``campaign``, ``calibration_bench``,
+``survey_benchmark``).
 
 accuracy     every estimator over every shipped scenario bag and over a sensor sweep
              (encoder counts, torque noise, sample rate); writes results/accuracy.{md,csv,png}
 campaign     randomised scenarios (vehicles, curves, torque profiles, rail changes, sensors)
              scored for the peak flag and accuracy; writes results/campaign.{md,csv}
+calibration  adhesion-calibrate on commissioning runs of the campaign's vehicles (J_m, r
+             from datasheets off by +-30 %, +-4 %); writes results/calibration.{md,csv}
 performance  core throughput, replay throughput, node latency and CPU, highest input rate
              without drops, replay memory, soak; writes results/performance.md
 survey       the fleet survey with 1 and 2 workers, reuse, worker memory, validation;
@@ -116,6 +119,11 @@ def main(argv: list[str] | None = None) -> int:
                            "an estimator or flag change then takes seconds per 100 runs; "
                            "empty it after changing the simulator)")
     camp.add_argument("--out", type=Path, default=Path("results"))
+    calib = sub.add_parser("calibration", help="adhesion-calibrate on commissioning runs")
+    calib.add_argument("--runs", type=int, default=100)
+    calib.add_argument("--seed", type=int, default=2026)
+    calib.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    calib.add_argument("--out", type=Path, default=Path("results"))
     survey = sub.add_parser("survey", help="fleet survey: 1 and 2 workers, memory, validation")
     survey.add_argument("--fleet", type=Path, default=Path("build/fleet"),
                         help="validation fleet (made here with adhesion-make-fleet defaults "
@@ -141,6 +149,9 @@ def main(argv: list[str] | None = None) -> int:
             return 2
     elif args.what == "campaign":
         run_campaign_command(args)
+    elif args.what == "calibration":
+        from adhesion_sensor.tools.calibration_bench import run_calibration
+        run_calibration(args.out, args.runs, args.seed, args.workers)
     elif args.what == "survey":
         from adhesion_sensor.tools.survey_benchmark import run_survey_benchmark
         run_survey_benchmark(args.fleet, args.out, args.figures)

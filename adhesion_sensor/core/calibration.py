@@ -1,0 +1,271 @@
+"""Commissioning: the motor inertia J_m and the wheel radius r of each axle from recordings,
+and plausibility checks of the recorded signals (``adhesion-calibrate``; pure numpy).
+
+**J_m** (eq. (3), J_m d(omega)/dt = T_m - T_L). On the stable branch of the adhesion curve the
+creep follows the torque within J_m / ((r/R_g)^2 W g dmu/dv_s), about 1-3 ms: a torque step
+moves the motor angle by well under one count of a 4096-count encoder before T_L has caught up,
+so J_m cannot be told from the load there (a fit gives the train's reflected mass instead).
+While the wheel slips, T_L is nearly flat along the curve's falling branch and the angle answers
+a torque change through J_m alone. So J_m is fitted over windows of WINDOW seconds centred on a
+torque change of at least EXCITATION of the torque's range, inside a slip (the peak flag up
+over the whole window). Eq. (3) integrated twice, with T_L a quadratic in time tau over the
+window, is linear in its unknowns:
+
+    theta(tau) = c0 + c1 tau + (1/J_m) II(T_m) - a0 tau^2/2 - a1 tau^3/6 - a2 tau^4/12,
+
+II(T_m) the double integral of the measured torque (trapezoids). Least squares give 1/J_m and
+its standard error; windows whose J_m is known to better than MAX_RELATIVE_ERROR are combined by
+inverse variance, the interval widened by the windows' scatter (Birge ratio) where it exceeds
+their errors.
+
+**r** (eq. (1), v_d = omega r / R_g). With v_s small, the distance the train runs equals the
+wheel's: r = R_g D / (theta_end - theta_start). D is summed from the chords between GNSS fixes
+RADIUS_WINDOW seconds apart over runs in which every sample's mu from the torque (eq. (9), the
+static load) stays below LOW_MU (coasting, light torque: the creep is then below about 0.2 % of
+the speed). The noise of the fixes telescopes along a run, so its error is about
+sigma_fix sqrt(2 runs) / D; sigma_fix is the fixes' stated position covariance, else the RMS of
+their second differences / sqrt(6).
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+
+import numpy as np
+
+WINDOW = 0.2                # [s] J_m fit window (T_L quadratic over it)
+EXCITATION = 0.05           # [-] least torque change in EXCITATION_TIME, share of |T_m| range
+EXCITATION_TIME = 0.02      # [s]
+MAX_RELATIVE_ERROR = 0.05   # [-] a window's J_m standard error / J_m to be used
+LOW_MU = 0.02               # [-] |mu| from the torque below which the creep is negligible
+RADIUS_WINDOW = 5.0         # [s] between the GNSS fixes of a chord
+MIN_DISTANCE = 300.0        # [m] least low-creep distance for a wheel radius
+Z95 = 1.96
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """A calibrated value with its 95 % confidence half-width and what it rests on."""
+
+    value: float
+    ci95: float
+    windows: int
+    basis: float = 0.0      # [m] distance (r) or [s] fitted time (J_m)
+
+
+@dataclass(frozen=True)
+class Finding:
+    """A named problem of the recording: ``code`` (stable), the joint ('' for all), text."""
+
+    code: str
+    joint: str
+    message: str
+
+
+def double_integral(tau: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """II(values) from tau[0], trapezoids."""
+    once = np.concatenate([[0.0], np.cumsum(0.5 * (values[1:] + values[:-1]) * np.diff(tau))])
+    return np.concatenate([[0.0], np.cumsum(0.5 * (once[1:] + once[:-1]) * np.diff(tau))])
+
+
+def inertia_window(t: np.ndarray, theta: np.ndarray, torque: np.ndarray
+                   ) -> tuple[float, float]:
+    """(J_m [kg m^2], its standard error) fitted over one window (module docstring); NaN when
+    the window cannot give one (the torque term is not identified)."""
+    tau = t - t[0]
+    design = np.column_stack([np.ones_like(tau), tau, double_integral(tau, torque),
+                              tau ** 2 / 2, tau ** 3 / 6, tau ** 4 / 12])
+    scale = np.abs(design).max(axis=0)
+    scale[scale == 0] = 1.0
+    a = design / scale
+    coef, _, rank, _ = np.linalg.lstsq(a, theta - theta[0], rcond=None)
+    if rank < a.shape[1] or len(tau) <= a.shape[1]:
+        return float("nan"), float("nan")
+    residual = theta - theta[0] - a @ coef
+    cov = np.linalg.inv(a.T @ a) * (residual @ residual) / (len(tau) - a.shape[1])
+    inverse, sigma = coef[2] / scale[2], np.sqrt(cov[2, 2]) / scale[2]
+    if inverse <= 0:
+        return float("nan"), float("nan")
+    return 1.0 / inverse, sigma / inverse ** 2
+
+
+def inertia_centres(t: np.ndarray, torque: np.ndarray, slipping: np.ndarray) -> list[int]:
+    """Sample indices at the middle of a torque change of at least EXCITATION of the torque's
+    range within EXCITATION_TIME, each with the flag up over the WINDOW around it, at least
+    WINDOW apart."""
+    span = float(np.ptp(torque)) if len(torque) else 0.0
+    if span == 0.0:
+        return []
+    lag = max(1, round(EXCITATION_TIME / np.median(np.diff(t))))
+    half = max(lag, round(0.5 * WINDOW / np.median(np.diff(t))))
+    change = np.zeros(len(torque))
+    change[lag:-lag] = np.abs(torque[2 * lag:] - torque[:-2 * lag])
+    centres: list[int] = []
+    for k in np.argsort(-change):
+        if change[k] < EXCITATION * span:
+            break
+        if k < half or k + half >= len(t) or not slipping[k - half:k + half + 1].all():
+            continue
+        if all(abs(k - c) > 2 * half for c in centres):
+            centres.append(int(k))
+    return sorted(centres)
+
+
+def combine(values: list[float], sigmas: list[float], basis: float) -> Estimate:
+    """Inverse-variance mean with a 95 % interval, widened by the scatter (Birge ratio)."""
+    v, s = np.asarray(values), np.asarray(sigmas)
+    w = 1.0 / s ** 2
+    mean = float((w * v).sum() / w.sum())
+    sigma = float(np.sqrt(1.0 / w.sum()))
+    if len(v) > 1:
+        birge = float(np.sqrt((w * (v - mean) ** 2).sum() / (len(v) - 1)))
+        sigma *= max(1.0, birge)
+    return Estimate(mean, Z95 * sigma, len(v), basis)
+
+
+def inertia_windows(t: np.ndarray, theta: np.ndarray, torque: np.ndarray,
+                    slipping: np.ndarray) -> list[tuple[float, float]]:
+    """(J_m, standard error) of every usable window of one axle's samples (stamps [s],
+    unwrapped angle [rad], torque [N m], the estimator's flag: past the peak); ``combine``
+    them, over all recordings, into its estimate."""
+    dt = float(np.median(np.diff(t)))
+    half = round(0.5 * WINDOW / dt)
+    out = []
+    for k in inertia_centres(t, torque, slipping):
+        window = slice(k - half, k + half + 1)
+        j, sigma = inertia_window(t[window], theta[window], torque[window])
+        if np.isfinite(j) and sigma < MAX_RELATIVE_ERROR * j:
+            out.append((j, sigma))
+    return out
+
+
+def fix_noise(x: np.ndarray, y: np.ndarray) -> float:
+    """RMS error of one fix per axis [m], from the second differences of the positions (a
+    smooth track leaves only the noise: var(d2) = 6 var)."""
+    if len(x) < 5:
+        return 0.0
+    d2 = np.concatenate([np.diff(x, 2), np.diff(y, 2)])
+    return float(np.sqrt(np.mean(d2 ** 2) / 6.0))
+
+
+@dataclass
+class RadiusRuns:
+    """What the low-creep GNSS chords of one axle add up to, over one or more recordings."""
+
+    distance: float = 0.0   # [m] summed chords
+    turned: float = 0.0     # [rad] motor angle over them
+    runs: int = 0           # separate runs of contiguous chords
+    variance: float = 0.0   # [m^2] of the summed distance: 2 sigma_fix^2 per run
+
+    def add(self, other: RadiusRuns) -> None:
+        self.distance += other.distance
+        self.turned += other.turned
+        self.runs += other.runs
+        self.variance += other.variance
+
+    def estimate(self, gear_ratio: float) -> Estimate | None:
+        """r = R_g D / angle [m]; None below MIN_DISTANCE."""
+        if self.distance < MIN_DISTANCE or self.turned == 0:
+            return None
+        radius = gear_ratio * self.distance / self.turned
+        return Estimate(radius, Z95 * np.sqrt(self.variance) / self.distance * radius,
+                        self.runs, self.distance)
+
+
+def radius_runs(fix_t: np.ndarray, fix_x: np.ndarray, fix_y: np.ndarray, fix_sigma: float,
+                t: np.ndarray, theta: np.ndarray, mu: np.ndarray) -> RadiusRuns:
+    """The low-creep chords of one axle in one recording: GNSS fixes (stamps [s], local x, y
+    [m], their RMS error per axis [m]) and the axle's samples (stamps, unwrapped angle, mu
+    from the torque on the static load)."""
+    out = RadiusRuns()
+    if len(fix_t) < 2 or len(t) < 2:
+        return out
+    bad = np.concatenate([[0], np.cumsum(np.abs(mu) >= LOW_MU)])
+    idx = np.clip(np.searchsorted(t, fix_t), 0, len(t) - 1)
+    inside = (fix_t >= t[0]) & (fix_t <= t[-1])
+    last_end, a = None, 0
+    while a < len(fix_t):
+        b = int(np.searchsorted(fix_t, fix_t[a] + RADIUS_WINDOW - 1e-6))
+        if b >= len(fix_t):
+            break
+        if inside[a] and inside[b] and bad[idx[b] + 1] == bad[idx[a]]:
+            chord = float(np.hypot(fix_x[b] - fix_x[a], fix_y[b] - fix_y[a]))
+            angle = abs(float(np.interp(fix_t[b], t, theta) - np.interp(fix_t[a], t, theta)))
+            if chord > 0 and angle > 0:
+                out.distance += chord
+                out.turned += angle
+                if last_end != a:
+                    out.runs += 1
+                    out.variance += 2.0 * fix_sigma ** 2
+                last_end = b
+        a = b
+    return out
+
+
+def plausibility(joint: str, t: np.ndarray, theta_raw: np.ndarray, torque: np.ndarray,
+                 expected_rate: float, unwrap_period: float, mu_per_torque: float,
+                 speed_per_motor_speed: float, gravity: float) -> list[Finding]:
+    """Named findings of one axle's raw samples: sample rate against expected_rate, wrapped
+    angles without unwrap_period, an angle step that does not divide a turn, and torque or
+    angle sign reversed (the wheel speeding up against its torque)."""
+    found = []
+    dt = np.diff(t)
+    rate = 1.0 / float(np.median(dt)) if len(dt) else 0.0
+    if rate and abs(rate / expected_rate - 1.0) > 0.1:
+        found.append(Finding("sample_rate", joint, f"samples arrive at {rate:.1f} Hz, "
+                             f"expected_rate is {expected_rate:g} Hz: the gains are designed "
+                             f"for the wrong sample period"))
+    steps = np.diff(theta_raw)
+    if unwrap_period == 0.0 and np.any(np.abs(steps) > np.pi):
+        jumps = steps[np.abs(steps) > np.pi]
+        found.append(Finding("wrapped_angle", joint, f"{len(jumps)} angle jumps of about "
+                             f"{np.median(np.abs(jumps)):.3f} rad with unwrap_period 0: set "
+                             "unwrap_period to the wrap period (6.283185307179586 for +-pi)"))
+    moving = np.abs(steps[np.abs(steps) <= np.pi])
+    moving = moving[moving > 0]
+    if len(moving) > 100:
+        step = float(np.quantile(moving, 0.01))
+        counts = 2.0 * np.pi / step
+        if step > 0 and abs(counts - round(counts)) > 0.02 * counts and np.mean(
+                np.abs(moving / step - np.round(moving / step)) < 0.05) > 0.9:
+            found.append(Finding("encoder_counts", joint, f"the angle moves in steps of "
+                                 f"{step:.6g} rad, {counts:.2f} per turn, not a whole number:"
+                                 " is the angle in radians of the motor shaft?"))
+    found += _sign_findings(joint, t, theta_raw if unwrap_period == 0.0 else
+                            unwrapped(theta_raw, unwrap_period), torque, mu_per_torque,
+                            speed_per_motor_speed, gravity)
+    return found
+
+
+def _sign_findings(joint, t, theta, torque, mu_per_torque, speed_per_motor_speed, gravity
+                   ) -> list[Finding]:
+    """Over 1 s spans of one torque sign, the wheel gaining speed against its torque faster
+    than any gradient allows (0.5 m/s^2, and half of mu g) means a sign is reversed."""
+    edges = np.searchsorted(t, np.arange(t[0], t[-1], 1.0))
+    against, spans = 0, 0
+    for a, b in itertools.pairwise(edges):
+        if b - a < 10:
+            continue
+        tq = torque[a:b]
+        if not (np.all(tq > 0) or np.all(tq < 0)):
+            continue
+        mu = float(np.mean(np.abs(tq))) * mu_per_torque
+        if mu < 0.05:
+            continue
+        speed = np.gradient(theta[a:b], t[a:b]) * speed_per_motor_speed
+        accel = np.polyfit(t[a:b], np.abs(speed), 1)[0]
+        spans += 1
+        power = float(np.mean(tq * speed))
+        if power < 0 and accel > max(0.5, 0.5 * mu * gravity):
+            against += 1
+    if spans and against > 0.5 * spans:
+        return [Finding("sign_reversed", joint, f"in {against} of {spans} one-second spans "
+                        "the wheel gains speed against its motor torque: the torque or the "
+                        "angle sign is reversed (both must grow together in traction)")]
+    return []
+
+
+def unwrapped(theta: np.ndarray, period: float) -> np.ndarray:
+    """The angle with jumps of more than half ``period`` [rad] removed."""
+    return np.unwrap(theta, period=period) if period else theta

@@ -1,0 +1,139 @@
+"""``adhesion-benchmark calibration``: adhesion-calibrate on commissioning runs of the
+campaign's vehicles (issue #30).
+
+Each run takes vehicle ``index`` of campaign ``seed`` (``campaign_draw``: its vehicle, axles,
+curve family, encoder, torque noise, stamp jitter; recorded at its rate up to MAX_RATE) and
+drives the commissioning run of ``commissioning_run``: COAST seconds coasting from 30 m/s with
+GNSS (2 m RMS per axis at 10 Hz), then a slip test on a wet section: the torque 15 % above the
+wet peak, three 20 % torque cuts while the wheels slip, eased off. The observer starts from a
+datasheet off by J_m x U(0.7, 1.3) and r x U(0.96, 1.04); the report gives each calibrated
+value's error and whether its 95 % interval holds the plant's value.
+"""
+
+from __future__ import annotations
+
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+from adhesion_sensor.tools.bench_common import machine
+from adhesion_sensor.tools.calibrate import calibrate
+from adhesion_sensor.tools.campaign_draw import _peak_mu, draw_scenario
+
+COAST = 50.0        # [s] coasting with GNSS
+SPEED = 30.0        # [m/s] at the start
+MAX_RATE = 1000.0   # [Hz] commissioning recordings are made at most this fast
+GNSS_NOISE = 2.0    # [m] RMS per axis
+ERRORS = {"motor_inertia": (0.7, 1.3), "wheel_radius": (0.96, 1.04)}
+BARS = {"motor_inertia": 0.05, "wheel_radius": 0.005}
+
+
+def commissioning_run(seed: int, index: int) -> dict:
+    """The commissioning scenario of campaign vehicle (seed, index) (module docstring)."""
+    drawn = draw_scenario(seed, index)
+    v = drawn["vehicle"]
+    per_mu = v["axle_load"] * 9.81 * v["wheel_radius"] / v["gear_ratio"]
+    slip = 1.15 * _peak_mu(drawn["adhesion_model"], "wet", SPEED) * per_mu
+    cut = 0.8 * slip
+    t = COAST
+    points = [[0.0, 0.0], [t, 0.0], [t + 0.5, slip], [t + 1.0, slip]]
+    t += 1.0
+    for _ in range(3):
+        points += [[t + 0.01, cut], [t + 0.2, cut], [t + 0.21, slip], [t + 0.4, slip]]
+        t += 0.4
+    points += [[t + 0.3, 0.0], [t + 3.0, 0.0]]
+    rate = min(drawn["publish_rate"], MAX_RATE)
+    return {**drawn, "name": f"commissioning_{seed}_{index}",
+            "description": f"commissioning run of campaign vehicle {seed}/{index}",
+            "duration": t + 3.0, "publish_from": 0.0, "publish_rate": rate,
+            "initial_speed": SPEED, "gradient": 0.0,
+            "torque": {"type": "piecewise_linear",
+                       "points": [[round(a, 3), round(b, 1)] for a, b in points]},
+            "rail": {"initial": "dry", "blend_length": 0.5,
+                     "changes": [{"condition": "wet", "at_time": COAST - 0.5}]},
+            "route": {"start": [48.0, 11.0], "heading": 60.0, "noise": GNSS_NOISE,
+                      "rate": 10.0, "seed": index},
+            "sensors": {**drawn["sensors"],
+                        "stamp_jitter": drawn["sensors"]["stamp_jitter"]
+                        * drawn["publish_rate"] / rate}}
+
+
+def run_one(seed: int, index: int) -> list[dict]:
+    """Simulate, calibrate and score vehicle (seed, index): one row per axle and value."""
+    from adhesion_sim.offline import write_scenario_bag
+    from adhesion_sim.scenario import parse_scenario
+    data = commissioning_run(seed, index)
+    vehicle = data["vehicle"]
+    rng = np.random.default_rng([seed, index, 30])
+    datasheet = {name: vehicle[name] * float(rng.uniform(*ERRORS[name])) for name in ERRORS}
+    with tempfile.TemporaryDirectory() as tmp:
+        bag = Path(tmp) / "bag"
+        write_scenario_bag(parse_scenario(data, data["name"]), bag, truth=False)
+        result = calibrate([bag], {**datasheet, "gear_ratio": vehicle["gear_ratio"],
+                                   "axle_load": vehicle["axle_load"],
+                                   "expected_rate": data["publish_rate"]})
+    rows = []
+    for joint, axle in result["axles"].items():
+        for name, entry in axle.items():
+            true = vehicle[name]
+            value = entry.get("value", float("nan"))
+            rows.append({"index": index, "joint": joint, "value_name": name, "true": true,
+                         "datasheet": datasheet[name], "calibrated": entry["calibrated"],
+                         "value": value, "error": value / true - 1.0,
+                         "ci95": entry.get("ci95", float("nan")),
+                         "covered": abs(value - true) <= entry.get("ci95", float("nan")),
+                         "rate": data["publish_rate"],
+                         "counts": data["sensors"]["encoder_counts"],
+                         "noise": data["sensors"]["torque_noise_relative"],
+                         "findings": len(result["findings"])})
+    return rows
+
+
+def run_calibration(out: Path, runs: int, seed: int, workers: int) -> None:
+    """Run ``runs`` commissioning vehicles on ``workers`` processes; writes
+    ``out``/calibration.md and .csv."""
+    import csv
+    t0 = time.perf_counter()
+    rows: list[dict] = []
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        for done, part in enumerate(pool.map(run_one, [seed] * runs, range(runs)), 1):
+            rows += part
+            if done % 10 == 0:
+                print(f"  {done}/{runs} vehicles ({time.perf_counter() - t0:.0f} s)", flush=True)
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / "calibration.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    lines = ["# Commissioning: adhesion-calibrate on the campaign's vehicles\n",
+             f"`adhesion-benchmark calibration --runs {runs} --seed {seed}` on {machine()}, "
+             f"{time.strftime('%Y-%m-%d')}, {time.perf_counter() - t0:.0f} s (simulation, "
+             f"bag writing and calibration of every run, {workers} processes).\n",
+             __doc__.split("\n\n", 1)[1].strip(), "",
+             "| value | axles | calibrated | abs(error) median | p95 | worst | within bar | "
+             "95 % interval holds the plant's value |", "|---|---|---|---|---|---|---|---|"]
+    for name, bar in BARS.items():
+        sel = [r for r in rows if r["value_name"] == name]
+        ok = [r for r in sel if r["calibrated"]]
+        err = np.abs([r["error"] for r in ok])
+        unit = "%"
+        lines.append(
+            f"| {name} | {len(sel)} | {len(ok)} | {100 * np.median(err):.2f} {unit} | "
+            f"{100 * np.quantile(err, 0.95):.2f} {unit} | {100 * err.max():.2f} {unit} | "
+            f"{100 * np.mean(err <= bar):.1f} % (bar {100 * bar:g} %) | "
+            f"{100 * np.mean([r['covered'] for r in ok]):.1f} % |" if ok else
+            f"| {name} | {len(sel)} | 0 | - | - | - | - | - |")
+    missed = [r for r in rows if not r["calibrated"]]
+    if missed:
+        lines += ["", "Not calibrated (kept the datasheet value): " + ", ".join(
+            f"{r['index']}/{r['joint']} {r['value_name']}" for r in missed) + "."]
+    worst = sorted((r for r in rows if r["calibrated"]), key=lambda r: -abs(r["error"]))[:5]
+    lines += ["", "Worst five: " + "; ".join(
+        f"vehicle {r['index']} {r['joint']} {r['value_name']} {100 * r['error']:+.2f} % "
+        f"({r['rate']:g} Hz, {r['counts']} counts, torque noise {100 * r['noise']:.1f} %)"
+        for r in worst) + "."]
+    (out / "calibration.md").write_text("\n".join(lines) + "\n")
+    print((out / "calibration.md").read_text())
