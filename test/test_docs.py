@@ -53,7 +53,8 @@ def test_documentation_names_what_the_package_has():
     root = Path(__file__).parent.parent
     setup_page = (root / "docs" / "setup.md").read_text()
     entry_points = re.findall(r'"([\w-]+) = [\w.]+:\w+"', (root / "setup.py").read_text())
-    words = {9: "nine", 10: "ten", 11: "eleven", 12: "twelve", 13: "thirteen"}
+    words = {9: "nine", 10: "ten", 11: "eleven", 12: "twelve", 13: "thirteen", 14: "fourteen",
+             15: "fifteen"}
     assert f"lists the {words[len(entry_points)]} executables" in setup_page
     sources = [*(root / "msg_defs" / "msg").glob("*.msg"), *root.glob("adhesion_*/**/*.py")]
     for source in sources:

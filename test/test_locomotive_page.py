@@ -48,9 +48,10 @@ def drive(tmp_path: Path, name: str) -> subprocess.Popen:
 
 
 def test_the_locomotive_page_runs_as_written(rclpy_context, tmp_path):
-    params, record, replay, live = page_commands()
-    assert [Path(c[0]).name for c in (params, record, replay, live)] == [
-        "adhesion-params", "adhesion-record", "adhesion-replay", "adhesion_observer"]
+    params, record, calibrate, replay, live = page_commands()
+    assert [Path(c[0]).name for c in (params, record, calibrate, replay, live)] == [
+        "adhesion-params", "adhesion-record", "adhesion-calibrate", "adhesion-replay",
+        "adhesion_observer"]
     run = subprocess.run(params, cwd=tmp_path, capture_output=True, text=True, env=ros_env())
     assert run.returncode == 0, run.stderr
     assert "/**:" in (tmp_path / "my_loco.yaml").read_text()
@@ -63,6 +64,13 @@ def test_the_locomotive_page_runs_as_written(rclpy_context, tmp_path):
     finally:
         stop(plant)
         stop(recorder)
+
+    # the recorded pull has no slip and no GNSS: the page says it keeps the values and why
+    run = subprocess.run(calibrate, cwd=tmp_path, capture_output=True, text=True, env=ros_env())
+    assert run.returncode == 2, run.stdout + run.stderr
+    assert "nothing to calibrate from" in run.stderr and "no slip" in run.stderr \
+        and "no GNSS topic /gnss/fix" in run.stderr
+    assert not (tmp_path / "my_loco_calibrated.yaml").exists()
 
     run = subprocess.run(replay, cwd=tmp_path, capture_output=True, text=True, env=ros_env())
     assert run.returncode == 0, run.stderr

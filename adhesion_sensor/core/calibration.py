@@ -207,8 +207,8 @@ def plausibility(joint: str, t: np.ndarray, theta_raw: np.ndarray, torque: np.nd
                  expected_rate: float, unwrap_period: float, mu_per_torque: float,
                  speed_per_motor_speed: float, gravity: float) -> list[Finding]:
     """Named findings of one axle's raw samples: sample rate against expected_rate, wrapped
-    angles without unwrap_period, an angle step that does not divide a turn, and torque or
-    angle sign reversed (the wheel speeding up against its torque)."""
+    angles without unwrap_period, and torque or angle sign reversed (the wheel speeding up
+    against its torque)."""
     found = []
     dt = np.diff(t)
     rate = 1.0 / float(np.median(dt)) if len(dt) else 0.0
@@ -222,20 +222,24 @@ def plausibility(joint: str, t: np.ndarray, theta_raw: np.ndarray, torque: np.nd
         found.append(Finding("wrapped_angle", joint, f"{len(jumps)} angle jumps of about "
                              f"{np.median(np.abs(jumps)):.3f} rad with unwrap_period 0: set "
                              "unwrap_period to the wrap period (6.283185307179586 for +-pi)"))
-    moving = np.abs(steps[np.abs(steps) <= np.pi])
-    moving = moving[moving > 0]
-    if len(moving) > 100:
-        step = float(np.quantile(moving, 0.01))
-        counts = 2.0 * np.pi / step
-        if step > 0 and abs(counts - round(counts)) > 0.02 * counts and np.mean(
-                np.abs(moving / step - np.round(moving / step)) < 0.05) > 0.9:
-            found.append(Finding("encoder_counts", joint, f"the angle moves in steps of "
-                                 f"{step:.6g} rad, {counts:.2f} per turn, not a whole number:"
-                                 " is the angle in radians of the motor shaft?"))
     found += _sign_findings(joint, t, theta_raw if unwrap_period == 0.0 else
                             unwrapped(theta_raw, unwrap_period), torque, mu_per_torque,
                             speed_per_motor_speed, gravity)
     return found
+
+
+def encoder_finding(joint: str, step: float) -> list[Finding]:
+    """The encoder step the estimator learnt (``AdhesionEstimator.encoder_step`` [rad], NaN
+    when not learnt): a finding unless it divides a turn into a whole number of counts (an
+    angle in degrees, or of the wheel instead of the motor shaft, does not)."""
+    if not np.isfinite(step) or step <= 0:
+        return []
+    counts = 2.0 * np.pi / step
+    if abs(counts - round(counts)) <= 0.02 + 1e-4 * counts:
+        return []
+    return [Finding("encoder_counts", joint, f"the angle moves in steps of {step:.6g}, "
+                    f"{counts:.2f} per turn of 2 pi, not a whole number: is it the motor "
+                    "shaft's angle in radians?")]
 
 
 def _sign_findings(joint, t, theta, torque, mu_per_torque, speed_per_motor_speed, gravity

@@ -106,14 +106,14 @@ def calibrate(bags: list[Path], params: dict, topic: str = JOINT_STATES_TOPIC,
                                         "value or a stamp not after the last were skipped"))
         theta = np.column_stack([cal.unwrapped(rec.theta_raw[:, i], unwrap) for i in range(n)])
         dt = np.diff(rec.t, prepend=rec.t[0] - settings.nominal_period)[:, None] * np.ones(n)
-        out = AdhesionEstimator(settings.estimator, n, settings.nominal_period).run(
-            theta, rec.torque, dt)
-        slipping = out[:, kn.PEAK] == 1.0
+        estimator = AdhesionEstimator(settings.estimator, n, settings.nominal_period)
+        slipping = estimator.run(theta, rec.torque, dt)[:, kn.PEAK] == 1.0
         fix_t, fix_x, fix_y, sigma = _local_fixes(rec.fixes)
         for i, joint in enumerate(joints):
             findings += cal.plausibility(joint, rec.t, rec.theta_raw[:, i], rec.torque[:, i],
                                          settings.expected_rate, unwrap, float(k_mu[i]),
                                          float(speed[i]), axle.gravity)
+            findings += cal.encoder_finding(joint, float(estimator.encoder_step[i]))
             windows[i] += cal.inertia_windows(rec.t, theta[:, i], rec.torque[:, i],
                                               slipping[:, i])
             if len(fix_t):

@@ -31,31 +31,39 @@ ERRORS = {"motor_inertia": (0.7, 1.3), "wheel_radius": (0.96, 1.04)}
 BARS = {"motor_inertia": 0.05, "wheel_radius": 0.005}
 
 
-def commissioning_run(seed: int, index: int) -> dict:
-    """The commissioning scenario of campaign vehicle (seed, index) (module docstring)."""
-    drawn = draw_scenario(seed, index)
-    v = drawn["vehicle"]
-    per_mu = v["axle_load"] * 9.81 * v["wheel_radius"] / v["gear_ratio"]
-    slip = 1.15 * _peak_mu(drawn["adhesion_model"], "wet", SPEED) * per_mu
+def commissioning(vehicle: dict, model: str, coast: float = COAST, speed: float = SPEED,
+                  seed: int = 0) -> dict:
+    """The commissioning part of a scenario mapping for ``vehicle`` (a scenario's vehicle
+    section) on adhesion curve family ``model``: ``coast`` seconds coasting from ``speed``
+    [m/s] with GNSS, then the slip test on a wet section (module docstring)."""
+    per_mu = vehicle["axle_load"] * 9.81 * vehicle["wheel_radius"] / vehicle["gear_ratio"]
+    slip = 1.15 * _peak_mu(model, "wet", speed) * per_mu
     cut = 0.8 * slip
-    t = COAST
+    t = coast
     points = [[0.0, 0.0], [t, 0.0], [t + 0.5, slip], [t + 1.0, slip]]
     t += 1.0
     for _ in range(3):
         points += [[t + 0.01, cut], [t + 0.2, cut], [t + 0.21, slip], [t + 0.4, slip]]
         t += 0.4
     points += [[t + 0.3, 0.0], [t + 3.0, 0.0]]
-    rate = min(drawn["publish_rate"], MAX_RATE)
-    return {**drawn, "name": f"commissioning_{seed}_{index}",
-            "description": f"commissioning run of campaign vehicle {seed}/{index}",
-            "duration": t + 3.0, "publish_from": 0.0, "publish_rate": rate,
-            "initial_speed": SPEED, "gradient": 0.0,
+    return {"duration": t + 3.0, "publish_from": 0.0, "initial_speed": speed,
+            "gradient": 0.0, "vehicle": vehicle, "adhesion_model": model,
             "torque": {"type": "piecewise_linear",
                        "points": [[round(a, 3), round(b, 1)] for a, b in points]},
             "rail": {"initial": "dry", "blend_length": 0.5,
-                     "changes": [{"condition": "wet", "at_time": COAST - 0.5}]},
+                     "changes": [{"condition": "wet", "at_time": coast - 0.5}]},
             "route": {"start": [48.0, 11.0], "heading": 60.0, "noise": GNSS_NOISE,
-                      "rate": 10.0, "seed": index},
+                      "rate": 10.0, "seed": seed}}
+
+
+def commissioning_run(seed: int, index: int) -> dict:
+    """The commissioning scenario of campaign vehicle (seed, index) (module docstring)."""
+    drawn = draw_scenario(seed, index)
+    rate = min(drawn["publish_rate"], MAX_RATE)
+    return {**drawn, **commissioning(drawn["vehicle"], drawn["adhesion_model"], seed=index),
+            "name": f"commissioning_{seed}_{index}",
+            "description": f"commissioning run of campaign vehicle {seed}/{index}",
+            "publish_rate": rate,
             "sensors": {**drawn["sensors"],
                         "stamp_jitter": drawn["sensors"]["stamp_jitter"]
                         * drawn["publish_rate"] / rate}}
