@@ -112,6 +112,32 @@ def test_parameter_error_variants_scale_the_observers_inertia_and_load():
         variant("smo [J_m +50 %]")
 
 
+def test_datasheet_and_calibrated_variants():
+    """``--calibrated CSV`` labels: the datasheet's J_m and r off by the commissioning
+    benchmark's draws, and per axle the calibrated values of the table (the datasheet's where
+    one was not calibrated); a table of another vehicle is refused."""
+    from adhesion_sensor.tools.campaign import CALIBRATED, DATASHEET, default_settings
+    from adhesion_sim.vehicle import Vehicle
+    vehicle, joints = Vehicle(), ("a", "b")
+    sheet = default_settings(vehicle, "smo" + DATASHEET, 5, 3, None, joints).estimator.axle
+    assert 0.7 <= sheet.motor_inertia / vehicle.motor_inertia <= 1.3
+    assert 0.96 <= sheet.wheel_radius / vehicle.wheel_radius <= 1.04
+
+    def row(joint, name, value, calibrated=True, true=None):
+        return {"index": "3", "joint": joint, "value_name": name, "calibrated": str(calibrated),
+                "value": str(value), "true": str(getattr(vehicle, name) if true is None
+                                                 else true)}
+
+    table = [row("a", "motor_inertia", 41.0), row("a", "wheel_radius", 0.624),
+             row("b", "motor_inertia", 39.0), row("b", "wheel_radius", 0.0, False)]
+    axle = default_settings(vehicle, "smo" + CALIBRATED, 5, 3, table, joints).estimator.axle
+    assert list(axle.motor_inertia) == [41.0, 39.0]
+    assert list(axle.wheel_radius) == [0.624, sheet.wheel_radius]
+    table[0] = row("a", "motor_inertia", 41.0, true=12.0)
+    with pytest.raises(ValueError, match="another seed"):
+        default_settings(vehicle, "smo" + CALIBRATED, 5, 3, table, joints)
+
+
 def test_flag_clears_while_the_torque_is_still_being_cut():
     """Issue #31: run 22 of seed 2026 (a four-axle slip on dry rail, the torque cut over
     0.24 s) re-adheres while the torque still falls; the flag clears within 60 ms of each

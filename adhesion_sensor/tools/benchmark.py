@@ -49,6 +49,9 @@ def run_campaign_command(args) -> None:
         estimators += tuple(v for name in estimators for v in campaign.variants(name))
     if args.train_mass:
         estimators += tuple(name + campaign.TRAIN_MASS_GIVEN for name in args.estimators)
+    if args.calibrated is not None:
+        estimators += tuple(name + suffix for name in args.estimators
+                            for suffix in (campaign.DATASHEET, campaign.CALIBRATED))
     if args.only is not None and args.write_bags is not None:
         for path in campaign.write_bags(args.seed, args.only, args.write_bags):
             print(f"wrote {path}")
@@ -63,13 +66,15 @@ def run_campaign_command(args) -> None:
 
     if args.only is not None:
         records = [rec for i in args.only
-                   for rec in campaign.run_one(args.seed, i, estimators, args.cache)]
+                   for rec in campaign.run_one(args.seed, i, estimators, args.cache,
+                                               args.calibrated)]
     else:
         records = campaign.run_campaign(args.runs, args.seed, estimators, args.workers,
-                                        progress, args.cache)
+                                        progress, args.cache, args.calibrated)
     seconds = time.perf_counter() - t0
     flags = " --parameter-errors" if args.parameter_errors else ""
     flags += " --train-mass" if args.train_mass else ""
+    flags += f" --calibrated {args.calibrated}" if args.calibrated is not None else ""
     if list(args.estimators) != list(ESTIMATOR_NAMES):
         flags += " --estimators " + " ".join(args.estimators)
     header = (f"# Peak-flag and accuracy campaign\n\n`adhesion-benchmark campaign --runs "
@@ -110,6 +115,11 @@ def main(argv: list[str] | None = None) -> int:
                       help="also run every estimator given the run's train mass per axle "
                            "(train_mass_per_axle; by default the observer has only the four "
                            "physical parameters)")
+    camp.add_argument("--calibrated", type=Path, default=None, metavar="CSV",
+                      help="also run every estimator with J_m and r from a datasheet off by "
+                           "+-30 %%, +-4 %% and with the values adhesion-calibrate made of "
+                           "them (CSV: results/calibration.csv of adhesion-benchmark "
+                           "calibration with the same --seed)")
     camp.add_argument("--only", type=int, nargs="+", default=None,
                       help="run only these indices (with --write-bags: write their bags)")
     camp.add_argument("--write-bags", type=Path, default=None,

@@ -69,18 +69,24 @@ def commissioning_run(seed: int, index: int) -> dict:
                         * drawn["publish_rate"] / rate}}
 
 
+def datasheet(vehicle: dict, seed: int, index: int) -> dict[str, float]:
+    """The observer's J_m and r before calibration for campaign vehicle (seed, index): the
+    plant's, off by the factors ERRORS draws."""
+    rng = np.random.default_rng([seed, index, 30])
+    return {name: vehicle[name] * float(rng.uniform(*ERRORS[name])) for name in ERRORS}
+
+
 def run_one(seed: int, index: int) -> list[dict]:
     """Simulate, calibrate and score vehicle (seed, index): one row per axle and value."""
     from adhesion_sim.offline import write_scenario_bag
     from adhesion_sim.scenario import parse_scenario
     data = commissioning_run(seed, index)
     vehicle = data["vehicle"]
-    rng = np.random.default_rng([seed, index, 30])
-    datasheet = {name: vehicle[name] * float(rng.uniform(*ERRORS[name])) for name in ERRORS}
+    datasheet_values = datasheet(vehicle, seed, index)
     with tempfile.TemporaryDirectory() as tmp:
         bag = Path(tmp) / "bag"
         write_scenario_bag(parse_scenario(data, data["name"]), bag, truth=False)
-        result = calibrate([bag], {**datasheet, "gear_ratio": vehicle["gear_ratio"],
+        result = calibrate([bag], {**datasheet_values, "gear_ratio": vehicle["gear_ratio"],
                                    "axle_load": vehicle["axle_load"],
                                    "expected_rate": data["publish_rate"]})
     rows = []
@@ -89,7 +95,8 @@ def run_one(seed: int, index: int) -> list[dict]:
             true = vehicle[name]
             value = entry.get("value", float("nan"))
             rows.append({"index": index, "joint": joint, "value_name": name, "true": true,
-                         "datasheet": datasheet[name], "calibrated": entry["calibrated"],
+                         "datasheet": datasheet_values[name],
+                         "calibrated": entry["calibrated"],
                          "value": value, "error": value / true - 1.0,
                          "ci95": entry.get("ci95", float("nan")),
                          "covered": abs(value - true) <= entry.get("ci95", float("nan")),

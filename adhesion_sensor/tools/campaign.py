@@ -181,10 +181,47 @@ def score(run: AxleRun) -> dict:
 TRAIN_MASS_GIVEN = " [train mass given]"
 
 
-def default_settings(vehicle, estimator: str = "smo") -> ObserverSettings:
+#: label suffixes of an estimator whose J_m and r are a datasheet's, off by the commissioning
+#: benchmark's draws (``calibration_bench.datasheet``), and the values adhesion-calibrate made
+#: of them (``--calibrated CSV``: that benchmark's calibration.csv of the same seed)
+DATASHEET = " [datasheet J_m, r]"
+CALIBRATED = " [calibrated J_m, r]"
+
+
+def commissioned(vehicle, label: str, seed: int, index: int, table: list[dict] | None,
+                 n_axles: int) -> dict:
+    """J_m and r of ``label`` (ending in DATASHEET or CALIBRATED) for run (seed, index): the
+    datasheet's, or per axle the calibrated value of ``table`` (the datasheet's where none)."""
+    from adhesion_sensor.tools.calibration_bench import datasheet
+    values = datasheet({"motor_inertia": vehicle.motor_inertia,
+                        "wheel_radius": vehicle.wheel_radius}, seed, index)
+    if label.endswith(DATASHEET):
+        return values
+    rows = [r for r in table or () if int(r["index"]) == index]
+    out = {}
+    for name in ("motor_inertia", "wheel_radius"):
+        own = [r for r in rows if r["value_name"] == name]
+        if len(own) != n_axles or any(abs(float(r["true"]) - getattr(vehicle, name)) > 1e-9
+                                      for r in own):
+            raise ValueError(f"the calibration table has no {name} of run {index}'s "
+                             f"{n_axles} axle(s) of this vehicle: another seed?")
+        out[name] = [float(r["value"]) if r["calibrated"] == "True" else values[name]
+                     for r in own]
+    return out
+
+
+def default_settings(vehicle, estimator: str = "smo", seed: int = 0, index: int = 0,
+                     table: list[dict] | None = None,
+                     joints: tuple[str, ...] = ("axle_1_motor_joint",)) -> ObserverSettings:
     """Observer settings from the four physical parameters only (everything else default);
     ``estimator`` may be a ``variant`` label: its J_m and W off the vehicle's, or end in
-    TRAIN_MASS_GIVEN: ``train_mass_per_axle`` set as well."""
+    TRAIN_MASS_GIVEN: ``train_mass_per_axle`` set as well, or in DATASHEET or CALIBRATED:
+    J_m and r as ``commissioned``."""
+    if estimator.endswith((DATASHEET, CALIBRATED)):
+        values = commissioned(vehicle, estimator, seed, index, table, len(joints))
+        return settings_from({"joints": list(joints), "gear_ratio": vehicle.gear_ratio,
+                              "axle_load": vehicle.axle_load,
+                              "estimator": estimator.split(" [")[0], **values})
     given = estimator.endswith(TRAIN_MASS_GIVEN)
     name, inertia, load = variant(estimator.removesuffix(TRAIN_MASS_GIVEN))
     extra = {"train_mass_per_axle": vehicle.train_mass_per_axle} if given else {}
@@ -214,9 +251,10 @@ def variant(label: str) -> tuple[str, float, float]:
 # ------------------------------------------------------------------------------ running
 
 def run_one(seed: int, index: int, estimators: tuple[str, ...] = ("smo",),
-            cache: Path | None = None) -> list[dict]:
+            cache: Path | None = None, calibration: Path | None = None) -> list[dict]:
     """Run ``index`` of campaign ``seed`` through every estimator; one record per estimator
-    (worst axle, or the total over axles for counts). ``cache``: ``cached_record``."""
+    (worst axle, or the total over axles for counts). ``cache``: ``cached_record``;
+    ``calibration``: the calibration.csv behind CALIBRATED labels."""
     import time
 
     from adhesion_sim.scenario import parse_scenario
@@ -226,9 +264,16 @@ def run_one(seed: int, index: int, estimators: tuple[str, ...] = ("smo",),
     recording = cached_record(scenario, data, cache)
     simulated = time.perf_counter() - t0
     records = []
+    table = None
+    if calibration is not None:
+        import csv
+        with open(calibration, newline="") as f:
+            table = list(csv.DictReader(f))
     for name in estimators:
         t0 = time.perf_counter()
-        axles = [score(r) for r in estimate(recording, default_settings(scenario.vehicle, name))]
+        settings = default_settings(scenario.vehicle, name, seed, index, table,
+                                    scenario.joints)
+        axles = [score(r) for r in estimate(recording, settings)]
 
         def finite(key: str, axles=axles) -> list:
             return [a[key] for a in axles if a[key] is not None and np.isfinite(a[key])]
@@ -263,11 +308,13 @@ def run_one(seed: int, index: int, estimators: tuple[str, ...] = ("smo",),
 
 
 def run_campaign(runs: int, seed: int, estimators: tuple[str, ...] = ("smo",),
-                 workers: int = 2, progress=None, cache: Path | None = None) -> list[dict]:
+                 workers: int = 2, progress=None, cache: Path | None = None,
+                 calibration: Path | None = None) -> list[dict]:
     """Every run of the campaign (in index order), on ``workers`` processes."""
     from concurrent.futures import ProcessPoolExecutor
     from functools import partial
-    job = partial(_run_indexed, seed=seed, estimators=estimators, cache=cache)
+    job = partial(_run_indexed, seed=seed, estimators=estimators, cache=cache,
+                  calibration=calibration)
     records: list[dict] = []
     if workers <= 1:
         results = map(job, range(runs))
@@ -286,8 +333,8 @@ def run_campaign(runs: int, seed: int, estimators: tuple[str, ...] = ("smo",),
 
 
 def _run_indexed(index: int, seed: int, estimators: tuple[str, ...],
-                 cache: Path | None) -> list[dict]:
-    return run_one(seed, index, estimators, cache)
+                 cache: Path | None, calibration: Path | None) -> list[dict]:
+    return run_one(seed, index, estimators, cache, calibration)
 
 
 def write_bags(seed: int, indices: list[int], directory) -> list:
