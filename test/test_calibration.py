@@ -139,3 +139,49 @@ def test_calibrate_without_gnss_keeps_the_radius(bag, tmp_path):
         assert axle["motor_inertia"]["calibrated"]
         assert not axle["wheel_radius"]["calibrated"]
         assert "no GNSS topic /none" in axle["wheel_radius"]["reason"]
+
+
+def node_diagnostics(bag, inertia, lane_on: bool):
+    """The commissioning bag through the node's paths (the compiled lane, or the message path
+    alone) with J_m = ``inertia``; the axle statuses of a report every second of stamps."""
+    from adhesion_sensor.core.diagnostics import HealthReporter
+    from adhesion_sensor.core.pipeline import AdhesionPipeline
+    from adhesion_sensor.io.bagio import JOINT_STATES_TOPIC, decode_joint_state
+    from adhesion_sensor.io.bagio.reading import _raw_messages
+    from adhesion_sensor.io.message_lane import MessageLane
+    pipeline = AdhesionPipeline(settings_from({**DATASHEET, "motor_inertia": inertia,
+                                               "wheel_radius": 0.6}), watch_inertia=True)
+    lane = MessageLane(pipeline)
+    reporter = HealthReporter(pipeline, "/obs", 0.0)
+    statuses, lane_taken, next_report = [], 0, 1.0
+    for _, _, raw, _ in _raw_messages(bag, [JOINT_STATES_TOPIC]):   # as the node gets them
+        raw = bytes(raw)
+        taken = lane.process(raw) if lane_on else None
+        sample = decode_joint_state(raw)
+        if taken is None:
+            pipeline.process(sample.stamp, sample.name, sample.position, sample.effort)
+            if lane_on:
+                lane.learn(raw)
+        else:
+            lane_taken += 1
+        if sample.stamp >= next_report:
+            statuses = reporter.report(next_report)[1:]
+            next_report += 1.0
+    return statuses, lane_taken
+
+
+@pytest.mark.parametrize("lane_on", [True, False])
+def test_the_node_warns_when_the_data_contradict_its_inertia(bag, lane_on):
+    """30 % off: each axle's status turns WARN naming the J_m the slips suggest (within 5 % of
+    the plant's); right: no such warning. Through the lane as through the message path."""
+    wrong, taken = node_diagnostics(bag, 25.0 * 1.3, lane_on)
+    assert (taken > 10_000) == lane_on and len(wrong) == 2
+    for status in wrong:
+        assert status.level == 1 and "motor_inertia 32.5 kg m^2 contradicted" in status.message
+        value = float(dict(status.values)["motor_inertia_from_data"].split()[0])
+        assert abs(value / 25.0 - 1) < 0.05
+    right, _ = node_diagnostics(bag, 25.0, lane_on)
+    assert len(right) == 2
+    for status in right:
+        assert "contradicted" not in status.message
+        assert dict(status.values)["motor_inertia_from_data"]

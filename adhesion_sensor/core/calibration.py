@@ -94,7 +94,7 @@ def inertia_centres(t: np.ndarray, torque: np.ndarray, slipping: np.ndarray) -> 
     """Sample indices at the middle of a torque change of at least EXCITATION of the torque's
     range within EXCITATION_TIME, each with the flag up over the WINDOW around it, at least
     WINDOW apart."""
-    span = float(np.ptp(torque)) if len(torque) else 0.0
+    span = max(float(np.ptp(torque)), float(np.max(np.abs(torque)))) if len(torque) else 0.0
     if span == 0.0:
         return []
     lag = max(1, round(EXCITATION_TIME / np.median(np.diff(t))))
@@ -138,6 +138,77 @@ def inertia_windows(t: np.ndarray, theta: np.ndarray, torque: np.ndarray,
         if np.isfinite(j) and sigma < MAX_RELATIVE_ERROR * j:
             out.append((j, sigma))
     return out
+
+
+#: The node's own check of J_m (``InertiaWatch``): the share by which the data must contradict
+#: it, in at least CHECK_WINDOWS windows, beyond their 95 % interval.
+CHECK_TOLERANCE = 0.15
+CHECK_WINDOWS = 2
+CHECK_SPAN = 2.0            # [s] the longest interval between two ``InertiaWatch.update``
+
+
+class InertiaWatch:
+    """The live data against the J_m parameter (the observer node's /diagnostics): the last
+    CHECK_SPAN + 2 WINDOW seconds of every axle's samples in a ring, searched by ``update``
+    for the windows of ``inertia_windows``, whose estimates accumulate per axle."""
+
+    def __init__(self, n_axles: int, period: float, inertia):
+        self.capacity = int((CHECK_SPAN + 2 * WINDOW) / period) + 1
+        self.t = np.zeros(self.capacity)
+        self.theta = np.zeros((self.capacity, n_axles))
+        self.torque = np.zeros((self.capacity, n_axles))
+        self.peak = np.zeros((self.capacity, n_axles), bool)
+        self.size = self.head = 0
+        self.inertia = np.broadcast_to(np.asarray(inertia, float), n_axles).copy()
+        self.windows: list[list[tuple[float, float]]] = [[] for _ in range(n_axles)]
+        self.last_centre = np.full(n_axles, -np.inf)
+
+    def feed(self, stamp: float, theta: np.ndarray, torque: np.ndarray,
+             peak: np.ndarray) -> None:
+        """One sample: stamp [s], every axle's unwrapped angle [rad], torque [N m], flag."""
+        k = self.head
+        self.t[k] = stamp
+        self.theta[k] = theta
+        self.torque[k] = torque
+        self.peak[k] = peak
+        self.head = (k + 1) % self.capacity
+        self.size = min(self.size + 1, self.capacity)
+
+    def update(self) -> None:
+        """Fit the windows centred after the last one fitted per axle."""
+        if self.size < 10:
+            return
+        order = (np.arange(self.size) + (self.head - self.size)) % self.capacity
+        t = self.t[order]
+        if np.any(np.diff(t) <= 0):      # a reset or time jump in the ring: start afresh
+            keep = int(np.flatnonzero(np.diff(t) <= 0)[-1]) + 1
+            order, t = order[keep:], t[keep:]
+            if len(t) < 10:
+                return
+        for i in range(self.theta.shape[1]):
+            centres = [c for c in inertia_centres(t, self.torque[order, i],
+                                                   self.peak[order, i])
+                       if t[c] > self.last_centre[i]]
+            if not centres:
+                continue
+            half = round(0.5 * WINDOW / float(np.median(np.diff(t))))
+            for c in centres:
+                window = order[c - half:c + half + 1]
+                j, sigma = inertia_window(t[c - half:c + half + 1], self.theta[window, i],
+                                          self.torque[window, i])
+                if np.isfinite(j) and sigma < MAX_RELATIVE_ERROR * j:
+                    self.windows[i].append((j, sigma))
+            self.last_centre[i] = t[centres[-1]]
+
+    def verdict(self, i: int) -> tuple[Estimate | None, bool]:
+        """(axle i's J_m from the data so far, or None; whether it contradicts the parameter
+        by more than CHECK_TOLERANCE beyond its interval in CHECK_WINDOWS windows or more)."""
+        if not self.windows[i]:
+            return None, False
+        estimate = combine(*zip(*self.windows[i]), len(self.windows[i]) * WINDOW)
+        off = abs(estimate.value - self.inertia[i])
+        return estimate, (estimate.windows >= CHECK_WINDOWS and off > estimate.ci95
+                          and off > CHECK_TOLERANCE * self.inertia[i])
 
 
 def fix_noise(x: np.ndarray, y: np.ndarray) -> float:

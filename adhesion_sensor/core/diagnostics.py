@@ -4,9 +4,11 @@ period, as plain statuses the node only copies into diagnostic_msgs/DiagnosticAr
 Policy (docs/nodes.md "What happens when"): the input status is OK while messages arrive, WARN
 ("no joint_states") in a period without any; an axle is ERROR for DIVERGENCE_HOLD seconds after
 a divergence reset ("observer diverged and was reset") or in a period without samples ("no
-samples"), WARN while its estimate converges, else OK ("ok" or "at adhesion peak"). Status
-names start with the node's fully qualified name (``/loco1/adhesion_observer: input``), so the
-observers of several locomotives stay apart.
+samples"), WARN while its estimate converges, else OK ("ok" or "at adhesion peak"); WARN
+as well when the live data contradict its motor_inertia (``calibration.InertiaWatch``: torque
+changes inside slips give J_m more than 15 % off, beyond their interval). Status names start
+with the node's fully qualified name (``/loco1/adhesion_observer: input``), so the observers
+of several locomotives stay apart.
 
 Latency (``latency_*_ms``) is the system time at which an estimate is published minus its
 input stamp, and is reported only where the two share a clock: not while the node runs on
@@ -94,6 +96,9 @@ class HealthReporter:
         est = self.pipeline.estimator
         steps = est.encoder_step if est is not None else np.full(len(self.pipeline.health),
                                                                   np.nan)
+        watch = self.pipeline.inertia_watch
+        if watch is not None:
+            watch.update()
         for i, (joint, h) in enumerate(self.pipeline.health.items()):
             samples = h.samples - self._samples.get(joint, 0)
             self._samples[joint] = h.samples
@@ -110,6 +115,11 @@ class HealthReporter:
                 level, message = WARN, "converging"
             else:
                 level, message = OK, "at adhesion peak" if h.peak else "ok"
+            inertia, contradicted = watch.verdict(i) if watch is not None else (None, False)
+            if contradicted:
+                level = max(level, WARN)
+                message += (f"; motor_inertia {watch.inertia[i]:g} kg m^2 contradicted: the "
+                            f"data suggest {inertia.value:.4g} +- {inertia.ci95:.2g}")
             rejections = gate.axle_counts.get(joint, {})
             values = [
                 ("input_rate_hz", f"{samples / elapsed if elapsed > 0 else 0.0:.1f}"),
@@ -124,6 +134,9 @@ class HealthReporter:
                 # gains rule 6: the learnt encoder step, the bandwidth mu is estimated at
                 ("encoder_step_rad", "" if np.isnan(steps[i]) else f"{steps[i]:.4e}"),
                 ("mu_bandwidth_rad_s", "" if est is None else f"{est.mu_bandwidth:.1f}"),
+                # issue #30: J_m from torque changes inside slips (calibration.InertiaWatch)
+                ("motor_inertia_from_data", "" if inertia is None else
+                 f"{inertia.value:.4g} +- {inertia.ci95:.2g} ({inertia.windows} windows)"),
                 *((f"rejected.{k}", str(v)) for k, v in sorted(rejections.items())),
             ]
             statuses.append(Status(f"{self.node_name}: {joint}", joint, level, message, values))

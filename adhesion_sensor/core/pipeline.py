@@ -10,9 +10,10 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike
 
+from adhesion_sensor.core.calibration import InertiaWatch
 from adhesion_sensor.core.estimator import AdhesionEstimator, AxleOutput
 from adhesion_sensor.core.input_gate import REASONS, InputGate
-from adhesion_sensor.core.kernels import OUT_ROWS
+from adhesion_sensor.core.kernels import OUT_ROWS, PEAK
 from adhesion_sensor.core.parameters import ObserverSettings
 
 #: Outputs that are 0/1 flags in the kernel rows.
@@ -108,8 +109,13 @@ class AdhesionPipeline:
     for ``divergence_samples`` samples is reset by the estimator (valid = false until it
     converges again)."""
 
-    def __init__(self, settings: ObserverSettings, divergence_samples: int = 50):
+    def __init__(self, settings: ObserverSettings, divergence_samples: int = 50,
+                 watch_inertia: bool = False):
         self.settings = settings
+        #: the live data against J_m (the node's /diagnostics; ``calibration.InertiaWatch``),
+        #: fed by ``process`` and ``advanced`` once the first message made the estimator
+        self.watch_inertia = watch_inertia
+        self.inertia_watch: InertiaWatch | None = None
         self.gate = InputGate(settings.joints, settings.gate, settings.nominal_period)
         self.estimator: AdhesionEstimator | None = None
         self.divergence_samples = divergence_samples
@@ -141,8 +147,11 @@ class AdhesionPipeline:
 
     def reconfigure(self, settings: ObserverSettings) -> None:
         """Apply new settings between samples (bumpless); ValueError, before anything is
-        changed, if they cannot be (``check``)."""
+        changed, if they cannot be (``check``). The inertia watch keeps its data and compares
+        them with the new J_m."""
         self.check(settings)
+        if self.inertia_watch is not None:
+            self.inertia_watch.inertia[:] = settings.estimator.axle.motor_inertia
         self.gate.config = settings.gate
         self.gate.nominal_period = settings.nominal_period
         if self.estimator is not None:
@@ -163,6 +172,10 @@ class AdhesionPipeline:
                                                self.settings.nominal_period,
                                                self.divergence_samples)
             self._health = {j: AxleHealth() for j in self.gate.joints}
+            if self.watch_inertia:
+                self.inertia_watch = InertiaWatch(len(self.gate.joints),
+                                                  self.settings.nominal_period,
+                                                  self.settings.estimator.axle.motor_inertia)
         if result.reset.any():
             self.estimator.reset(result.reset)
             reason = "time_reset" if result.time_reset else "gap"
@@ -170,6 +183,8 @@ class AdhesionPipeline:
                 self._note_reset(self.gate.joints[i], stamp, reason)
         out = self.estimator.step(result.theta, result.torque, result.dt, result.active)
         self._watch(out, result.active, stamp)
+        if self.inertia_watch is not None:
+            self.inertia_watch.feed(stamp, result.theta, result.torque, out.peak & result.active)
         self.published += 1
         full = SensorOutput(stamp, list(self.gate.joints), out)
         if result.active.all():       # the usual case: every axle advanced, no subset to build
@@ -230,12 +245,16 @@ class AdhesionPipeline:
                 self._update_health(i, advanced, residual[last, i], converged[last, i],
                                     peak[last, i], block.stamp[diverged[:, i]])
 
-    def advanced(self, stamp: float, rows: np.ndarray, diverged: bool) -> None:
+    def advanced(self, stamp: float, rows: np.ndarray, diverged: bool,
+                 inputs: np.ndarray | None = None) -> None:
         """Account one message estimated outside ``process``, in what ``process`` does for a
         message its gate takes with nothing to count (the node's compiled lane,
         ``io.message_lane``): the gate's and the pipeline's counts now, the health figures
         from ``rows`` (the sample's output, (len(OUT_ROWS), n), a buffer the next such message
-        overwrites) when they are read, or now if an axle ``diverged``."""
+        overwrites) when they are read, or now if an axle ``diverged``; ``inputs`` (the gate's
+        unwrapped angle and torque rows) feed the inertia watch."""
+        if self.inertia_watch is not None and inputs is not None:
+            self.inertia_watch.feed(stamp, inputs[0], inputs[1], rows[PEAK] == 1.0)
         self.gate.received += 1
         self.gate.last_stamp = stamp
         self.published += 1

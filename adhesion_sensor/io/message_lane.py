@@ -218,7 +218,7 @@ class MessageLane:
             return None
         if code & 4:
             estimator.match_encoder()
-        p.advanced(stamp, self.buffers.out[0], bool(code & 2))
+        p.advanced(stamp, self.buffers.out[0], bool(code & 2), self.buffers.inputs)
         return self.buffers.message.tobytes(), stamp
 
 

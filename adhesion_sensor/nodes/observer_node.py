@@ -117,7 +117,7 @@ class ObserverMixin:
             values["joints"] = []
         self.settings = settings_from(values)
         self.values = values
-        self.pipeline = AdhesionPipeline(self.settings)
+        self.pipeline = AdhesionPipeline(self.settings, watch_inertia=True)
         warm_up_lane(self.settings)     # the estimator's kernels and the lane
         self._applied(self.settings)
 
