@@ -34,6 +34,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from adhesion_sensor.core.kernels.watch import ring_put
+
 WINDOW = 0.2                # [s] J_m fit window (T_L quadratic over it)
 EXCITATION = 0.05           # [-] least torque change in EXCITATION_TIME, share of |T_m| range
 EXCITATION_TIME = 0.02      # [s]
@@ -155,9 +157,7 @@ class InertiaWatch:
     def __init__(self, n_axles: int, period: float, inertia):
         self.capacity = int((CHECK_SPAN + 2 * WINDOW) / period) + 1
         self.t = np.zeros(self.capacity)
-        self.theta = np.zeros((self.capacity, n_axles))
-        self.torque = np.zeros((self.capacity, n_axles))
-        self.peak = np.zeros((self.capacity, n_axles), bool)
+        self.ring = np.zeros((self.capacity, 3, n_axles))   # angle, torque, flag
         self.size = self.head = 0
         self.inertia = np.broadcast_to(np.asarray(inertia, float), n_axles).copy()
         self.windows: list[list[tuple[float, float]]] = [[] for _ in range(n_axles)]
@@ -165,13 +165,9 @@ class InertiaWatch:
 
     def feed(self, stamp: float, theta: np.ndarray, torque: np.ndarray,
              peak: np.ndarray) -> None:
-        """One sample: stamp [s], every axle's unwrapped angle [rad], torque [N m], flag."""
-        k = self.head
-        self.t[k] = stamp
-        self.theta[k] = theta
-        self.torque[k] = torque
-        self.peak[k] = peak
-        self.head = (k + 1) % self.capacity
+        """One sample: stamp [s], every axle's unwrapped angle [rad], torque [N m], flag
+        (``kernels.ring_put``: a few hundred nanoseconds)."""
+        self.head = ring_put(self.t, self.ring, self.head, stamp, theta, torque, peak)
         self.size = min(self.size + 1, self.capacity)
 
     def update(self) -> None:
@@ -185,20 +181,18 @@ class InertiaWatch:
             order, t = order[keep:], t[keep:]
             if len(t) < 10:
                 return
-        for i in range(self.theta.shape[1]):
-            centres = [c for c in inertia_centres(t, self.torque[order, i],
-                                                   self.peak[order, i])
-                       if t[c] > self.last_centre[i]]
-            if not centres:
-                continue
-            half = round(0.5 * WINDOW / float(np.median(np.diff(t))))
+        samples = self.ring[order]
+        half = round(0.5 * WINDOW / float(np.median(np.diff(t))))
+        for i in range(samples.shape[2]):
+            theta, torque, peak = samples[:, 0, i], samples[:, 1, i], samples[:, 2, i] == 1.0
+            centres = [c for c in inertia_centres(t, torque, peak) if t[c] > self.last_centre[i]]
             for c in centres:
-                window = order[c - half:c + half + 1]
-                j, sigma = inertia_window(t[c - half:c + half + 1], self.theta[window, i],
-                                          self.torque[window, i])
+                window = slice(c - half, c + half + 1)
+                j, sigma = inertia_window(t[window], theta[window], torque[window])
                 if np.isfinite(j) and sigma < MAX_RELATIVE_ERROR * j:
                     self.windows[i].append((j, sigma))
-            self.last_centre[i] = t[centres[-1]]
+            if centres:
+                self.last_centre[i] = t[centres[-1]]
 
     def verdict(self, i: int) -> tuple[Estimate | None, bool]:
         """(axle i's J_m from the data so far, or None; whether it contradicts the parameter

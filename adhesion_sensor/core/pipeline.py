@@ -254,7 +254,7 @@ class AdhesionPipeline:
         overwrites) when they are read, or now if an axle ``diverged``; ``inputs`` (the gate's
         unwrapped angle and torque rows) feed the inertia watch."""
         if self.inertia_watch is not None and inputs is not None:
-            self.inertia_watch.feed(stamp, inputs[0], inputs[1], rows[PEAK] == 1.0)
+            self.inertia_watch.feed(stamp, inputs[0], inputs[1], rows[PEAK])
         self.gate.received += 1
         self.gate.last_stamp = stamp
         self.published += 1

@@ -1,4 +1,5 @@
-"""The divergence watch: an axle whose residual stays beyond the relay boundary layer is reset."""
+"""The divergence watch (an axle whose residual stays beyond the relay boundary layer is reset)
+and the ring of samples behind the inertia watch."""
 
 from __future__ import annotations
 
@@ -15,3 +16,16 @@ def diverged(over, i, residual, bound, needed):
         over[i] = 0.0
         return True
     return False
+
+
+@jit
+def ring_put(times, ring, head, stamp, theta, torque, peak):
+    """One sample into the ring of the inertia watch (``calibration.InertiaWatch``): the stamp
+    [s] into times[head], every axle's angle [rad], torque [N m] and flag (nonzero: up) into
+    ring[head] (rows 0, 1, 2); returns the next head."""
+    times[head] = stamp
+    for i in range(theta.size):
+        ring[head, 0, i] = theta[i]
+        ring[head, 1, i] = torque[i]
+        ring[head, 2, i] = 1.0 if peak[i] else 0.0
+    return (head + 1) % times.size
