@@ -123,32 +123,53 @@ def run_calibration(out: Path, runs: int, seed: int, workers: int) -> None:
         writer = csv.DictWriter(f, fieldnames=list(rows[0]))
         writer.writeheader()
         writer.writerows(rows)
-    lines = ["# Commissioning: adhesion-calibrate on the campaign's vehicles\n",
-             f"`adhesion-benchmark calibration --runs {runs} --seed {seed}` on {machine()}, "
-             f"{time.strftime('%Y-%m-%d')}, {time.perf_counter() - t0:.0f} s (simulation, "
-             f"bag writing and calibration of every run, {workers} processes).\n",
+    text = report(rows, f"`adhesion-benchmark calibration --runs {runs} --seed {seed}` on "
+                        f"{machine()}, {time.strftime('%Y-%m-%d')}, "
+                        f"{time.perf_counter() - t0:.0f} s (simulation, bag writing and "
+                        f"calibration of every run, {workers} processes).")
+    (out / "calibration.md").write_text(text)
+    print(text)
+
+
+def report(rows: list[dict], header: str) -> str:
+    """calibration.md of the benchmark's rows (as run, or read back from calibration.csv)."""
+    def flag(r, key):
+        return r[key] in (True, "True")
+
+    lines = ["# Commissioning: adhesion-calibrate on the campaign's vehicles\n", header + "\n",
              __doc__.split("\n\n", 1)[1].strip(), "",
              "| value | axles | calibrated | abs(error) median | p95 | worst | within bar | "
-             "95 % interval holds the plant's value |", "|---|---|---|---|---|---|---|---|"]
+             "95 % interval holds the plant's value | vehicles with every axle within bar |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for name, bar in BARS.items():
         sel = [r for r in rows if r["value_name"] == name]
-        ok = [r for r in sel if r["calibrated"]]
-        err = np.abs([r["error"] for r in ok])
-        unit = "%"
+        ok = [r for r in sel if flag(r, "calibrated")]
+        err = np.abs([float(r["error"]) for r in ok])
+        vehicles: dict = {}
+        for r in sel:
+            vehicles.setdefault(r["index"], []).append(
+                flag(r, "calibrated") and abs(float(r["error"])) <= bar)
+        good = sum(all(v) for v in vehicles.values())
+        share = f"{good} of {len(vehicles)} ({100 * good / len(vehicles):.1f} %)"
         lines.append(
-            f"| {name} | {len(sel)} | {len(ok)} | {100 * np.median(err):.2f} {unit} | "
-            f"{100 * np.quantile(err, 0.95):.2f} {unit} | {100 * err.max():.2f} {unit} | "
-            f"{100 * np.mean(err <= bar):.1f} % (bar {100 * bar:g} %) | "
-            f"{100 * np.mean([r['covered'] for r in ok]):.1f} % |" if ok else
-            f"| {name} | {len(sel)} | 0 | - | - | - | - | - |")
-    missed = [r for r in rows if not r["calibrated"]]
+            f"| {name} | {len(sel)} | {len(ok)} | {100 * np.median(err):.2f} % | "
+            f"{100 * np.quantile(err, 0.95):.2f} % | {100 * err.max():.2f} % | "
+            f"{100 * np.mean(err <= bar):.1f} % of the calibrated (bar {100 * bar:g} %) | "
+            f"{100 * np.mean([flag(r, 'covered') for r in ok]):.1f} % | {share} |" if ok else
+            f"| {name} | {len(sel)} | 0 | - | - | - | - | - | 0 |")
+    missed = [r for r in rows if not flag(r, "calibrated")]
     if missed:
-        lines += ["", "Not calibrated (kept the datasheet value): " + ", ".join(
-            f"{r['index']}/{r['joint']} {r['value_name']}" for r in missed) + "."]
-    worst = sorted((r for r in rows if r["calibrated"]), key=lambda r: -abs(r["error"]))[:5]
+        by_value: dict = {}
+        for r in missed:
+            by_value.setdefault(r["value_name"], set()).add(int(r["index"]))
+        lines += ["", "Not calibrated (the datasheet value kept, with the reason in the report): "
+                  + "; ".join(f"{name}: {sum(r['value_name'] == name for r in missed)} axles "
+                              f"of {len(runs)} vehicles" for name, runs in by_value.items())
+                  + " (calibration.csv lists them)."]
+    worst = sorted((r for r in rows if flag(r, "calibrated")),
+                   key=lambda r: -abs(float(r["error"])))[:5]
     lines += ["", "Worst five: " + "; ".join(
-        f"vehicle {r['index']} {r['joint']} {r['value_name']} {100 * r['error']:+.2f} % "
-        f"({r['rate']:g} Hz, {r['counts']} counts, torque noise {100 * r['noise']:.1f} %)"
-        for r in worst) + "."]
-    (out / "calibration.md").write_text("\n".join(lines) + "\n")
-    print((out / "calibration.md").read_text())
+        f"vehicle {r['index']} {r['joint']} {r['value_name']} {100 * float(r['error']):+.2f} % "
+        f"({float(r['rate']):g} Hz, {r['counts']} counts, torque noise "
+        f"{100 * float(r['noise']):.1f} %)" for r in worst) + "."]
+    return "\n".join(lines) + "\n"
