@@ -127,19 +127,23 @@ def combine(values: list[float], sigmas: list[float], basis: float) -> Estimate:
 
 
 def inertia_windows(t: np.ndarray, theta: np.ndarray, torque: np.ndarray,
-                    slipping: np.ndarray) -> list[tuple[float, float]]:
+                    slipping: np.ndarray, after: float = -np.inf
+                    ) -> tuple[list[tuple[float, float]], float]:
     """(J_m, standard error) of every usable window of one axle's samples (stamps [s],
-    unwrapped angle [rad], torque [N m], the estimator's flag: past the peak); ``combine``
-    them, over all recordings, into its estimate."""
-    dt = float(np.median(np.diff(t)))
-    half = round(0.5 * WINDOW / dt)
-    out = []
+    unwrapped angle [rad], torque [N m], the estimator's flag: past the peak) centred after
+    ``after`` [s], and the stamp of the last centre tried (``after`` if none); ``combine``
+    the windows, over all recordings, into its estimate."""
+    half = round(0.5 * WINDOW / float(np.median(np.diff(t))))
+    out, last = [], after
     for k in inertia_centres(t, torque, slipping):
+        if t[k] <= after:
+            continue
         window = slice(k - half, k + half + 1)
         j, sigma = inertia_window(t[window], theta[window], torque[window])
         if np.isfinite(j) and sigma < MAX_RELATIVE_ERROR * j:
             out.append((j, sigma))
-    return out
+        last = float(t[k])
+    return out, last
 
 
 #: The node's own check of J_m (``InertiaWatch``): the share by which the data must contradict
@@ -155,26 +159,27 @@ class InertiaWatch:
     for the windows of ``inertia_windows``, whose estimates accumulate per axle."""
 
     def __init__(self, n_axles: int, period: float, inertia):
-        self.capacity = int((CHECK_SPAN + 2 * WINDOW) / period) + 1
-        self.t = np.zeros(self.capacity)
-        self.ring = np.zeros((self.capacity, 3, n_axles))   # angle, torque, flag
-        self.size = self.head = 0
+        capacity = int((CHECK_SPAN + 2 * WINDOW) / period) + 1
+        self.t = np.zeros(capacity)
+        self.ring = np.zeros((capacity, 3, n_axles))   # angle, torque, flag
+        self.count = np.zeros(2, np.int64)              # head, size
+        #: what ``kernels.ring_put`` takes (the node's lane writes the ring in its own call)
+        self.arrays = (self.t, self.ring, self.count, True)
         self.inertia = np.broadcast_to(np.asarray(inertia, float), n_axles).copy()
         self.windows: list[list[tuple[float, float]]] = [[] for _ in range(n_axles)]
         self.last_centre = np.full(n_axles, -np.inf)
 
     def feed(self, stamp: float, theta: np.ndarray, torque: np.ndarray,
              peak: np.ndarray) -> None:
-        """One sample: stamp [s], every axle's unwrapped angle [rad], torque [N m], flag
-        (``kernels.ring_put``: a few hundred nanoseconds)."""
-        self.head = ring_put(self.t, self.ring, self.head, stamp, theta, torque, peak)
-        self.size = min(self.size + 1, self.capacity)
+        """One sample: stamp [s], every axle's unwrapped angle [rad], torque [N m], flag."""
+        ring_put(self.t, self.ring, self.count, stamp, theta, torque, peak)
 
     def update(self) -> None:
-        """Fit the windows centred after the last one fitted per axle."""
-        if self.size < 10:
+        """Fit the windows centred after the last one tried per axle."""
+        head, size = (int(x) for x in self.count)
+        if size < 10:
             return
-        order = (np.arange(self.size) + (self.head - self.size)) % self.capacity
+        order = (np.arange(size) + (head - size)) % len(self.t)
         t = self.t[order]
         if np.any(np.diff(t) <= 0):      # a reset or time jump in the ring: start afresh
             keep = int(np.flatnonzero(np.diff(t) <= 0)[-1]) + 1
@@ -182,17 +187,11 @@ class InertiaWatch:
             if len(t) < 10:
                 return
         samples = self.ring[order]
-        half = round(0.5 * WINDOW / float(np.median(np.diff(t))))
         for i in range(samples.shape[2]):
-            theta, torque, peak = samples[:, 0, i], samples[:, 1, i], samples[:, 2, i] == 1.0
-            centres = [c for c in inertia_centres(t, torque, peak) if t[c] > self.last_centre[i]]
-            for c in centres:
-                window = slice(c - half, c + half + 1)
-                j, sigma = inertia_window(t[window], theta[window], torque[window])
-                if np.isfinite(j) and sigma < MAX_RELATIVE_ERROR * j:
-                    self.windows[i].append((j, sigma))
-            if centres:
-                self.last_centre[i] = t[centres[-1]]
+            found, self.last_centre[i] = inertia_windows(
+                t, samples[:, 0, i], samples[:, 1, i], samples[:, 2, i] == 1.0,
+                self.last_centre[i])
+            self.windows[i] += found
 
     def verdict(self, i: int) -> tuple[Estimate | None, bool]:
         """(axle i's J_m from the data so far, or None; whether it contradicts the parameter

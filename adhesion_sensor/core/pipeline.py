@@ -13,7 +13,7 @@ from numpy.typing import ArrayLike
 from adhesion_sensor.core.calibration import InertiaWatch
 from adhesion_sensor.core.estimator import AdhesionEstimator, AxleOutput
 from adhesion_sensor.core.input_gate import REASONS, InputGate
-from adhesion_sensor.core.kernels import OUT_ROWS, PEAK
+from adhesion_sensor.core.kernels import OUT_ROWS
 from adhesion_sensor.core.parameters import ObserverSettings
 
 #: Outputs that are 0/1 flags in the kernel rows.
@@ -113,7 +113,7 @@ class AdhesionPipeline:
                  watch_inertia: bool = False):
         self.settings = settings
         #: the live data against J_m (the node's /diagnostics; ``calibration.InertiaWatch``),
-        #: fed by ``process`` and ``advanced`` once the first message made the estimator
+        #: fed by ``process`` and the node's lane once the first message made the estimator
         self.watch_inertia = watch_inertia
         self.inertia_watch: InertiaWatch | None = None
         self.gate = InputGate(settings.joints, settings.gate, settings.nominal_period)
@@ -245,16 +245,13 @@ class AdhesionPipeline:
                 self._update_health(i, advanced, residual[last, i], converged[last, i],
                                     peak[last, i], block.stamp[diverged[:, i]])
 
-    def advanced(self, stamp: float, rows: np.ndarray, diverged: bool,
-                 inputs: np.ndarray | None = None) -> None:
+    def advanced(self, stamp: float, rows: np.ndarray, diverged: bool) -> None:
         """Account one message estimated outside ``process``, in what ``process`` does for a
         message its gate takes with nothing to count (the node's compiled lane,
-        ``io.message_lane``): the gate's and the pipeline's counts now, the health figures
-        from ``rows`` (the sample's output, (len(OUT_ROWS), n), a buffer the next such message
-        overwrites) when they are read, or now if an axle ``diverged``; ``inputs`` (the gate's
-        unwrapped angle and torque rows) feed the inertia watch."""
-        if self.inertia_watch is not None and inputs is not None:
-            self.inertia_watch.feed(stamp, inputs[0], inputs[1], rows[PEAK])
+        ``io.message_lane``, which also feeds the inertia watch): the gate's and the
+        pipeline's counts now, the health figures from ``rows`` (the sample's output,
+        (len(OUT_ROWS), n), a buffer the next such message overwrites) when they are read, or
+        now if an axle ``diverged``."""
         self.gate.received += 1
         self.gate.last_stamp = stamp
         self.published += 1

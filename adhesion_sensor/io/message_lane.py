@@ -109,8 +109,12 @@ def lane_gate(stamp, last_stamp, lane, gate, config):
     return True
 
 
+#: ``lane_step``'s inertia-watch argument when the pipeline has none
+NO_RING = (np.zeros(1), np.zeros((1, 3, 1)), np.zeros(2, np.int64), False)
+
+
 @jit_calling(kn, gate_kernel)
-def lane_step(raw, lane, gate, gate_config, last_stamp, estimator, matched, faster):
+def lane_step(raw, lane, gate, gate_config, last_stamp, estimator, matched, faster, ring):
     """Estimate the serialised JointState ``raw`` (bytes) if it is the learnt usual message:
     returns (code, stamp [s]); code 0: not taken, nothing changed; else bit 1: estimated,
     the lane's ``message`` holds the AdhesionEstimate; bit 2: an axle diverged (its row DIVERGED
@@ -119,7 +123,8 @@ def lane_step(raw, lane, gate, gate_config, last_stamp, estimator, matched, fast
     (``lane_gate``); the estimator's arrays (``AdhesionEstimator.kernel_arrays``), with
     ``matched`` its
     encoder-matched twin run and blended in as ``AdhesionEstimator.run`` does (``faster``:
-    the twin is the faster observer)."""
+    the twin is the faster observer); ``ring``: the pipeline's inertia watch
+    (``InertiaWatch.arrays``, or NO_RING), fed the estimated sample."""
     layout, template, message, float_rows, bool_rows, inputs, input_bytes, active, out, \
         out_bytes, matched_out = lane[:11]
     observer, flag, watch, twin, twin_watch, steps, blend = estimator
@@ -152,6 +157,9 @@ def lane_step(raw, lane, gate, gate_config, last_stamp, estimator, matched, fast
     for i in range(n):
         if out[0, kn.DIVERGED, i] == 1.0:
             code |= 2
+    times, samples, count, watching = ring
+    if watching:
+        kn.ring_put(times, samples, count, stamp, inputs[0], inputs[1], out[0, kn.PEAK])
     _copy(message, 4, raw, 4, 8)
     for k in range(len(float_rows)):
         _copy(message, layout[L_FLOATS + k], out_bytes, 8 * n * float_rows[k], 8 * n)
@@ -213,12 +221,13 @@ class MessageLane:
             return None
         code, stamp = lane_step(raw, self.kernel_buffers, gate.state, gate.kernel_config(),
                                 gate.last_stamp, estimator.kernel_arrays(),
-                                estimator.mu_observer is not None, estimator.matched_is_faster)
+                                estimator.mu_observer is not None, estimator.matched_is_faster,
+                                NO_RING if p.inertia_watch is None else p.inertia_watch.arrays)
         if code == 0:
             return None
         if code & 4:
             estimator.match_encoder()
-        p.advanced(stamp, self.buffers.out[0], bool(code & 2), self.buffers.inputs)
+        p.advanced(stamp, self.buffers.out[0], bool(code & 2))
         return self.buffers.message.tobytes(), stamp
 
 

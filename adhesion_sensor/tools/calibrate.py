@@ -115,7 +115,7 @@ def calibrate(bags: list[Path], params: dict, topic: str = JOINT_STATES_TOPIC,
                                          float(speed[i]), axle.gravity)
             findings += cal.encoder_finding(joint, float(estimator.encoder_step[i]))
             windows[i] += cal.inertia_windows(rec.t, theta[:, i], rec.torque[:, i],
-                                              slipping[:, i])
+                                              slipping[:, i])[0]
             if len(fix_t):
                 radius[i].add(cal.radius_runs(fix_t, fix_x, fix_y, sigma, rec.t, theta[:, i],
                                               k_mu[i] * rec.torque[:, i]))
