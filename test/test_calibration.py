@@ -40,17 +40,46 @@ def write_params(path, values) -> None:
 
 
 def test_inertia_window_recovers_eq_3_in_closed_form():
-    """theta from J_m theta'' = T_m - T_L with a torque step and a quadratic T_L: the fit
-    returns J_m to 1e-6; a window without a torque change does not identify it."""
-    t = np.arange(201) * 1e-3
-    torque = np.where(t > 0.1, 5000.0, 6000.0)
-    load = 5500.0 - 2000.0 * t + 3000.0 * t ** 2
-    accel = (torque - load) / 30.0
-    omega = 200.0 + np.concatenate([[0.0], np.cumsum(0.5 * (accel[1:] + accel[:-1]) * 1e-3)])
-    theta = np.concatenate([[0.0], np.cumsum(0.5 * (omega[1:] + omega[:-1]) * 1e-3)])
-    j, _ = cal.inertia_window(t, theta, torque)
-    assert j == pytest.approx(30.0, rel=1e-6)
-    assert np.isnan(cal.inertia_window(t, theta, np.full_like(t, 6000.0))[0])
+    """theta from J_m theta'' = T_m - T_L (fine RK4 steps) with a torque step and T_L linear
+    in time and in the motor speed (beta: a curve's slope): the fit returns J_m and the
+    coupling beta WINDOW / J_m; a window without a torque change does not identify J_m."""
+    j_m, beta, period, sub = 30.0, 40.0, 1e-3, 50
+
+    def torque(t):
+        return 6000.0 - 1000.0 * np.clip((t - 0.1) / period, 0.0, 1.0)
+
+    def derivative(t, state):
+        load = 5500.0 - 2000.0 * t + beta * (state[1] - 200.0)
+        return np.array([state[1], (torque(t) - load) / j_m])
+
+    state, h, samples = np.array([0.0, 200.0]), period / sub, []
+    for k in range(201):
+        samples.append(state[0])
+        for m in range(sub):
+            t = k * period + m * h
+            k1 = derivative(t, state)
+            k2 = derivative(t + h / 2, state + h / 2 * k1)
+            k3 = derivative(t + h / 2, state + h / 2 * k2)
+            state = state + h / 6 * (k1 + 2 * k2 + 2 * k3 + derivative(t + h, state + h * k3))
+    t = np.arange(201) * period
+    j, _, coupling = cal.inertia_window(t, np.array(samples), torque(t))
+    assert j == pytest.approx(j_m, rel=2e-3)
+    assert coupling == pytest.approx(beta * 0.2 / j_m, rel=2e-2)
+    assert np.isnan(cal.inertia_window(t, np.array(samples), np.full_like(t, 6000.0))[0])
+
+
+def test_only_a_step_excites_the_fit():
+    """The torque's departure from a quadratic over the window: a 20 % step shows about 0.04
+    of the range; a ramp (an eased torque, which only the torque noise would make
+    'identify' J_m) and 3 % noise at 500 Hz stay below SHAPE."""
+    rng = np.random.default_rng(3)
+    t = np.arange(101) * 2e-3
+    step = np.where(t > 0.1, 8000.0, 10000.0)
+    ramp = 10000.0 - 30000.0 * t
+    noisy = ramp * (1.0 + 0.03 * rng.standard_normal(len(t)))
+    assert cal.excitation_shape(t, step, 10000.0) > 2 * cal.SHAPE
+    assert cal.excitation_shape(t, ramp, 10000.0) < 1e-9
+    assert cal.excitation_shape(t, noisy, 10000.0) < cal.SHAPE
 
 
 def test_calibrated_values_within_their_bars(bag, tmp_path):
@@ -76,10 +105,9 @@ def test_calibrated_values_within_their_bars(bag, tmp_path):
 
 
 def test_the_stable_branch_does_not_identify_inertia(tmp_path):
-    """Torque notches on dry rail, a fine encoder, no noise: fitted over the same windows the
-    notches read J_m 20-150 times too large (the load follows the torque within 1-3 ms, so
-    the angle answers the train's reflected mass), which is why only windows inside slips
-    count. The estimator's flag stays down, so calibrate uses none of them."""
+    """Torque notches on dry rail, a fine encoder, no noise: the load follows the torque
+    within a few ms (the angle answers the train's reflected mass), and the fit says so: every
+    notch's coupling is beyond COUPLING, so calibrate uses none of them."""
     points = [[0, 3000], [1, 3000], [1.01, 5000], [1.5, 5000], [1.51, 3500], [2.0, 3500],
               [2.01, 6000], [2.5, 6000], [2.51, 4000], [3.0, 4000]]
     data = scenario(n_axles=1, coast=3.0, duration=3.0, rail={"initial": "dry"},
@@ -89,11 +117,11 @@ def test_the_stable_branch_does_not_identify_inertia(tmp_path):
     write_scenario_bag(parse_scenario(data, "test"), path, truth=False)
     rec = Recording(path, "/joint_states", "/gnss/fix", [])
     half = round(0.5 * cal.WINDOW / 1e-3)
-    fitted = [cal.inertia_window(rec.t[k - half:k + half + 1], rec.theta_raw[k - half:k + half + 1,
-                                 0], rec.torque[k - half:k + half + 1, 0])[0]
-              for k in cal.inertia_centres(rec.t, rec.torque[:, 0], np.ones(len(rec.t), bool))]
-    fitted = np.array(fitted)[np.isfinite(fitted)]
-    assert len(fitted) >= 2 and np.all(fitted > 20 * VEHICLE["motor_inertia"]), fitted
+    centres = cal.inertia_centres(rec.t, rec.torque[:, 0])
+    couplings = [cal.inertia_window(rec.t[k - half:k + half + 1], rec.theta_raw[k - half:k + half
+                                    + 1, 0], rec.torque[k - half:k + half + 1, 0])[2]
+                 for k in centres]
+    assert len(centres) >= 4 and all(abs(c) > cal.COUPLING for c in couplings), couplings
     result = calibrate([path], {**DATASHEET})
     assert not result["axles"]["axle_1_motor_joint"]["motor_inertia"]["calibrated"]
 

@@ -1,22 +1,30 @@
 """Commissioning: the motor inertia J_m and the wheel radius r of each axle from recordings,
 and plausibility checks of the recorded signals (``adhesion-calibrate``; pure numpy).
 
-**J_m** (eq. (3), J_m d(omega)/dt = T_m - T_L). On the stable branch of the adhesion curve the
-creep follows the torque within J_m / ((r/R_g)^2 W g dmu/dv_s), about 1-3 ms: a torque step
-moves the motor angle by well under one count of a 4096-count encoder before T_L has caught up,
-so J_m cannot be told from the load there (a fit gives the train's reflected mass instead).
-While the wheel slips, T_L is nearly flat along the curve's falling branch and the angle answers
-a torque change through J_m alone. So J_m is fitted over windows of WINDOW seconds centred on a
-torque change of at least EXCITATION of the torque's range, inside a slip (the peak flag up
-over the whole window). Eq. (3) integrated twice, with T_L a quadratic in time tau over the
-window, is linear in its unknowns:
+**J_m** (eq. (3), J_m d(omega)/dt = T_m - T_L). At a torque step the motor acceleration jumps
+by the step / J_m while T_L, a function of the creep, is continuous; J_m shows in the angle as
+long as T_L does not follow the torque within the window. Over a window of WINDOW seconds
+centred on a torque change of at least EXCITATION of the torque's range within
+EXCITATION_TIME, T_L is modelled as linear in time tau plus its dependence on the creep,
+linearised: T_L = a0 + a1 tau + beta omega, beta = (r/R_g)^2 W g dmu/dv_s (eq. (1)-(2); the
+train speed's part is in a1). Eq. (3) integrated twice is then linear in its unknowns:
 
-    theta(tau) = c0 + c1 tau + (1/J_m) II(T_m) - a0 tau^2/2 - a1 tau^3/6 - a2 tau^4/12,
+    theta(tau) = c0 + c1 tau + (II(T_m) - beta I(theta - theta0) - a0 tau^2/2 - a1 tau^3/6) / J_m,
 
-II(T_m) the double integral of the measured torque (trapezoids). Least squares give 1/J_m and
-its standard error; windows whose J_m is known to better than MAX_RELATIVE_ERROR are combined by
-inverse variance, the interval widened by the windows' scatter (Birge ratio) where it exceeds
-their errors.
+I and II the single and double integrals from the window's start (trapezoids). Least squares
+give 1/J_m with its standard error and the coupling kappa = beta WINDOW / J_m (the window over
+T_L's time constant J_m / beta in following the creep). A window counts when
+- the torque is a step, not a ramp: its 10 ms moving average departs from its own best
+  quadratic over the window by at least SHAPE of the range RMS (a torque quadratic over the
+  window is indistinguishable from T_L, and only its noise would then "identify" J_m);
+- abs(kappa) <= COUPLING: T_L follows the creep slowly (near the adhesion peak, on its falling
+  branch, or on a flat curve). On a stable branch the creep follows the torque within 1-3 ms
+  and the fit reads the train's reflected mass instead;
+- J_m's standard error is below MAX_RELATIVE_ERROR of it.
+Each window's standard error is widened by MODEL_ERROR in quadrature (the scatter of windows
+of one axle beyond their standard errors on the commissioning benchmark). Windows are
+combined by inverse variance, the interval widened by their scatter (Birge ratio) where it
+exceeds their errors; an axle is calibrated when its 95 % interval is within MAX_INTERVAL.
 
 **r** (eq. (1), v_d = omega r / R_g). With v_s small, the distance the train runs equals the
 wheel's: r = R_g D / (theta_end - theta_start). D is summed from the chords between GNSS fixes
@@ -36,10 +44,15 @@ import numpy as np
 
 from adhesion_sensor.core.kernels.watch import ring_put
 
-WINDOW = 0.2                # [s] J_m fit window (T_L quadratic over it)
+WINDOW = 0.2                # [s] J_m fit window
 EXCITATION = 0.05           # [-] least torque change in EXCITATION_TIME, share of |T_m| range
 EXCITATION_TIME = 0.02      # [s]
-MAX_RELATIVE_ERROR = 0.05   # [-] a window's J_m standard error / J_m to be used
+SHAPE = 0.02                # [-] least RMS departure of the torque from a quadratic, of range
+SMOOTHING = 0.01            # [s] moving average of the torque for SHAPE (its noise out)
+COUPLING = 1.5              # [-] largest abs(kappa) = WINDOW / (T_L's time constant)
+MAX_RELATIVE_ERROR = 0.2    # [-] a window's J_m standard error / J_m to be used
+MODEL_ERROR = 0.02          # [-] added in quadrature to each window's relative error
+MAX_INTERVAL = 0.1          # [-] largest 95 % half-width / J_m of a calibrated value
 LOW_MU = 0.02               # [-] |mu| from the torque below which the creep is negligible
 RADIUS_WINDOW = 5.0         # [s] between the GNSS fixes of a chord
 MIN_DISTANCE = 300.0        # [m] least low-creep distance for a wheel radius
@@ -72,31 +85,54 @@ def double_integral(tau: np.ndarray, values: np.ndarray) -> np.ndarray:
 
 
 def inertia_window(t: np.ndarray, theta: np.ndarray, torque: np.ndarray
-                   ) -> tuple[float, float]:
-    """(J_m [kg m^2], its standard error) fitted over one window (module docstring); NaN when
-    the window cannot give one (the torque term is not identified)."""
+                   ) -> tuple[float, float, float]:
+    """(J_m [kg m^2], its standard error, the coupling kappa [-]) fitted over one window
+    (module docstring); NaN when the window cannot give them (J_m not identified)."""
     tau = t - t[0]
-    design = np.column_stack([np.ones_like(tau), tau, double_integral(tau, torque),
-                              tau ** 2 / 2, tau ** 3 / 6, tau ** 4 / 12])
+    angle = theta - theta[0]
+    once = np.concatenate([[0.0], np.cumsum(0.5 * (angle[1:] + angle[:-1]) * np.diff(tau))])
+    design = np.column_stack([np.ones_like(tau), tau, double_integral(tau, torque), once,
+                              tau ** 2 / 2, tau ** 3 / 6])
     scale = np.abs(design).max(axis=0)
     scale[scale == 0] = 1.0
     a = design / scale
-    coef, _, rank, _ = np.linalg.lstsq(a, theta - theta[0], rcond=None)
+    coef, _, rank, _ = np.linalg.lstsq(a, angle, rcond=None)
+    nan = float("nan")
     if rank < a.shape[1] or len(tau) <= a.shape[1]:
-        return float("nan"), float("nan")
-    residual = theta - theta[0] - a @ coef
+        return nan, nan, nan
+    residual = angle - a @ coef
     cov = np.linalg.inv(a.T @ a) * (residual @ residual) / (len(tau) - a.shape[1])
     inverse, sigma = coef[2] / scale[2], np.sqrt(cov[2, 2]) / scale[2]
     if inverse <= 0:
-        return float("nan"), float("nan")
-    return 1.0 / inverse, sigma / inverse ** 2
+        return nan, nan, nan
+    coupling = -coef[3] / scale[3] * (tau[-1] - tau[0])
+    return 1.0 / inverse, sigma / inverse ** 2, float(coupling)
 
 
-def inertia_centres(t: np.ndarray, torque: np.ndarray, slipping: np.ndarray) -> list[int]:
+def excitation_shape(t: np.ndarray, torque: np.ndarray, span: float) -> float:
+    """RMS departure of the torque's SMOOTHING moving average from its least-squares quadratic
+    over the window, as a share of ``span`` [N m] (a step: about 0.2 of its height; a ramp,
+    or noise: about 0)."""
+    k = max(1, round(SMOOTHING / float(np.median(np.diff(t)))))
+    if len(t) < 2 * k + 4:
+        return 0.0
+    smooth = np.convolve(torque, np.ones(k) / k, mode="valid")
+    tau = t[k // 2:k // 2 + len(smooth)] - t[0]
+    design = np.column_stack([np.ones_like(tau), tau, tau ** 2])
+    coef, *_ = np.linalg.lstsq(design, smooth, rcond=None)
+    return float(np.sqrt(np.mean((smooth - design @ coef) ** 2)) / span)
+
+
+def torque_span(torque: np.ndarray) -> float:
+    """[N m] the scale of EXCITATION and SHAPE: the torque's range or largest magnitude."""
+    return max(float(np.ptp(torque)), float(np.max(np.abs(torque)))) if len(torque) else 0.0
+
+
+def inertia_centres(t: np.ndarray, torque: np.ndarray) -> list[int]:
     """Sample indices at the middle of a torque change of at least EXCITATION of the torque's
-    range within EXCITATION_TIME, each with the flag up over the WINDOW around it, at least
+    range within EXCITATION_TIME, with the WINDOW around each inside the samples, at least
     WINDOW apart."""
-    span = max(float(np.ptp(torque)), float(np.max(np.abs(torque)))) if len(torque) else 0.0
+    span = torque_span(torque)
     if span == 0.0:
         return []
     lag = max(1, round(EXCITATION_TIME / np.median(np.diff(t))))
@@ -107,7 +143,7 @@ def inertia_centres(t: np.ndarray, torque: np.ndarray, slipping: np.ndarray) -> 
     for k in np.argsort(-change):
         if change[k] < EXCITATION * span:
             break
-        if k < half or k + half >= len(t) or not slipping[k - half:k + half + 1].all():
+        if k < half or k + half >= len(t):
             continue
         if all(abs(k - c) > 2 * half for c in centres):
             centres.append(int(k))
@@ -127,23 +163,38 @@ def combine(values: list[float], sigmas: list[float], basis: float) -> Estimate:
 
 
 def inertia_windows(t: np.ndarray, theta: np.ndarray, torque: np.ndarray,
-                    slipping: np.ndarray, after: float = -np.inf
+                    after: float = -np.inf, taken: np.ndarray | None = None
                     ) -> tuple[list[tuple[float, float]], float]:
-    """(J_m, standard error) of every usable window of one axle's samples (stamps [s],
-    unwrapped angle [rad], torque [N m], the estimator's flag: past the peak) centred after
-    ``after`` [s], and the stamp of the last centre tried (``after`` if none); ``combine``
-    the windows, over all recordings, into its estimate."""
+    """(J_m, standard error with MODEL_ERROR) of every window of one axle's samples (stamps
+    [s], unwrapped angle [rad], torque [N m]; ``taken``: False where a sample was rejected,
+    whose windows are skipped) centred after ``after`` [s] that passes the module docstring's
+    tests, and the stamp of the last centre tried (``after`` if none); ``combine`` the
+    windows, over all recordings, into its estimate."""
     half = round(0.5 * WINDOW / float(np.median(np.diff(t))))
+    span = torque_span(torque)
     out, last = [], after
-    for k in inertia_centres(t, torque, slipping):
+    for k in inertia_centres(t, torque):
         if t[k] <= after:
             continue
         window = slice(k - half, k + half + 1)
-        j, sigma = inertia_window(t[window], theta[window], torque[window])
-        if np.isfinite(j) and sigma < MAX_RELATIVE_ERROR * j:
-            out.append((j, sigma))
         last = float(t[k])
+        if taken is not None and not taken[window].all():
+            continue
+        if excitation_shape(t[window], torque[window], span) < SHAPE:
+            continue
+        j, sigma, coupling = inertia_window(t[window], theta[window], torque[window])
+        if np.isfinite(j) and abs(coupling) <= COUPLING and sigma < MAX_RELATIVE_ERROR * j:
+            out.append((j, float(np.hypot(sigma, MODEL_ERROR * j))))
     return out, last
+
+
+def inertia_estimate(windows: list[tuple[float, float]]) -> Estimate | None:
+    """J_m from ``inertia_windows``' windows (``combine``); None without one, or when its
+    95 % interval is wider than MAX_INTERVAL of it."""
+    if not windows:
+        return None
+    estimate = combine(*zip(*windows), len(windows) * WINDOW)
+    return estimate if estimate.ci95 <= MAX_INTERVAL * estimate.value else None
 
 
 #: The node's own check of J_m (``InertiaWatch``): the share by which the data must contradict
@@ -161,7 +212,7 @@ class InertiaWatch:
     def __init__(self, n_axles: int, period: float, inertia):
         capacity = int((CHECK_SPAN + 2 * WINDOW) / period) + 1
         self.t = np.zeros(capacity)
-        self.ring = np.zeros((capacity, 3, n_axles))   # angle, torque, flag
+        self.ring = np.zeros((capacity, 3, n_axles))   # angle, torque, taken
         self.count = np.zeros(2, np.int64)              # head, size
         #: what ``kernels.ring_put`` takes (the node's lane writes the ring in its own call)
         self.arrays = (self.t, self.ring, self.count, True)
@@ -170,9 +221,10 @@ class InertiaWatch:
         self.last_centre = np.full(n_axles, -np.inf)
 
     def feed(self, stamp: float, theta: np.ndarray, torque: np.ndarray,
-             peak: np.ndarray) -> None:
-        """One sample: stamp [s], every axle's unwrapped angle [rad], torque [N m], flag."""
-        ring_put(self.t, self.ring, self.count, stamp, theta, torque, peak)
+             taken: np.ndarray) -> None:
+        """One sample: stamp [s], every axle's unwrapped angle [rad], torque [N m], and whether
+        the gate took it (a window with a rejected sample is not fitted)."""
+        ring_put(self.t, self.ring, self.count, stamp, theta, torque, taken)
 
     def update(self) -> None:
         """Fit the windows centred after the last one tried per axle."""
@@ -189,8 +241,8 @@ class InertiaWatch:
         samples = self.ring[order]
         for i in range(samples.shape[2]):
             found, self.last_centre[i] = inertia_windows(
-                t, samples[:, 0, i], samples[:, 1, i], samples[:, 2, i] == 1.0,
-                self.last_centre[i])
+                t, samples[:, 0, i], samples[:, 1, i], self.last_centre[i],
+                samples[:, 2, i] == 1.0)
             self.windows[i] += found
 
     def verdict(self, i: int) -> tuple[Estimate | None, bool]:
@@ -281,13 +333,14 @@ def plausibility(joint: str, t: np.ndarray, theta_raw: np.ndarray, torque: np.nd
                              f"expected_rate is {expected_rate:g} Hz: the gains are designed "
                              f"for the wrong sample period"))
     steps = np.diff(theta_raw)
+    period = unwrap_period
     if unwrap_period == 0.0 and np.any(np.abs(steps) > np.pi):
         jumps = steps[np.abs(steps) > np.pi]
+        period = float(np.median(np.abs(jumps)))     # the sign check reads it unwrapped
         found.append(Finding("wrapped_angle", joint, f"{len(jumps)} angle jumps of about "
-                             f"{np.median(np.abs(jumps)):.3f} rad with unwrap_period 0: set "
+                             f"{period:.3f} rad with unwrap_period 0: set "
                              "unwrap_period to the wrap period (6.283185307179586 for +-pi)"))
-    found += _sign_findings(joint, t, theta_raw if unwrap_period == 0.0 else
-                            unwrapped(theta_raw, unwrap_period), torque, mu_per_torque,
+    found += _sign_findings(joint, t, unwrapped(theta_raw, period), torque, mu_per_torque,
                             speed_per_motor_speed, gravity)
     return found
 

@@ -6,9 +6,9 @@ Policy (docs/nodes.md "What happens when"): the input status is OK while message
 a divergence reset ("observer diverged and was reset") or in a period without samples ("no
 samples"), WARN while its estimate converges, else OK ("ok" or "at adhesion peak"); WARN
 as well when the live data contradict its motor_inertia (``calibration.InertiaWatch``: torque
-changes inside slips give J_m more than 15 % off, beyond their interval). Status names start
-with the node's fully qualified name (``/loco1/adhesion_observer: input``), so the observers
-of several locomotives stay apart.
+steps the load torque does not follow give J_m more than 15 % off, beyond their interval).
+Status names start with the node's fully qualified name (``/loco1/adhesion_observer: input``),
+so the observers of several locomotives stay apart.
 
 Latency (``latency_*_ms``) is the system time at which an estimate is published minus its
 input stamp, and is reported only where the two share a clock: not while the node runs on
@@ -134,7 +134,7 @@ class HealthReporter:
                 # gains rule 6: the learnt encoder step, the bandwidth mu is estimated at
                 ("encoder_step_rad", "" if np.isnan(steps[i]) else f"{steps[i]:.4e}"),
                 ("mu_bandwidth_rad_s", "" if est is None else f"{est.mu_bandwidth:.1f}"),
-                # issue #30: J_m from torque changes inside slips (calibration.InertiaWatch)
+                # issue #30: J_m from torque steps T_L does not follow (calibration.InertiaWatch)
                 ("motor_inertia_from_data", "" if inertia is None else
                  f"{inertia.value:.4g} +- {inertia.ci95:.2g} ({inertia.windows} windows)"),
                 *((f"rejected.{k}", str(v)) for k, v in sorted(rejections.items())),

@@ -184,7 +184,7 @@ class AdhesionPipeline:
         out = self.estimator.step(result.theta, result.torque, result.dt, result.active)
         self._watch(out, result.active, stamp)
         if self.inertia_watch is not None:
-            self.inertia_watch.feed(stamp, result.theta, result.torque, out.peak & result.active)
+            self.inertia_watch.feed(stamp, result.theta, result.torque, result.active)
         self.published += 1
         full = SensorOutput(stamp, list(self.gate.joints), out)
         if result.active.all():       # the usual case: every axle advanced, no subset to build

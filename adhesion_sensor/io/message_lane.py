@@ -159,7 +159,7 @@ def lane_step(raw, lane, gate, gate_config, last_stamp, estimator, matched, fast
             code |= 2
     times, samples, count, watching = ring
     if watching:
-        kn.ring_put(times, samples, count, stamp, inputs[0], inputs[1], out[0, kn.PEAK])
+        kn.ring_put(times, samples, count, stamp, inputs[0], inputs[1], active[0])
     _copy(message, 4, raw, 4, 8)
     for k in range(len(float_rows)):
         _copy(message, layout[L_FLOATS + k], out_bytes, 8 * n * float_rows[k], 8 * n)

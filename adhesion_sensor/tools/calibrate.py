@@ -1,8 +1,9 @@
 """``adhesion-calibrate``: J_m and r of each axle from commissioning recordings.
 
-Reads the JointState (and NavSatFix) messages of one or more bags, runs the observer with the
-params file's values to find the slips, fits J_m per axle inside slips at torque changes and
-r per axle from GNSS over low-creep running (``core.calibration``), checks the signals, and
+Reads the JointState (and NavSatFix) messages of one or more bags, fits J_m per axle at torque
+steps where the load torque does not follow the creep (slips, flat curves) and r per axle from
+GNSS over low-creep running (``core.calibration``), checks the signals (the observer, run with
+the params file's values, gives the encoder step), and
 writes the params file with the calibrated values (one per joint; the rest kept), a report
 (``calibration.json``, ``calibration.png``) with a 95 % interval per value and the findings.
 Refuses (exit 2, with the reason per value) when the bags hold nothing to calibrate from.
@@ -19,7 +20,6 @@ import numpy as np
 import yaml
 
 from adhesion_sensor.core import calibration as cal
-from adhesion_sensor.core import kernels as kn
 from adhesion_sensor.core.estimator import AdhesionEstimator
 from adhesion_sensor.core.geodesy import to_local
 from adhesion_sensor.core.parameters import NODE_NAME, load_params_file, settings_from
@@ -107,29 +107,25 @@ def calibrate(bags: list[Path], params: dict, topic: str = JOINT_STATES_TOPIC,
         theta = np.column_stack([cal.unwrapped(rec.theta_raw[:, i], unwrap) for i in range(n)])
         dt = np.diff(rec.t, prepend=rec.t[0] - settings.nominal_period)[:, None] * np.ones(n)
         estimator = AdhesionEstimator(settings.estimator, n, settings.nominal_period)
-        slipping = estimator.run(theta, rec.torque, dt)[:, kn.PEAK] == 1.0
+        estimator.run(theta, rec.torque, dt)
         fix_t, fix_x, fix_y, sigma = _local_fixes(rec.fixes)
         for i, joint in enumerate(joints):
             findings += cal.plausibility(joint, rec.t, rec.theta_raw[:, i], rec.torque[:, i],
                                          settings.expected_rate, unwrap, float(k_mu[i]),
                                          float(speed[i]), axle.gravity)
             findings += cal.encoder_finding(joint, float(estimator.encoder_step[i]))
-            windows[i] += cal.inertia_windows(rec.t, theta[:, i], rec.torque[:, i],
-                                              slipping[:, i])[0]
+            windows[i] += cal.inertia_windows(rec.t, theta[:, i], rec.torque[:, i])[0]
             if len(fix_t):
                 radius[i].add(cal.radius_runs(fix_t, fix_x, fix_y, sigma, rec.t, theta[:, i],
                                               k_mu[i] * rec.torque[:, i]))
     has_gnss = any(len(r.fixes) for r in recordings)
     result = {"joints": joints, "bags": [str(b) for b in bags], "axles": {}}
     for i, joint in enumerate(joints):
-        inertia = cal.combine(*zip(*windows[i]), len(windows[i]) * cal.WINDOW) \
-            if windows[i] else None
+        inertia = cal.inertia_estimate(windows[i])
         wheel = radius[i].estimate(axle.gear_ratio)
         result["axles"][joint] = {
             "motor_inertia": _entry(inertia, np.broadcast_to(axle.motor_inertia, n)[i],
-                                    "no slip with a torque change of at least "
-                                    f"{cal.EXCITATION:.0%} of the torque range (J_m shows "
-                                    "only while the wheel slips)"),
+                                    _inertia_reason(windows[i])),
             "wheel_radius": _entry(wheel, np.broadcast_to(axle.wheel_radius, n)[i],
                                    f"no GNSS topic {gnss_topic}" if not has_gnss else
                                    f"low-creep running with GNSS {radius[i].distance:.0f} m, "
@@ -137,6 +133,17 @@ def calibrate(bags: list[Path], params: dict, topic: str = JOINT_STATES_TOPIC,
                                    f"|mu| < {cal.LOW_MU})")}
     result["findings"] = [vars(f) for f in findings]
     return result
+
+
+def _inertia_reason(windows: list[tuple[float, float]]) -> str:
+    """Why an axle's J_m is not calibrated from these windows."""
+    if not windows:
+        return ("no slip with a torque step of at least "
+                f"{cal.EXCITATION:.0%} of the torque range (J_m shows only where the load "
+                "torque does not follow the torque: in a slip, or on a flat adhesion curve)")
+    estimate = cal.combine(*zip(*windows), len(windows) * cal.WINDOW)
+    return (f"{len(windows)} torque steps give {estimate.value:.4g} +- {estimate.ci95:.2g}, "
+            f"an interval wider than {cal.MAX_INTERVAL:.0%} (more steps in a slip narrow it)")
 
 
 def _local_fixes(fixes: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:

@@ -5,7 +5,8 @@ Each run takes vehicle ``index`` of campaign ``seed`` (``campaign_draw``: its ve
 curve family, encoder, torque noise, stamp jitter; recorded at its rate up to MAX_RATE) and
 drives the commissioning run of ``commissioning_run``: COAST seconds coasting from 30 m/s with
 GNSS (2 m RMS per axis at 10 Hz), then a slip test on a wet section: the torque 15 % above the
-wet peak, three 20 % torque cuts while the wheels slip, eased off. The observer starts from a
+wet peak (at 15 m/s, and with the torque that accelerates the train with the wheel), six 20 %
+torque cuts while the wheels slip, eased off. The observer starts from a
 datasheet off by J_m x U(0.7, 1.3) and r x U(0.96, 1.04); the report gives each calibrated
 value's error and whether its 95 % interval holds the plant's value.
 """
@@ -27,6 +28,10 @@ COAST = 50.0        # [s] coasting with GNSS
 SPEED = 30.0        # [m/s] at the start
 MAX_RATE = 1000.0   # [Hz] commissioning recordings are made at most this fast
 GNSS_NOISE = 2.0    # [m] RMS per axis
+SLIP = 1.15         # [-] slip-test torque over the wet peak (with the train's acceleration)
+SLOWEST = 15.0      # [m/s] the wet peak taken at this speed (the coast ends above it)
+CUTS = 6            # torque cuts in the slip test, 0.2 s each, 0.4 s apart
+CUT = 0.2           # [-] share of the torque each cut takes off
 ERRORS = {"motor_inertia": (0.7, 1.3), "wheel_radius": (0.96, 1.04)}
 BARS = {"motor_inertia": 0.05, "wheel_radius": 0.005}
 
@@ -37,12 +42,17 @@ def commissioning(vehicle: dict, model: str, coast: float = COAST, speed: float 
     section) on adhesion curve family ``model``: ``coast`` seconds coasting from ``speed``
     [m/s] with GNSS, then the slip test on a wet section (module docstring)."""
     per_mu = vehicle["axle_load"] * 9.81 * vehicle["wheel_radius"] / vehicle["gear_ratio"]
-    slip = 1.15 * _peak_mu(model, "wet", speed) * per_mu
-    cut = 0.8 * slip
+    # the wet peak at the slowest speed the coast may end at (the peak grows as the train
+    # slows), and the torque that accelerates the train with the wheel (a light engine's
+    # wheels otherwise stay on the stable branch): J_m (R_g / r)^2 / train mass per axle
+    train = vehicle.get("train_mass_per_axle") or vehicle["axle_load"]
+    carried = vehicle["motor_inertia"] * (vehicle["gear_ratio"] / vehicle["wheel_radius"]) ** 2
+    slip = SLIP * _peak_mu(model, "wet", SLOWEST) * per_mu * (1.0 + carried / train)
+    cut = (1.0 - CUT) * slip
     t = coast
     points = [[0.0, 0.0], [t, 0.0], [t + 0.5, slip], [t + 1.0, slip]]
     t += 1.0
-    for _ in range(3):
+    for _ in range(CUTS):
         points += [[t + 0.01, cut], [t + 0.2, cut], [t + 0.21, slip], [t + 0.4, slip]]
         t += 0.4
     points += [[t + 0.3, 0.0], [t + 3.0, 0.0]]

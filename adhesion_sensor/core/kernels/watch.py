@@ -19,15 +19,15 @@ def diverged(over, i, residual, bound, needed):
 
 
 @jit
-def ring_put(times, ring, count, stamp, theta, torque, peak):
+def ring_put(times, ring, count, stamp, theta, torque, taken):
     """One sample into the ring of the inertia watch (``calibration.InertiaWatch``): the stamp
-    [s] into times[head], every axle's angle [rad], torque [N m] and flag (nonzero: up) into
-    ring[head] (rows 0, 1, 2); count = [head, size] advances."""
+    [s] into times[head], every axle's angle [rad], torque [N m] and whether the gate took it
+    (nonzero: taken) into ring[head] (rows 0, 1, 2); count = [head, size] advances."""
     head = count[0]
     times[head] = stamp
     for i in range(theta.size):
         ring[head, 0, i] = theta[i]
         ring[head, 1, i] = torque[i]
-        ring[head, 2, i] = 1.0 if peak[i] else 0.0
+        ring[head, 2, i] = 1.0 if taken[i] else 0.0
     count[0] = (head + 1) % times.size
     count[1] = min(count[1] + 1, times.size)
