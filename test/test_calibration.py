@@ -169,21 +169,27 @@ def test_calibrate_without_gnss_keeps_the_radius(bag, tmp_path):
         assert "no GNSS topic /none" in axle["wheel_radius"]["reason"]
 
 
-def node_diagnostics(bag, inertia, lane_on: bool):
+def node_diagnostics(bag, inertia, lane_on: bool, radius: float = 0.6):
     """The commissioning bag through the node's paths (the compiled lane, or the message path
-    alone) with J_m = ``inertia``; the axle statuses of a report every second of stamps."""
+    alone) with J_m = ``inertia`` and r = ``radius``, its GNSS fixes as the node takes them;
+    the input status and the axle statuses of a report every second of stamps."""
     from adhesion_sensor.core.diagnostics import HealthReporter
     from adhesion_sensor.core.pipeline import AdhesionPipeline
-    from adhesion_sensor.io.bagio import JOINT_STATES_TOPIC, decode_joint_state
+    from adhesion_sensor.io.bagio import JOINT_STATES_TOPIC, POSITION_TOPIC, decode_joint_state
     from adhesion_sensor.io.bagio.reading import _raw_messages
     from adhesion_sensor.io.message_lane import MessageLane
     pipeline = AdhesionPipeline(settings_from({**DATASHEET, "motor_inertia": inertia,
-                                               "wheel_radius": 0.6}), watch_inertia=True)
+                                               "wheel_radius": radius}), watch_parameters=True)
     lane = MessageLane(pipeline)
     reporter = HealthReporter(pipeline, "/obs", 0.0)
     statuses, lane_taken, next_report = [], 0, 1.0
-    for _, _, raw, _ in _raw_messages(bag, [JOINT_STATES_TOPIC]):   # as the node gets them
+    for topic, _, raw, decode in _raw_messages(bag, [JOINT_STATES_TOPIC, POSITION_TOPIC]):
         raw = bytes(raw)
+        if topic == POSITION_TOPIC:          # as observer_node._on_fix
+            fix = decode(raw)
+            pipeline.gnss_fix(fix.header.stamp.sec + fix.header.stamp.nanosec * 1e-9,
+                              fix.latitude, fix.longitude, fix.position_covariance[0])
+            continue
         taken = lane.process(raw) if lane_on else None
         sample = decode_joint_state(raw)
         if taken is None:
@@ -193,7 +199,7 @@ def node_diagnostics(bag, inertia, lane_on: bool):
         else:
             lane_taken += 1
         if sample.stamp >= next_report:
-            statuses = reporter.report(next_report)[1:]
+            statuses = reporter.report(next_report)
             next_report += 1.0
     return statuses, lane_taken
 
@@ -203,13 +209,29 @@ def test_the_node_warns_when_the_data_contradict_its_inertia(bag, lane_on):
     """30 % off: each axle's status turns WARN naming the J_m the slips suggest (within 5 % of
     the plant's); right: no such warning. Through the lane as through the message path."""
     wrong, taken = node_diagnostics(bag, 25.0 * 1.3, lane_on)
-    assert (taken > 10_000) == lane_on and len(wrong) == 2
-    for status in wrong:
+    assert (taken > 10_000) == lane_on and len(wrong) == 3
+    for status in wrong[1:]:
         assert status.level == 1 and "motor_inertia 32.5 kg m^2 contradicted" in status.message
         value = float(dict(status.values)["motor_inertia_from_data"].split()[0])
         assert abs(value / 25.0 - 1) < 0.05
     right, _ = node_diagnostics(bag, 25.0, lane_on)
-    assert len(right) == 2
-    for status in right:
+    assert len(right) == 3
+    for status in right[1:]:
         assert "contradicted" not in status.message
         assert dict(status.values)["motor_inertia_from_data"]
+
+
+def test_the_node_warns_when_gnss_contradicts_its_wheel_radius(bag):
+    """r 4 % off (a worn wheel's datasheet value): each axle turns WARN naming the r GNSS
+    suggests over the coasting (within 0.5 %); right: no such warning, the fixes all matched."""
+    wrong, _ = node_diagnostics(bag, 25.0, True, radius=0.6 * 0.96)
+    fixes = dict(wrong[0].values)
+    assert int(fixes["gnss_fixes_received"]) > 150 and fixes["gnss_fixes_unused"] == "0"
+    for status in wrong[1:]:
+        assert status.level == 1 and "wheel_radius 0.576 m contradicted" in status.message
+        value = float(dict(status.values)["wheel_radius_from_gnss"].split()[0])
+        assert abs(value / 0.6 - 1) < 0.005
+    right, _ = node_diagnostics(bag, 25.0, True)
+    for status in right[1:]:
+        assert "contradicted" not in status.message, status.message
+        assert dict(status.values)["wheel_radius_from_gnss"]

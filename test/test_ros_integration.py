@@ -17,6 +17,7 @@ from nodes_util import (
     executable,
     ros_env,
     start,
+    start_observer,
     stop,
     wait_for_text,
 )
@@ -354,3 +355,71 @@ def test_launch_fails_when_a_node_fails(tmp_path, argument):
     assert run.returncode != 0
     assert "exited with code 2" in run.stdout + run.stderr
 
+
+
+def test_the_observer_checks_its_wheel_radius_against_gnss(rclpy_context, tmp_path):
+    """A coast at 40 m/s over DDS, with GNSS fixes (5 Hz, 2 m noise, stated covariance) on
+    gnss/fix and the observer given r 4 % small (a worn wheel's datasheet value): its axle
+    status turns WARN naming the r the fixes suggest, within 1 % of the true 0.6 m, and every
+    fix that arrived is used."""
+    import numpy as np
+    import yaml
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import NavSatFix, NavSatStatus
+
+    from adhesion_sensor.core.geodesy import to_geodetic
+
+    params = tmp_path / "worn.yaml"
+    params.write_text(yaml.safe_dump({"/**": {"ros__parameters": {
+        "motor_inertia": 25.0, "gear_ratio": 3.5, "wheel_radius": 0.576, "axle_load": 22000.0,
+        "expected_rate": 100.0}}}))
+    probe = Probe(rclpy_context)
+    gnss = probe.node.create_publisher(NavSatFix, "gnss/fix", QoSProfile(
+        depth=100, reliability=ReliabilityPolicy.RELIABLE))
+    arrays = []
+    probe.node.create_subscription(DiagnosticArray, "/diagnostics", arrays.append, 10)
+    proc, log = start_observer(tmp_path, params)
+    rng = np.random.default_rng(5)
+    speed, omega = 40.0, 40.0 * 3.5 / 0.6          # [m/s], [rad/s] of a 0.6 m wheel
+    try:
+        wait_for_text(log, "observing", proc)
+        probe.wait_matched()
+        while gnss.get_subscription_count() == 0:
+            probe.spin(0.05)
+        began = time.monotonic()
+        for k in range(1300):                      # 13 s of stamps at 1.5 times real time
+            stamp = 1.0 + k / 100.0
+            probe.send(stamp, ["axle_1_motor_joint"], [omega * k / 100.0], [0.0])
+            if k % 20 == 0:
+                x, y = speed * k / 100.0 * np.array([0.6, 0.8]) + rng.normal(0.0, 2.0, 2)
+                lat, lon = to_geodetic(x, y, (48.0, 11.0))
+                fix = NavSatFix(latitude=float(lat), longitude=float(lon))
+                fix.status.status = NavSatStatus.STATUS_FIX
+                fix.header.stamp.sec, fix.header.stamp.nanosec = int(stamp), round(
+                    (stamp % 1.0) * 1e9) % 1_000_000_000
+                fix.position_covariance[0] = fix.position_covariance[4] = 4.0
+                fix.position_covariance_type = NavSatFix.COVARIANCE_TYPE_DIAGONAL_KNOWN
+                gnss.publish(fix)
+            while time.monotonic() - began < k / 150.0:
+                probe.spin(0.002)
+        deadline, axle, inputs, last = time.monotonic() + 20.0, None, {}, None
+        while time.monotonic() < deadline and axle is None:
+            probe.spin(0.05)
+            for array in arrays:
+                for st in array.status:
+                    values = {kv.key: kv.value for kv in st.values}
+                    if st.name.endswith(": input"):
+                        inputs = values
+                    elif "wheel_radius 0.576 m contradicted" in st.message:
+                        axle = (st.level, values)
+                    else:
+                        last = (st.message, values)
+            arrays.clear()
+        assert axle is not None, f"no wheel-radius warning: {inputs} {last}"
+        assert axle[0] == b"\x01"
+        assert abs(float(axle[1]["wheel_radius_from_gnss"].split()[0]) / 0.6 - 1) < 0.01
+        assert int(inputs["gnss_fixes_received"]) >= 50 and inputs["gnss_fixes_unused"] == "0"
+    finally:
+        assert stop(proc) == 0
+        probe.close()

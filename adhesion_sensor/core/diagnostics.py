@@ -90,6 +90,10 @@ class HealthReporter:
                   ("latency_basis", self.latency_basis),
                   ("last_parameter_change", self.last_change)]
         values += [(f"rejected.{k}", str(v)) for k, v in sorted(self.pipeline.counts.items())]
+        radii = self.pipeline.radius_watch
+        early = self.pipeline.early_fixes
+        values += [("gnss_fixes_received", str(early + (radii.received if radii else 0))),
+                   ("gnss_fixes_unused", str(early + (radii.unused if radii else 0)))]
         statuses = [Status(f"{self.node_name}: input", self.node_name,
                            OK if rate > 0 else WARN,
                            "receiving" if rate > 0 else "no joint_states", values)]
@@ -99,6 +103,7 @@ class HealthReporter:
         watch = self.pipeline.inertia_watch
         if watch is not None:
             watch.update()
+            radii.update()
         for i, (joint, h) in enumerate(self.pipeline.health.items()):
             samples = h.samples - self._samples.get(joint, 0)
             self._samples[joint] = h.samples
@@ -120,6 +125,11 @@ class HealthReporter:
                 level = max(level, WARN)
                 message += (f"; motor_inertia {watch.inertia[i]:g} kg m^2 contradicted: the "
                             f"data suggest {inertia.value:.4g} +- {inertia.ci95:.2g}")
+            radius, wrong = radii.verdict(i) if radii is not None else (None, False)
+            if wrong:
+                level = max(level, WARN)
+                message += (f"; wheel_radius {radii.radius[i]:g} m contradicted: GNSS "
+                            f"suggests {radius.value:.4g} +- {radius.ci95:.2g}")
             rejections = gate.axle_counts.get(joint, {})
             values = [
                 ("input_rate_hz", f"{samples / elapsed if elapsed > 0 else 0.0:.1f}"),
@@ -137,6 +147,9 @@ class HealthReporter:
                 # issue #30: J_m from torque steps T_L does not follow (calibration.InertiaWatch)
                 ("motor_inertia_from_data", "" if inertia is None else
                  f"{inertia.value:.4g} +- {inertia.ci95:.2g} ({inertia.windows} windows)"),
+                # issue #30: r from GNSS over low-creep running (calibration.RadiusWatch)
+                ("wheel_radius_from_gnss", "" if radius is None else
+                 f"{radius.value:.5g} +- {radius.ci95:.2g} ({radius.basis:.0f} m)"),
                 *((f"rejected.{k}", str(v)) for k, v in sorted(rejections.items())),
             ]
             statuses.append(Status(f"{self.node_name}: {joint}", joint, level, message, values))

@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike
 
-from adhesion_sensor.core.calibration import InertiaWatch
+from adhesion_sensor.core.calibration import InertiaWatch, RadiusWatch
 from adhesion_sensor.core.estimator import AdhesionEstimator, AxleOutput
 from adhesion_sensor.core.input_gate import REASONS, InputGate
 from adhesion_sensor.core.kernels import OUT_ROWS
@@ -110,12 +110,15 @@ class AdhesionPipeline:
     converges again)."""
 
     def __init__(self, settings: ObserverSettings, divergence_samples: int = 50,
-                 watch_inertia: bool = False):
+                 watch_parameters: bool = False):
         self.settings = settings
-        #: the live data against J_m (the node's /diagnostics; ``calibration.InertiaWatch``),
-        #: fed by ``process`` and the node's lane once the first message made the estimator
-        self.watch_inertia = watch_inertia
+        #: the live data against J_m and r (the node's /diagnostics;
+        #: ``calibration.InertiaWatch``, ``RadiusWatch``), fed by ``process``, the node's lane
+        #: and ``gnss_fix`` once the first message made the estimator
+        self.watch_parameters = watch_parameters
         self.inertia_watch: InertiaWatch | None = None
+        self.radius_watch: RadiusWatch | None = None
+        self.early_fixes = 0          # GNSS fixes before the first sample (nothing to match)
         self.gate = InputGate(settings.joints, settings.gate, settings.nominal_period)
         self.estimator: AdhesionEstimator | None = None
         self.divergence_samples = divergence_samples
@@ -152,6 +155,7 @@ class AdhesionPipeline:
         self.check(settings)
         if self.inertia_watch is not None:
             self.inertia_watch.inertia[:] = settings.estimator.axle.motor_inertia
+            self.radius_watch.radius[:] = settings.estimator.axle.wheel_radius
         self.gate.config = settings.gate
         self.gate.nominal_period = settings.nominal_period
         if self.estimator is not None:
@@ -159,6 +163,15 @@ class AdhesionPipeline:
                 self.estimator.sample_period = settings.nominal_period
             self.estimator.retune(settings.estimator)
         self.settings = settings
+
+    def gnss_fix(self, stamp: float, latitude: float, longitude: float,
+                 variance: float) -> None:
+        """One GNSS fix (sensor_msgs/NavSatFix: stamp [s], position [deg], east variance
+        [m^2], 0 when unknown) for the wheel-radius watch."""
+        if self.radius_watch is None:
+            self.early_fixes += 1
+        else:
+            self.radius_watch.fix(stamp, latitude, longitude, variance)
 
     def process(self, stamp: float, names: Sequence[str], position: ArrayLike,
                 effort: ArrayLike) -> SensorOutput | None:
@@ -172,10 +185,13 @@ class AdhesionPipeline:
                                                self.settings.nominal_period,
                                                self.divergence_samples)
             self._health = {j: AxleHealth() for j in self.gate.joints}
-            if self.watch_inertia:
+            if self.watch_parameters:
+                axle = self.settings.estimator.axle
                 self.inertia_watch = InertiaWatch(len(self.gate.joints),
                                                   self.settings.nominal_period,
-                                                  self.settings.estimator.axle.motor_inertia)
+                                                  axle.motor_inertia)
+                self.radius_watch = RadiusWatch(self.inertia_watch, axle.wheel_radius,
+                                                axle.gear_ratio, axle.mu_per_load_torque)
         if result.reset.any():
             self.estimator.reset(result.reset)
             reason = "time_reset" if result.time_reset else "gap"

@@ -2,7 +2,8 @@
 
 Subscribes ``joint_states`` (sensor-data QoS; position = motor angle [rad], effort = motor
 torque [N m], velocity ignored) and publishes ``adhesion/estimate`` (AdhesionEstimate, stamped
-with the input stamp) for the axles each message advanced. The node only translates messages
+with the input stamp) for the axles each message advanced; ``gnss/fix`` (NavSatFix, optional)
+feeds the wheel-radius check on /diagnostics. The node only translates messages
 and parameters; all numerics live in ``adhesion_sensor.core.pipeline``.
 """
 
@@ -21,7 +22,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos_overriding_options import QoSOverridingOptions
 from rclpy.serialization import deserialize_message
-from sensor_msgs.msg import JointState
+from sensor_msgs.msg import JointState, NavSatFix, NavSatStatus
 
 from adhesion_sensor.core.diagnostics import HealthReporter
 from adhesion_sensor.core.interfaces import estimate_fields
@@ -117,7 +118,7 @@ class ObserverMixin:
             values["joints"] = []
         self.settings = settings_from(values)
         self.values = values
-        self.pipeline = AdhesionPipeline(self.settings, watch_inertia=True)
+        self.pipeline = AdhesionPipeline(self.settings, watch_parameters=True)
         warm_up_lane(self.settings)     # the estimator's kernels and the lane
         self._applied(self.settings)
 
@@ -160,6 +161,8 @@ class ObserverMixin:
         self.subscription = self.create_subscription(
             JointState, "joint_states", self._on_joint_states, sensor_data_qos(),
             qos_overriding_options=qos, raw=True)
+        self.gnss = self.create_subscription(NavSatFix, "gnss/fix", self._on_fix,
+                                             sensor_data_qos(), qos_overriding_options=qos)
         self.diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.lane = MessageLane(self.pipeline)
         typestore()            # the estimate encoder's message definitions (0.1 s): not on
@@ -272,6 +275,15 @@ class ObserverMixin:
             self._ages.append(time.time() - msg.stamp)
         self.lane.learn(raw)
 
+    def _on_fix(self, msg: NavSatFix) -> None:
+        """A GNSS fix for the wheel-radius watch (a fix without a position counts as
+        unmatched)."""
+        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        known = msg.position_covariance_type != NavSatFix.COVARIANCE_TYPE_UNKNOWN
+        fixed = msg.status.status >= NavSatStatus.STATUS_FIX
+        self.pipeline.gnss_fix(stamp, msg.latitude if fixed else float("nan"), msg.longitude,
+                               msg.position_covariance[0] if known else 0.0)
+
     def _on_simulated_time(self) -> bool:
         """True while this node's clock is /clock (use_sim_time with a time source)."""
         clock = self.get_clock()
@@ -354,6 +366,7 @@ class ManagedObserverNode(ObserverMixin, LifecycleNode):
             return
         self._io = False
         self.destroy_subscription(self.subscription)
+        self.destroy_subscription(self.gnss)
         self.destroy_timer(self.diagnostics_timer)
         self.destroy_lifecycle_publisher(self.publisher)
         self.destroy_publisher(self.diagnostics)

@@ -26,6 +26,7 @@
           </topics>
           <topics subscribe="ALLOW">
             <topic>joint_states</topic>
+            <topic>gnss/fix</topic>
             <topic>/clock</topic>
           </topics>
           <services reply="ALLOW">

@@ -108,7 +108,7 @@ def calibrate(bags: list[Path], params: dict, topic: str = JOINT_STATES_TOPIC,
         dt = np.diff(rec.t, prepend=rec.t[0] - settings.nominal_period)[:, None] * np.ones(n)
         estimator = AdhesionEstimator(settings.estimator, n, settings.nominal_period)
         estimator.run(theta, rec.torque, dt)
-        fix_t, fix_x, fix_y, sigma = _local_fixes(rec.fixes)
+        fix_t, fix_lat, fix_lon, sigma = _fixes(rec.fixes)
         for i, joint in enumerate(joints):
             findings += cal.plausibility(joint, rec.t, rec.theta_raw[:, i], rec.torque[:, i],
                                          settings.expected_rate, unwrap, float(k_mu[i]),
@@ -116,8 +116,8 @@ def calibrate(bags: list[Path], params: dict, topic: str = JOINT_STATES_TOPIC,
             findings += cal.encoder_finding(joint, float(estimator.encoder_step[i]))
             windows[i] += cal.inertia_windows(rec.t, theta[:, i], rec.torque[:, i])[0]
             if len(fix_t):
-                radius[i].add(cal.radius_runs(fix_t, fix_x, fix_y, sigma, rec.t, theta[:, i],
-                                              k_mu[i] * rec.torque[:, i]))
+                radius[i].add(cal.radius_runs(fix_t, fix_lat, fix_lon, sigma, rec.t,
+                                              theta[:, i], k_mu[i] * rec.torque[:, i])[0])
     has_gnss = any(len(r.fixes) for r in recordings)
     result = {"joints": joints, "bags": [str(b) for b in bags], "axles": {}}
     for i, joint in enumerate(joints):
@@ -146,16 +146,16 @@ def _inertia_reason(windows: list[tuple[float, float]]) -> str:
             f"an interval wider than {cal.MAX_INTERVAL:.0%} (more steps in a slip narrow it)")
 
 
-def _local_fixes(fixes: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-    """GNSS stamps [s], local x, y [m] and the fixes' RMS error per axis [m] (their stated
-    covariance, else from the positions)."""
+def _fixes(fixes: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """GNSS stamps [s], latitudes, longitudes [deg] in stamp order, and the fixes' RMS error
+    per axis [m] (their stated covariance, else from the positions)."""
     if not len(fixes):
         return np.zeros(0), np.zeros(0), np.zeros(0), 0.0
     fixes = fixes[np.argsort(fixes[:, 0])]
-    x, y = to_local(fixes[:, 1], fixes[:, 2], (fixes[0, 1], fixes[0, 2]))
     stated = fixes[:, 3]
-    sigma = float(np.sqrt(np.median(stated))) if np.all(stated > 0) else cal.fix_noise(x, y)
-    return fixes[:, 0], x, y, sigma
+    sigma = float(np.sqrt(np.median(stated))) if np.all(stated > 0) else cal.fix_noise(
+        *to_local(fixes[:, 1], fixes[:, 2], (fixes[0, 1], fixes[0, 2])))
+    return fixes[:, 0], fixes[:, 1], fixes[:, 2], sigma
 
 
 def _entry(estimate: cal.Estimate | None, datasheet: float, reason: str) -> dict:
