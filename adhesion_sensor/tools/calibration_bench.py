@@ -1,14 +1,14 @@
 """``adhesion-benchmark calibration``: adhesion-calibrate on commissioning runs of the
 campaign's vehicles (issue #30).
 
-Each run takes vehicle ``index`` of campaign ``seed`` (``campaign_draw``: its vehicle, axles,
-curve family, encoder, torque noise, stamp jitter; recorded at its rate up to MAX_RATE) and
-drives the commissioning run of ``commissioning_run``: COAST seconds coasting from 30 m/s with
-GNSS (2 m RMS per axis at 10 Hz), then a slip test on a wet section: the torque 15 % above the
-wet peak (at 15 m/s, and with the torque that accelerates the train with the wheel), six 20 %
-torque cuts while the wheels slip, eased off. The observer starts from a
-datasheet off by J_m x U(0.7, 1.3) and r x U(0.96, 1.04); the report gives each calibrated
-value's error and whether its 95 % interval holds the plant's value.
+Each run takes vehicle ``index`` of campaign ``seed`` (``campaign_draw``: its vehicle without
+weight transfer, axles, curve family, encoder, torque noise, stamp jitter; recorded at its rate
+up to MAX_RATE) and drives the commissioning run of ``commissioning_run``: COAST seconds
+coasting from 30 m/s with GNSS (2 m RMS per axis at 10 Hz), then a slip test on a wet section:
+the torque 15 % above the wet peak (at 15 m/s, and with the torque that accelerates the train
+with the wheel), six 20 % torque cuts while the wheels slip, eased off. The observer starts
+from a datasheet off by J_m x U(0.7, 1.3) and r x U(0.96, 1.04); the report gives each
+calibrated value's error and whether its 95 % interval holds the plant's value.
 """
 
 from __future__ import annotations
@@ -69,6 +69,8 @@ def commissioning(vehicle: dict, model: str, coast: float = COAST, speed: float 
 def commissioning_run(seed: int, index: int) -> dict:
     """The commissioning scenario of campaign vehicle (seed, index) (module docstring)."""
     drawn = draw_scenario(seed, index)
+    # without the run's weight transfer: the fits take T_L from the data, not the load
+    drawn["vehicle"].pop("load_transfer", None)
     rate = min(drawn["publish_rate"], MAX_RATE)
     return {**drawn, **commissioning(drawn["vehicle"], drawn["adhesion_model"], seed=index),
             "name": f"commissioning_{seed}_{index}",

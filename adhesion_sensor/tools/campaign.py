@@ -213,14 +213,17 @@ def commissioned(vehicle, label: str, seed: int, index: int, table: list[dict] |
 def default_settings(vehicle, estimator: str = "smo", seed: int = 0, index: int = 0,
                      table: list[dict] | None = None,
                      joints: tuple[str, ...] = ("axle_1_motor_joint",)) -> ObserverSettings:
-    """Observer settings from the four physical parameters only (everything else default);
-    ``estimator`` may be a ``variant`` label: its J_m and W off the vehicle's, or end in
-    TRAIN_MASS_GIVEN: ``train_mass_per_axle`` set as well, or in DATASHEET or CALIBRATED:
-    J_m and r as ``commissioned``."""
+    """Observer settings from the physical parameters only (everything else default: the four,
+    and the weight transfer coefficients where the vehicle has them); ``estimator`` may be a
+    ``variant`` label: its J_m and W off the vehicle's, or end in TRAIN_MASS_GIVEN:
+    ``train_mass_per_axle`` set as well, or in DATASHEET or CALIBRATED: J_m and r as
+    ``commissioned``."""
+    transfer = {"joints": list(joints), "load_transfer": list(vehicle.load_transfer)} \
+        if vehicle.load_transfer else {}
     if estimator.endswith((DATASHEET, CALIBRATED)):
         values = commissioned(vehicle, estimator, seed, index, table, len(joints))
         return settings_from({"joints": list(joints), "gear_ratio": vehicle.gear_ratio,
-                              "axle_load": vehicle.axle_load,
+                              "axle_load": vehicle.axle_load, **transfer,
                               "estimator": estimator.split(" [")[0], **values})
     given = estimator.endswith(TRAIN_MASS_GIVEN)
     name, inertia, load = variant(estimator.removesuffix(TRAIN_MASS_GIVEN))
@@ -228,7 +231,8 @@ def default_settings(vehicle, estimator: str = "smo", seed: int = 0, index: int 
     return settings_from({"motor_inertia": vehicle.motor_inertia * inertia,
                           "gear_ratio": vehicle.gear_ratio,
                           "wheel_radius": vehicle.wheel_radius,
-                          "axle_load": vehicle.axle_load * load, "estimator": name, **extra})
+                          "axle_load": vehicle.axle_load * load, "estimator": name,
+                          **transfer, **extra})
 
 
 def variants(estimator: str) -> list[str]:

@@ -22,7 +22,14 @@ RANGES = {
     "stamp_jitter": (0.0, 0.1),                 # RMS share of the period
     "initial_speed": (3.0, 30.0),               # [m/s] (standstill starts: 0.5 m/s)
     "easing": (0.05, 0.5),                      # [s] torque cut or brake release after a slip
+    "body_transfer": (2.0, 5.0),                # [kg/kN] body pitch, per axle (issue #30)
+    "bogie_transfer": (1.5, 3.5),               # [kg/kN] within a bogie: a leading axle
+    #                                             unloads by 5-18 % at mu 0.35
 }
+#: Weight transfer of the multi-axle runs: a two-axle vehicle pitches (its leading axle loses
+#: what the trailing one gains), four and six axles are Bo-Bo and Co-Co locomotives
+#: (``adhesion_sim.vehicle.weight_transfer``).
+ARRANGEMENTS = {4: "Bo-Bo", 6: "Co-Co"}
 #: The curve families drawn: every one of ``adhesion_curves.MODELS``.
 CURVES = MODELS
 KINDS = ("constant", "notches", "ramp_past_peak", "braking", "cut", "rail_change")
@@ -50,6 +57,22 @@ def _stiffness(model: str, conditions: list[str], speed: float) -> float:
     curve = BlendedCurve(params, params, np.ones(len(conditions)))
     v_s = np.full(len(conditions), 1e-5)
     return float(np.max(curve.slope(v_s, max(speed, 0.1))))
+
+
+def load_transfer(seed: int, index: int, n_axles: int) -> list[float]:
+    """[kg/kN] per axle of run (seed, index): none for one axle, else drawn from RANGES
+    (``ARRANGEMENTS``), from a stream of its own (the run's other draws do not move)."""
+    if n_axles == 1:
+        return []
+    rng = np.random.default_rng([seed, index, 32])
+    body = float(rng.uniform(*RANGES["body_transfer"]))
+    bogie = float(rng.uniform(*RANGES["bogie_transfer"]))
+    if n_axles == 2:
+        pattern = (-body - bogie, body + bogie)
+    else:
+        from adhesion_sim.vehicle import weight_transfer
+        pattern = weight_transfer(ARRANGEMENTS[n_axles], body, bogie)
+    return [round(x, 2) for x in pattern]
 
 
 def draw_scenario(seed: int, index: int) -> dict:
@@ -143,6 +166,9 @@ def draw_scenario(seed: int, index: int) -> dict:
                  / (vehicle["gear_ratio"] ** 2 * vehicle["motor_inertia"])
                  * _stiffness(model, conditions, low_speed))
     step = min(50e-6, 1.0 / rate, 1.0 / stiffness)       # RK4 well inside its stability
+    transfer = load_transfer(seed, index, n_axles)
+    if transfer:
+        vehicle["load_transfer"] = transfer
     return {
         "name": f"campaign_{seed}_{index}_{kind}_{model}",
         "description": f"campaign seed {seed} run {index}: {kind}, {start} start, {model} "

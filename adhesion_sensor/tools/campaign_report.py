@@ -11,11 +11,12 @@ from adhesion_sensor.core.metrics import STEP_HOLD, STEP_MIN, STEP_TIME
 from adhesion_sensor.tools.campaign_draw import CURVES, DURATION, KINDS, RANGES, STARTS
 
 #: Bars for the default estimator (fractions, seconds): the flag's and mu's of issue #10, the
-#: transients' of issue #31.
+#: transients' of issue #31, mu's under weight transfer of issue #30.
 BARS = {
     "stable_flagged_share p95": 0.01, "stable_flagged_share worst": 0.05,
     "detection_delay p95 (traction)": 0.1, "detection_delay p95 (braking)": 0.1,
     "missed": 0, "steady pull rises": 0, "mu_rmse p95": 0.005,
+    "mu_rmse p95 (weight transfer)": 0.005,
     "step overshoot p95": 0.10, "step settling p95": 0.06,
     "clear_delay p95": 0.05, "clear_delay worst": 0.1,
 }
@@ -62,6 +63,10 @@ def summarise(records: list[dict], estimator: str) -> dict:
     for key in ("episodes", "missed", "never_cleared", "rises", "false_rises"):
         out[key] = sum(r[key] for r in rs)
     out["missed_runs"] = [r["run"] for r in rs if r["missed"]]
+    moved = [r for r in rs if r["axles"] > 1]      # campaign_draw.load_transfer
+    median, p95, worst = _stats([r["mu_rmse"] for r in moved])
+    out["mu_rmse (weight transfer)"] = {"median": median, "p95": p95, "worst": worst,
+                                        "runs": len(moved)}
     steady = [r for r in rs if r["kind"] == "constant" and r["rail_changes"] == 0]
     out["steady pull runs"] = len(steady)
     out["steady pull rises"] = sum(r["rises"] for r in steady)
@@ -72,6 +77,7 @@ def summarise(records: list[dict], estimator: str) -> dict:
         "detection_delay p95 (braking)": out["detection_delay (braking)"]["p95"],
         "missed": out["missed"], "steady pull rises": out["steady pull rises"],
         "mu_rmse p95": out["mu_rmse"]["p95"],
+        "mu_rmse p95 (weight transfer)": out["mu_rmse (weight transfer)"]["p95"],
         "step overshoot p95": out["step_overshoot"]["p95"],
         "step settling p95": out["step_settling"]["p95"],
         "clear_delay p95": out["clear_delay"]["p95"],
@@ -107,8 +113,9 @@ def report_markdown(records: list[dict], estimators: tuple[str, ...], seed: int,
              + ", ".join(f"{k} {v}" for k, v in RANGES.items())
              + f"; curves {', '.join(CURVES)}; torque profiles {', '.join(KINDS)}; starts "
              f"{', '.join(STARTS)}; {DURATION:.0f} s published per run; rail changes dry/wet/"
-             "leaves, abrupt (0.5 m) or gradual (5-40 m). Observer settings: the four physical "
-             "parameters of the run, everything else default.", "",
+             "leaves, abrupt (0.5 m) or gradual (5-40 m); weight transfer on every multi-axle "
+             "run. Observer settings: the four physical parameters of the run (and its weight "
+             "transfer coefficients), everything else default.", "",
              "A run is named `campaign_<seed>_<index>_<kind>_<curve>`; replay one with "
              "`adhesion-benchmark campaign --seed S --only INDEX --write-bags DIR` and "
              "`adhesion-replay DIR/<name> ...`.", ""]
@@ -145,9 +152,14 @@ def report_markdown(records: list[dict], estimators: tuple[str, ...], seed: int,
                   f"{s['steady pull rises']} rises. Abrupt steps of the true μ (≥ "
                   f"{STEP_MIN} within {1000 * STEP_TIME:.0f} ms, then level for "
                   f"{1000 * STEP_HOLD:.0f} ms; `metrics.step_responses`): "
-                  f"{s['step_overshoot']['steps']}.", ""]
+                  f"{s['step_overshoot']['steps']}. Weight transfer (every multi-axle run, "
+                  "its coefficients given to the observer; `campaign_draw.load_transfer`): "
+                  f"{s['mu_rmse (weight transfer)']['runs']} runs, worst axle's μ RMSE "
+                  f"median {_num(s['mu_rmse (weight transfer)']['median'])}, p95 "
+                  f"{_num(s['mu_rmse (weight transfer)']['p95'])}, worst "
+                  f"{_num(s['mu_rmse (weight transfer)']['worst'])}.", ""]
         if name == estimators[0]:
-            lines += ["| bar (issues #10, #31) | bar | measured | met |", "|---|---|---|---|"]
+            lines += ["| bar (issues #10, #30, #31) | bar | measured | met |", "|---|---|---|---|"]
             for key, bar in s["bars"].items():
                 shown, limit = (_bar_value(key, bar[k]) for k in ("measured", "bar"))
                 met = "n/a (no such episode)" if bar["met"] is None else (
