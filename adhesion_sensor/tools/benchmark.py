@@ -84,6 +84,8 @@ def run_campaign_command(args) -> None:
               "Flag metrics: `adhesion_sensor/core/metrics.py` (`flag_metrics`); worst axle per "
               "run.")
     text = campaign_report.report_markdown(records, estimators, args.seed, header)
+    if args.calibrated is not None:
+        text += commissioning_section(args.calibrated)
     print(text)
     if args.only is None:
         args.out.mkdir(parents=True, exist_ok=True)
@@ -93,6 +95,22 @@ def run_campaign_command(args) -> None:
             worst = sorted((r for r in records if r["estimator"] == estimators[0]),
                            key=lambda r: -r["stable_flagged_share"])[:5]
             campaign.write_bags(args.seed, [r["index"] for r in worst], args.write_bags)
+
+
+def commissioning_section(table: Path) -> str:
+    """The campaign report's commissioning table (issue #30): ``adhesion-benchmark
+    calibration``'s figures from its CSV, behind the DATASHEET and CALIBRATED rows."""
+    import csv
+
+    from adhesion_sensor.tools.calibration_bench import summary_lines
+    with open(table, newline="") as f:
+        rows = list(csv.DictReader(f))
+    return "\n".join(["## Commissioning (issue #30)", "",
+                      f"The `[datasheet J_m, r]` rows take each vehicle's J_m and r off by the "
+                      f"commissioning benchmark's draws; the `[calibrated J_m, r]` rows take "
+                      f"adhesion-calibrate's values per axle from {table} (its commissioning "
+                      f"runs: results/calibration.md), the datasheet's where it calibrated "
+                      f"none:", "", *summary_lines(rows), ""])
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -145,12 +145,18 @@ def run_calibration(out: Path, runs: int, seed: int, workers: int) -> None:
 
 def report(rows: list[dict], header: str) -> str:
     """calibration.md of the benchmark's rows (as run, or read back from calibration.csv)."""
+    return "\n".join(["# Commissioning: adhesion-calibrate on the campaign's vehicles\n",
+                      header + "\n", __doc__.split("\n\n", 1)[1].strip(), "",
+                      *summary_lines(rows)]) + "\n"
+
+
+def summary_lines(rows: list[dict]) -> list[str]:
+    """Markdown lines of the benchmark's rows: per value the errors against the bars, what
+    was not calibrated, the worst five."""
     def flag(r, key):
         return r[key] in (True, "True")
 
-    lines = ["# Commissioning: adhesion-calibrate on the campaign's vehicles\n", header + "\n",
-             __doc__.split("\n\n", 1)[1].strip(), "",
-             "| value | axles | calibrated | abs(error) median | p95 | worst | within bar | "
+    lines = ["| value | axles | calibrated | abs(error) median | p95 | worst | within bar | "
              "95 % interval holds the plant's value | vehicles with every axle within bar |",
              "|---|---|---|---|---|---|---|---|---|"]
     for name, bar in BARS.items():
@@ -184,4 +190,4 @@ def report(rows: list[dict], header: str) -> str:
         f"vehicle {r['index']} {r['joint']} {r['value_name']} {100 * float(r['error']):+.2f} % "
         f"({float(r['rate']):g} Hz, {r['counts']} counts, torque noise "
         f"{100 * float(r['noise']):.1f} %)" for r in worst) + "."]
-    return "\n".join(lines) + "\n"
+    return lines
