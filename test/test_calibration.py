@@ -10,6 +10,7 @@ import pytest
 import yaml
 
 from adhesion_sensor.core import calibration as cal
+from adhesion_sensor.core import plausibility as plaus
 from adhesion_sensor.core.parameters import load_params_file, settings_from
 from adhesion_sensor.tools.calibrate import Recording, calibrate, main
 from adhesion_sensor.tools.calibration_bench import commissioning
@@ -146,7 +147,7 @@ def test_plausibility_names_each_problem(bag):
     physics = (3.5 / (22000 * 9.81 * 0.6), 0.6 / 3.5, 9.81)
 
     def codes(theta_in, torque_in=torque, rate=1000.0, unwrap=0.0):
-        return {f.code for f in cal.plausibility("a", t, theta_in, torque_in, rate, unwrap,
+        return {f.code for f in plaus.plausibility("a", t, theta_in, torque_in, rate, unwrap,
                                                   *physics)}
 
     assert codes(theta) == set()
@@ -157,8 +158,8 @@ def test_plausibility_names_each_problem(bag):
     assert codes(-theta) == {"sign_reversed"}
     assert codes(theta, -torque) == {"sign_reversed"}
     assert codes(-theta, -torque) == set()          # both reversed: consistent
-    assert cal.encoder_finding("a", 2 * np.pi / 4096) == []
-    assert [f.code for f in cal.encoder_finding("a", 360 / 4096)] == ["encoder_counts"]
+    assert plaus.encoder_finding("a", 2 * np.pi / 4096) == []
+    assert [f.code for f in plaus.encoder_finding("a", 360 / 4096)] == ["encoder_counts"]
 
 
 def test_calibrate_without_gnss_keeps_the_radius(bag, tmp_path):

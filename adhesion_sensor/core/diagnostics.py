@@ -5,7 +5,7 @@ Policy (docs/nodes.md "What happens when"): the input status is OK while message
 ("no joint_states") in a period without any; an axle is ERROR for DIVERGENCE_HOLD seconds after
 a divergence reset ("observer diverged and was reset") or in a period without samples ("no
 samples"), WARN while its estimate converges, else OK ("ok" or "at adhesion peak"); WARN
-as well when the live data contradict its motor_inertia (``calibration.InertiaWatch``: torque
+as well when the live data contradict its motor_inertia (``parameter_watch.InertiaWatch``: torque
 steps the load torque does not follow give J_m more than 15 % off, beyond their interval).
 Status names start with the node's fully qualified name (``/loco1/adhesion_observer: input``),
 so the observers of several locomotives stay apart.
@@ -144,10 +144,10 @@ class HealthReporter:
                 # gains rule 6: the learnt encoder step, the bandwidth mu is estimated at
                 ("encoder_step_rad", "" if np.isnan(steps[i]) else f"{steps[i]:.4e}"),
                 ("mu_bandwidth_rad_s", "" if est is None else f"{est.mu_bandwidth:.1f}"),
-                # issue #30: J_m from torque steps T_L does not follow (calibration.InertiaWatch)
+                # issue #30: J_m from torque steps T_L does not follow (InertiaWatch)
                 ("motor_inertia_from_data", "" if inertia is None else
                  f"{inertia.value:.4g} +- {inertia.ci95:.2g} ({inertia.windows} windows)"),
-                # issue #30: r from GNSS over low-creep running (calibration.RadiusWatch)
+                # issue #30: r from GNSS over low-creep running (RadiusWatch)
                 ("wheel_radius_from_gnss", "" if radius is None else
                  f"{radius.value:.5g} +- {radius.ci95:.2g} ({radius.basis:.0f} m)"),
                 *((f"rejected.{k}", str(v)) for k, v in sorted(rejections.items())),

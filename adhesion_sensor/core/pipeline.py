@@ -10,10 +10,10 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike
 
-from adhesion_sensor.core.calibration import InertiaWatch, RadiusWatch
 from adhesion_sensor.core.estimator import AdhesionEstimator, AxleOutput
 from adhesion_sensor.core.input_gate import REASONS, InputGate
 from adhesion_sensor.core.kernels import OUT_ROWS
+from adhesion_sensor.core.parameter_watch import InertiaWatch, RadiusWatch
 from adhesion_sensor.core.parameters import ObserverSettings
 
 #: Outputs that are 0/1 flags in the kernel rows.
@@ -113,7 +113,7 @@ class AdhesionPipeline:
                  watch_parameters: bool = False):
         self.settings = settings
         #: the live data against J_m and r (the node's /diagnostics;
-        #: ``calibration.InertiaWatch``, ``RadiusWatch``), fed by ``process``, the node's lane
+        #: ``parameter_watch.InertiaWatch``, ``RadiusWatch``), fed by ``process``, the node's lane
         #: and ``gnss_fix`` once the first message made the estimator
         self.watch_parameters = watch_parameters
         self.inertia_watch: InertiaWatch | None = None

@@ -2,11 +2,11 @@
 
 Reads the JointState (and NavSatFix) messages of one or more bags, fits J_m per axle at torque
 steps where the load torque does not follow the creep (slips, flat curves) and r per axle from
-GNSS over low-creep running (``core.calibration``), checks the signals (the observer, run with
-the params file's values, gives the encoder step), and
-writes the params file with the calibrated values (one per joint; the rest kept), a report
-(``calibration.json``, ``calibration.png``) with a 95 % interval per value and the findings.
-Refuses (exit 2, with the reason per value) when the bags hold nothing to calibrate from.
+GNSS over low-creep running (``core.calibration``), checks the signals (``core.plausibility``;
+the observer, run with the params file's values, gives the encoder step), and writes the params
+file with the calibrated values (one per joint; the rest kept), a report (``calibration.json``,
+``calibration.png``) with a 95 % interval per value and the findings. Refuses (exit 2, with the
+reason per value) when the bags hold nothing to calibrate from.
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ import numpy as np
 import yaml
 
 from adhesion_sensor.core import calibration as cal
+from adhesion_sensor.core import plausibility as plaus
 from adhesion_sensor.core.estimator import AdhesionEstimator
 from adhesion_sensor.core.geodesy import to_local
 from adhesion_sensor.core.parameters import NODE_NAME, load_params_file, settings_from
@@ -91,7 +92,7 @@ def calibrate(bags: list[Path], params: dict, topic: str = JOINT_STATES_TOPIC,
         settings = settings_from({**params, "joints": joints})
         axle = settings.estimator.axle
     axle.check_axles(n)
-    findings: list[cal.Finding] = []
+    findings: list[plaus.Finding] = []
     windows: list[list[tuple[float, float]]] = [[] for _ in range(n)]
     radius = [cal.RadiusRuns() for _ in range(n)]
     unwrap = settings.gate.unwrap_period
@@ -101,19 +102,19 @@ def calibrate(bags: list[Path], params: dict, topic: str = JOINT_STATES_TOPIC,
         if rec.joints != joints:
             raise ValueError(f"{rec.bag}: joints {rec.joints} differ from {joints}")
         if rec.dropped:
-            findings.append(cal.Finding("dropped_messages", "", f"{rec.bag}: {rec.dropped} "
+            findings.append(plaus.Finding("dropped_messages", "", f"{rec.bag}: {rec.dropped} "
                                         "messages without every joint, with a non-finite "
                                         "value or a stamp not after the last were skipped"))
-        theta = np.column_stack([cal.unwrapped(rec.theta_raw[:, i], unwrap) for i in range(n)])
+        theta = np.column_stack([plaus.unwrapped(rec.theta_raw[:, i], unwrap) for i in range(n)])
         dt = np.diff(rec.t, prepend=rec.t[0] - settings.nominal_period)[:, None] * np.ones(n)
         estimator = AdhesionEstimator(settings.estimator, n, settings.nominal_period)
         estimator.run(theta, rec.torque, dt)
         fix_t, fix_lat, fix_lon, sigma = _fixes(rec.fixes)
         for i, joint in enumerate(joints):
-            findings += cal.plausibility(joint, rec.t, rec.theta_raw[:, i], rec.torque[:, i],
+            findings += plaus.plausibility(joint, rec.t, rec.theta_raw[:, i], rec.torque[:, i],
                                          settings.expected_rate, unwrap, float(k_mu[i]),
                                          float(speed[i]), axle.gravity)
-            findings += cal.encoder_finding(joint, float(estimator.encoder_step[i]))
+            findings += plaus.encoder_finding(joint, float(estimator.encoder_step[i]))
             windows[i] += cal.inertia_windows(rec.t, theta[:, i], rec.torque[:, i])[0]
             if len(fix_t):
                 radius[i].add(cal.radius_runs(fix_t, fix_lat, fix_lon, sigma, rec.t,

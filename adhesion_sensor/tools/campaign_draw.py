@@ -8,7 +8,7 @@ import numpy as np
 
 from adhesion_sim.adhesion_curves import MODELS
 
-#: Documented ranges of the campaign (docs/flag.md); uniform unless stated.
+#: Documented ranges of the campaign (listed in results/campaign.md); uniform unless stated.
 RANGES = {
     "axle_load": (16_000.0, 32_000.0),          # W [kg]
     "wheel_radius": (0.45, 0.65),               # r [m]

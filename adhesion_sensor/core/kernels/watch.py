@@ -20,7 +20,7 @@ def diverged(over, i, residual, bound, needed):
 
 @jit
 def ring_put(times, ring, count, stamp, theta, torque, taken):
-    """One sample into the ring of the inertia watch (``calibration.InertiaWatch``): the stamp
+    """One sample into the ring of the inertia watch (``parameter_watch.InertiaWatch``): the stamp
     [s] into times[head], every axle's angle [rad], torque [N m] and whether the gate took it
     (nonzero: taken) into ring[head] (rows 0, 1, 2); count = [head, size] advances."""
     head = count[0]

@@ -1,0 +1,169 @@
+"""The observer node's live check of its parameters (its /diagnostics; pure numpy): J_m from
+the torque steps of the last seconds of samples (``InertiaWatch``) and r from GNSS fixes over
+low-creep running (``RadiusWatch``), both by ``calibration``'s fits."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from adhesion_sensor.core.calibration import (
+    LOW_MU,
+    WINDOW,
+    Estimate,
+    RadiusRuns,
+    combine,
+    fix_noise,
+    inertia_windows,
+    radius_runs,
+)
+from adhesion_sensor.core.geodesy import to_local
+from adhesion_sensor.core.kernels.watch import ring_put
+
+#: The node's own check of J_m (``InertiaWatch``): the share by which the data must contradict
+#: it, in at least CHECK_WINDOWS windows, beyond their 95 % interval.
+CHECK_TOLERANCE = 0.15
+CHECK_WINDOWS = 2
+CHECK_SPAN = 2.0            # [s] the longest interval between two ``InertiaWatch.update``
+
+
+class InertiaWatch:
+    """The live data against the J_m parameter (the observer node's /diagnostics): the last
+    CHECK_SPAN + 2 WINDOW seconds of every axle's samples in a ring, searched by ``update``
+    for the windows of ``inertia_windows``, whose estimates accumulate per axle."""
+
+    def __init__(self, n_axles: int, period: float, inertia):
+        capacity = int((CHECK_SPAN + 2 * WINDOW) / period) + 1
+        self.t = np.zeros(capacity)
+        self.ring = np.zeros((capacity, 3, n_axles))   # angle, torque, taken
+        self.count = np.zeros(2, np.int64)              # head, size
+        #: what ``kernels.ring_put`` takes (the node's lane writes the ring in its own call)
+        self.arrays = (self.t, self.ring, self.count, True)
+        self.inertia = np.broadcast_to(np.asarray(inertia, float), n_axles).copy()
+        self.windows: list[list[tuple[float, float]]] = [[] for _ in range(n_axles)]
+        self.last_centre = np.full(n_axles, -np.inf)
+
+    def feed(self, stamp: float, theta: np.ndarray, torque: np.ndarray,
+             taken: np.ndarray) -> None:
+        """One sample: stamp [s], every axle's unwrapped angle [rad], torque [N m], and whether
+        the gate took it (a window with a rejected sample is not fitted)."""
+        ring_put(self.t, self.ring, self.count, stamp, theta, torque, taken)
+
+    def ordered(self) -> tuple[np.ndarray, np.ndarray]:
+        """The ring's stamps and samples in time order, from after its last time reset or
+        jump back."""
+        head, size = (int(x) for x in self.count)
+        order = (np.arange(size) + (head - size)) % len(self.t)
+        t = self.t[order]
+        if np.any(np.diff(t) <= 0):      # a reset or time jump in the ring: start afresh
+            keep = int(np.flatnonzero(np.diff(t) <= 0)[-1]) + 1
+            order, t = order[keep:], t[keep:]
+        return t, self.ring[order]
+
+    def update(self) -> None:
+        """Fit the windows centred after the last one tried per axle."""
+        t, samples = self.ordered()
+        if len(t) < 10:
+            return
+        for i in range(samples.shape[2]):
+            found, self.last_centre[i] = inertia_windows(
+                t, samples[:, 0, i], samples[:, 1, i], self.last_centre[i],
+                samples[:, 2, i] == 1.0)
+            self.windows[i] += found
+
+    def verdict(self, i: int) -> tuple[Estimate | None, bool]:
+        """(axle i's J_m from the data so far, or None; whether it contradicts the parameter
+        by more than CHECK_TOLERANCE beyond its interval in CHECK_WINDOWS windows or more)."""
+        if not self.windows[i]:
+            return None, False
+        estimate = combine(*zip(*self.windows[i]), len(self.windows[i]) * WINDOW)
+        off = abs(estimate.value - self.inertia[i])
+        return estimate, (estimate.windows >= CHECK_WINDOWS and off > estimate.ci95
+                          and off > CHECK_TOLERANCE * self.inertia[i])
+
+
+#: The node's own check of r (``RadiusWatch``): the share by which the data must contradict
+#: it, beyond their 95 % interval (a worn wheel is about 6 % smaller than a new one).
+RADIUS_TOLERANCE = 0.01
+MAX_QUEUED_FIXES = 600      # fixes waiting for the samples to span them (a minute at 10 Hz)
+
+
+class RadiusWatch:
+    """The live data against the wheel_radius parameter (the observer node's /diagnostics,
+    with GNSS): fixes queued by ``fix``; at each ``update`` every fix the inertia watch's ring
+    spans gets each axle's angle at it, and the fix before it learns whether every sample in
+    between was taken with abs(mu) < LOW_MU (eq. (9), the static load); ``radius_runs`` sums
+    the low-creep chords per axle. Fixes without a position, or that the ring no longer
+    spans, count as ``unused``."""
+
+    def __init__(self, samples: InertiaWatch, radius, gear_ratio: float, mu_per_load_torque):
+        n = samples.ring.shape[2]
+        self.samples = samples
+        self.radius = np.broadcast_to(np.asarray(radius, float), n).copy()
+        self.gear_ratio = gear_ratio
+        self.mu_per_torque = np.broadcast_to(np.asarray(mu_per_load_torque, float), n).copy()
+        self.queue: list[tuple[float, float, float, float]] = []
+        #: matched fixes: stamp, latitude, longitude, each axle's angle, and whether the
+        #: running up to the next fix was low-creep (False until that fix is matched)
+        self.records: list[list] = []
+        self.runs = [RadiusRuns() for _ in range(n)]
+        self.joined = np.zeros(n, bool)     # a chord ended at records[0]
+        self.received = self.unused = 0
+        self.sigma = 0.0        # [m] the fixes' RMS error per axis
+
+    def fix(self, stamp: float, latitude: float, longitude: float, variance: float) -> None:
+        """One GNSS fix: stamp [s] (the samples' clock), position [deg], its east variance
+        [m^2] (0: unknown, then taken from the fixes' scatter)."""
+        self.received += 1
+        if not (np.isfinite(stamp) and np.isfinite(latitude) and np.isfinite(longitude)):
+            self.unused += 1
+            return
+        self.queue.append((stamp, latitude, longitude, variance))
+        if variance > 0:
+            self.sigma = max(self.sigma, float(np.sqrt(variance)))
+        if len(self.queue) > MAX_QUEUED_FIXES:
+            self.queue.pop(0)
+            self.unused += 1
+
+    def update(self) -> None:
+        """Match the queued fixes the ring spans, and add the chords they complete."""
+        t, ring = self.samples.ordered()
+        if len(t) < 2 or not self.queue:
+            return
+        waiting = []
+        for stamp, lat, lon, _ in sorted(self.queue):
+            previous = self.records[-1][0] if self.records else -np.inf
+            if stamp > t[-1]:
+                waiting.append((stamp, lat, lon, _))
+                continue
+            if stamp < t[0] or stamp <= previous:
+                self.unused += 1
+                continue
+            if previous >= t[0]:
+                span = (t > previous) & (t <= stamp)
+                self.records[-1][4] = (ring[span, 2, :] == 1.0).all(axis=0) & np.all(
+                    np.abs(ring[span, 1, :]) * self.mu_per_torque < LOW_MU, axis=0)
+            theta = np.array([np.interp(stamp, t, ring[:, 0, i]) for i in range(ring.shape[2])])
+            self.records.append([stamp, lat, lon, theta, np.zeros(ring.shape[2], bool)])
+        self.queue = waiting
+        done = self.records[:-1]           # the last one's running after it is not known yet
+        if len(done) < 2:
+            return
+        stamps, lat, lon = (np.array([r[k] for r in done]) for k in range(3))
+        sigma = self.sigma or fix_noise(*to_local(lat, lon, (lat[0], lon[0])))
+        spent = 0                          # the same for every axle (fix stamps only)
+        for i, runs in enumerate(self.runs):
+            theta = np.array([r[3][i] for r in done])
+            mu = np.where([r[4][i] for r in done], 0.0, 1.0)
+            found, spent, self.joined[i] = radius_runs(stamps, lat, lon, sigma, stamps, theta,
+                                                       mu, bool(self.joined[i]))
+            runs.add(found)
+        self.records = self.records[spent:]
+
+    def verdict(self, i: int) -> tuple[Estimate | None, bool]:
+        """(axle i's r from the data so far, or None below MIN_DISTANCE; whether it
+        contradicts the parameter by more than RADIUS_TOLERANCE beyond its interval)."""
+        estimate = self.runs[i].estimate(self.gear_ratio)
+        if estimate is None:
+            return None, False
+        off = abs(estimate.value - self.radius[i])
+        return estimate, off > estimate.ci95 and off > RADIUS_TOLERANCE * self.radius[i]
