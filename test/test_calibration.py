@@ -236,3 +236,29 @@ def test_the_node_warns_when_gnss_contradicts_its_wheel_radius(bag):
     for status in right[1:]:
         assert "contradicted" not in status.message, status.message
         assert dict(status.values)["wheel_radius_from_gnss"]
+
+
+def test_the_parameter_watches_start_afresh_after_time_goes_back():
+    """A time reset (a bag replayed again, a simulation restarted): the samples' stamps start
+    over below the windows and fixes already used, and both watches keep working on the new
+    ones instead of waiting for the old stamps to come round."""
+    from adhesion_sensor.core.geodesy import to_geodetic
+    from adhesion_sensor.core.parameter_watch import InertiaWatch, RadiusWatch
+    inertia = InertiaWatch(1, 0.01, 25.0)
+    radius = RadiusWatch(inertia, 0.6, 3.5, 3.5 / (22000 * 9.81 * 0.6))
+    speed, omega = 40.0, 40.0 * 3.5 / 0.6
+    for run in range(2):
+        for k in range(1300):
+            stamp = 1.0 + k / 100.0
+            inertia.feed(stamp, np.array([omega * k / 100.0]), np.zeros(1), np.ones(1, bool))
+            if k % 20 == 0:
+                lat, lon = to_geodetic(speed * k / 100.0, 0.0, (48.0, 11.0))
+                radius.fix(stamp, float(lat), float(lon), 4.0)
+            if k % 100 == 99:
+                inertia.update()
+                radius.update()
+        assert radius.unused == 0 and radius.runs[0].distance > 400.0 * (run + 1)
+        assert inertia.last_centre[0] == -np.inf      # no torque step since: none tried
+        inertia.last_centre[0] = 13.5                  # as if a step had been fitted there
+    estimate, wrong = radius.verdict(0)
+    assert not wrong and abs(estimate.value / 0.6 - 1) < 0.005

@@ -64,6 +64,7 @@ class InertiaWatch:
         t, samples = self.ordered()
         if len(t) < 10:
             return
+        self.last_centre[self.last_centre > t[-1]] = -np.inf    # time went back: afresh
         for i in range(samples.shape[2]):
             found, self.last_centre[i] = inertia_windows(
                 t, samples[:, 0, i], samples[:, 1, i], self.last_centre[i],
@@ -129,6 +130,8 @@ class RadiusWatch:
         t, ring = self.samples.ordered()
         if len(t) < 2 or not self.queue:
             return
+        if self.records and t[-1] < self.records[-1][0]:     # time went back: chords afresh
+            self.records, self.joined[:] = [], False
         waiting = []
         for stamp, lat, lon, _ in sorted(self.queue):
             previous = self.records[-1][0] if self.records else -np.inf
