@@ -145,15 +145,17 @@ def test_flag_clears_while_the_torque_is_still_being_cut():
     """Issue #31: run 22 of seed 2026 (a four-axle slip on dry rail, the torque cut over
     0.24 s) re-adheres while the torque still falls; the flag clears within 60 ms of each
     axle's re-adhesion (it waited for the torque to settle: 127 ms), and is not down while
-    any axle is still past the peak. Issue #30: with ``train_mass_per_axle`` given, the
-    slip is detected within 20 ms instead of about 66 ms."""
+    any axle is still past the peak. With the run's weight transfer (issue #30) three axles
+    pass the peak by more than 0.2 m/s of creep; the most loaded, trailing one does not.
+    Issue #30: with ``train_mass_per_axle`` given, the slip is detected within 20 ms instead
+    of 70-80 ms."""
     record, given = run_one(2026, 22, ("smo", "smo" + TRAIN_MASS_GIVEN))
-    assert record["episodes"] == 4 and record["missed"] == 0
-    assert len(record["clear_delays"]) == 4 and max(record["clear_delays"]) <= 0.06
+    assert record["episodes"] == 3 and record["missed"] == 0
+    assert len(record["clear_delays"]) == 3 and max(record["clear_delays"]) <= 0.06
     assert record["dropped_time"] == 0.0
     # issue #30: given the train's mass per axle (116 t against 22 t on the axle), the bound
     # on the train's acceleration is five times tighter, and the slow slip is seen at once
-    # (66 ms without it)
+    # (70-80 ms without it)
     assert min(record["detection_delays"]) >= 0.05
     assert given["missed"] == 0 and max(given["detection_delays"]) <= 0.02
 

@@ -89,14 +89,20 @@ def test_the_locomotive_page_runs_as_written(rclpy_context, tmp_path):
     executor = rclpy.executors.SingleThreadedExecutor(context=rclpy_context)
     executor.add_node(node)
     estimates, names = [], set()
-    node.create_subscription(AdhesionEstimate, "/loco7/adhesion/estimate", estimates.append,
-                             qos_profile_sensor_data)
+    subscription = node.create_subscription(AdhesionEstimate, "/loco7/adhesion/estimate",
+                                            estimates.append, qos_profile_sensor_data)
     node.create_subscription(DiagnosticArray, "/diagnostics",
                              lambda a: names.update(s.name for s in a.status), 10)
     observer = start(live, tmp_path / "observer.log", ros_env(), cwd=tmp_path)
     plant = None
     try:
         wait_for_text(tmp_path / "observer.log", "observing", observer)
+        # the plant starts once the observer subscribes: match the estimates first, or the
+        # first of them go nowhere (best effort)
+        deadline = time.monotonic() + 30
+        while subscription.get_publisher_count() == 0:
+            assert time.monotonic() < deadline, "the observer's estimates did not match"
+            executor.spin_once(timeout_sec=0.05)
         plant = drive(tmp_path, "plant2")
         deadline = time.monotonic() + 40
         while (len(estimates) < 1000 or f"/loco7/adhesion_observer: {JOINTS[0]}" not in names) \
