@@ -245,7 +245,7 @@ def test_the_parameter_watches_start_afresh_after_time_goes_back():
     from adhesion_sensor.core.geodesy import to_geodetic
     from adhesion_sensor.core.parameter_watch import InertiaWatch, RadiusWatch
     inertia = InertiaWatch(1, 0.01, 25.0)
-    radius = RadiusWatch(inertia, 0.6, 3.5, 3.5 / (22000 * 9.81 * 0.6))
+    radius = RadiusWatch(1, 0.6, 3.5, 3.5 / (22000 * 9.81 * 0.6))
     speed, omega = 40.0, 40.0 * 3.5 / 0.6
     for run in range(2):
         for k in range(1300):
@@ -255,8 +255,7 @@ def test_the_parameter_watches_start_afresh_after_time_goes_back():
                 lat, lon = to_geodetic(speed * k / 100.0, 0.0, (48.0, 11.0))
                 radius.fix(stamp, float(lat), float(lon), 4.0)
             if k % 100 == 99:
-                inertia.update()
-                radius.update()
+                radius.update(*inertia.update())
         assert radius.unused == 0 and radius.runs[0].distance > 400.0 * (run + 1)
         assert inertia.last_centre[0] == -np.inf      # no torque step since: none tried
         inertia.last_centre[0] = 13.5                  # as if a step had been fitted there

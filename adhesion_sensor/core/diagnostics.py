@@ -102,8 +102,7 @@ class HealthReporter:
                                                                   np.nan)
         watch = self.pipeline.inertia_watch
         if watch is not None:
-            watch.update()
-            radii.update()
+            radii.update(*watch.update())
         for i, (joint, h) in enumerate(self.pipeline.health.items()):
             samples = h.samples - self._samples.get(joint, 0)
             self._samples[joint] = h.samples

@@ -59,17 +59,19 @@ class InertiaWatch:
             order, t = order[keep:], t[keep:]
         return t, self.ring[order]
 
-    def update(self) -> None:
-        """Fit the windows centred after the last one tried per axle."""
+    def update(self) -> tuple[np.ndarray, np.ndarray]:
+        """Fit the windows centred after the last one tried per axle; returns ``ordered()``
+        (``RadiusWatch.update`` reads the same samples)."""
         t, samples = self.ordered()
         if len(t) < 10:
-            return
+            return t, samples
         self.last_centre[self.last_centre > t[-1]] = -np.inf    # time went back: afresh
         for i in range(samples.shape[2]):
             found, self.last_centre[i] = inertia_windows(
                 t, samples[:, 0, i], samples[:, 1, i], self.last_centre[i],
                 samples[:, 2, i] == 1.0)
             self.windows[i] += found
+        return t, samples
 
     def verdict(self, i: int) -> tuple[Estimate | None, bool]:
         """(axle i's J_m from the data so far, or None; whether it contradicts the parameter
@@ -96,9 +98,7 @@ class RadiusWatch:
     the low-creep chords per axle. Fixes without a position, or that the ring no longer
     spans, count as ``unused``."""
 
-    def __init__(self, samples: InertiaWatch, radius, gear_ratio: float, mu_per_load_torque):
-        n = samples.ring.shape[2]
-        self.samples = samples
+    def __init__(self, n: int, radius, gear_ratio: float, mu_per_load_torque):
         self.radius = np.broadcast_to(np.asarray(radius, float), n).copy()
         self.gear_ratio = gear_ratio
         self.mu_per_torque = np.broadcast_to(np.asarray(mu_per_load_torque, float), n).copy()
@@ -125,9 +125,9 @@ class RadiusWatch:
             self.queue.pop(0)
             self.unused += 1
 
-    def update(self) -> None:
-        """Match the queued fixes the ring spans, and add the chords they complete."""
-        t, ring = self.samples.ordered()
+    def update(self, t: np.ndarray, ring: np.ndarray) -> None:
+        """Match the queued fixes the ring spans (``t``, ``ring``: the inertia watch's samples
+        in time order, as its ``update`` returns them), and add the chords they complete."""
         if len(t) < 2 or not self.queue:
             return
         if self.records and t[-1] < self.records[-1][0]:     # time went back: chords afresh

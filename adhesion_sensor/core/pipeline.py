@@ -190,7 +190,7 @@ class AdhesionPipeline:
                 self.inertia_watch = InertiaWatch(len(self.gate.joints),
                                                   self.settings.nominal_period,
                                                   axle.motor_inertia)
-                self.radius_watch = RadiusWatch(self.inertia_watch, axle.wheel_radius,
+                self.radius_watch = RadiusWatch(len(self.gate.joints), axle.wheel_radius,
                                                 axle.gear_ratio, axle.mu_per_load_torque)
         if result.reset.any():
             self.estimator.reset(result.reset)
