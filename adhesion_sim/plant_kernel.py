@@ -67,8 +67,11 @@ def adhesion_force(mu, normal_force, transfer):
 
 
 @jit
-def derivatives(omega, v_t, torque, model, p_from, p_to, weight, c, transfer, d_omega):
-    """d(omega)/dt of every axle into d_omega [rad/s^2]; returns dv_t/dt [m/s^2].
+def derivatives(omega, v_t, torque, model, p_from, p_to, weight, c, transfer, d_omega,
+                scheduled=True):
+    """d(omega)/dt of every axle into d_omega [rad/s^2]; returns dv_t/dt [m/s^2]. ``torque``:
+    the scheduled motor torque (the drive applies it by ``applied_torque``), or with
+    ``scheduled`` false the torque as applied.
 
     (1) v_s = v_d - v_t with v_d = omega r / R_g; (2), (4) T_L = mu(v_s) N r / R_g with mu
     blended (1 - w) mu_from + w mu_to and N = W g, or with weight transfer (``transfer`` not
@@ -88,15 +91,15 @@ def derivatives(omega, v_t, torque, model, p_from, p_to, weight, c, transfer, d_
         traction += mu
     if transfer.size == 0:
         for i in range(n):
-            d_omega[i] = (applied_torque(torque[i], omega[i], k_speed)
-                          - d_omega[i] * k_torque) / inertia
+            applied = applied_torque(torque[i], omega[i], k_speed) if scheduled else torque[i]
+            d_omega[i] = (applied - d_omega[i] * k_torque) / inertia
         force = traction * normal_force
     else:
         force = adhesion_force(d_omega, normal_force, transfer)
         for i in range(n):
             load = max(normal_force + transfer[i] * force, 0.0)
-            d_omega[i] = (applied_torque(torque[i], omega[i], k_speed)
-                          - d_omega[i] * load * k_speed) / inertia
+            applied = applied_torque(torque[i], omega[i], k_speed) if scheduled else torque[i]
+            d_omega[i] = (applied - d_omega[i] * load * k_speed) / inertia
     drag = n * (math.tanh(v_t / 0.05) * c[5] + c[6] * v_t + c[7] * v_t * abs(v_t))
     return (force - drag) / mass - c[8]
 
@@ -116,21 +119,78 @@ def blend_weights(position, offsets, starts, blend_length, weight):
 
 
 @jit
+def blended_mu(model, p_from, p_to, weight, i, v_s, v_t):
+    """mu of axle i on its blended curve."""
+    mu = axle_mu(model, p_to, i, v_s, v_t)
+    w = weight[i]
+    if w < 1.0:
+        mu = (1.0 - w) * axle_mu(model, p_from, i, v_s, v_t) + w * mu
+    return mu
+
+
+#: RK4 is stable on y' = -lambda y for h lambda < 2.785; past RK4_GUARD the step is shortened
+#: to 1/lambda (``stable_step``)
+RK4_GUARD = 2.0
+#: steps between two checks of the stiffness within one ``advance`` call
+GUARD_EVERY = 16
+
+
+@jit
+def stable_step(omega, v_t, torque, model, p_from, p_to, weight, c, transfer, h):
+    """The integration step [s] for the state: ``h``, unless h lambda > RK4_GUARD, lambda being
+    the largest d(d omega/dt)/d(omega) of the axles [1/s] (the creep's own stiffness by eqs.
+    (1)-(4): |d(mu)/dv_s| N_i k_speed^2 / J_m, plus a fading brake's), then 1/lambda. A train
+    slowing under its design speed meets a steeper curve (Polach's creep ratio grows as
+    1/v_t), where a fixed step would ring at the edge of RK4's stability."""
+    k_speed, k_torque, inertia, normal_force = c[0], c[1], c[2], c[3]
+    force = 0.0
+    if transfer.size:
+        total, shifted = 0.0, 0.0
+        for i in range(omega.size):
+            mu = blended_mu(model, p_from, p_to, weight, i, omega[i] * k_speed - v_t, v_t)
+            total += mu
+            shifted += mu * transfer[i]
+        force = normal_force * total / (1.0 - shifted)
+    delta = 1e-5
+    stiffness = 0.0
+    for i in range(omega.size):
+        v_s = omega[i] * k_speed - v_t
+        slope = abs(blended_mu(model, p_from, p_to, weight, i, v_s + delta, v_t)
+                    - blended_mu(model, p_from, p_to, weight, i, v_s - delta, v_t)) / (2 * delta)
+        load = k_torque if transfer.size == 0 else \
+            max(normal_force + transfer[i] * force, 0.0) * k_speed
+        axle = slope * k_speed * load / inertia
+        if torque[i] * omega[i] < 0.0 and abs(omega[i] * k_speed) < BRAKE_FADE_SPEED:
+            axle += abs(torque[i]) * k_speed / (BRAKE_FADE_SPEED * inertia)
+        stiffness = max(stiffness, axle)
+    return h if h * stiffness <= RK4_GUARD else 1.0 / stiffness
+
+
+@jit
 def advance(state, theta, omega, last_torque, t_end, h, t_start, torque_start, torque_rate,
             model, p_from, p_to, offsets, starts, blend_length, c, transfer, free_distance):
-    """Fixed-step RK4 from state = [time, position, train_speed] to t_end [s] with T_m moving
-    linearly from torque_start at t_start at torque_rate [N m/s]; stops early once the train
-    has travelled ``free_distance`` [m] (an axle reached a new patch). theta, omega,
-    last_torque and state are updated in place; returns True if it stopped early."""
+    """RK4 from state = [time, position, train_speed] to t_end [s] with T_m moving linearly from
+    torque_start at t_start at torque_rate [N m/s], at the fixed step h, shortened where the
+    state is too stiff for it (``stable_step``, checked every GUARD_EVERY steps); stops early
+    once the train has travelled ``free_distance`` [m] (an axle reached a new patch). theta,
+    omega, last_torque and state are updated in place; returns True if it stopped early."""
     n = theta.size
     weight = omega.copy()
     a1, a2, a3, a4 = omega.copy(), omega.copy(), omega.copy(), omega.copy()
     tq0, tq1, tq2, w = omega.copy(), omega.copy(), omega.copy(), omega.copy()
     travelled_total = 0.0
     blending = blend_weights(state[1], offsets, starts, blend_length, weight)
+    steps = 0
+    step = h
     while state[0] < t_end - 1e-12:
         t = state[0]
-        dt = min(h, t_end - t)
+        if steps % GUARD_EVERY == 0:
+            for i in range(n):
+                tq0[i] = torque_start[i] + torque_rate[i] * (t - t_start)
+            step = stable_step(omega, state[2], tq0, model, p_from, p_to, weight, c, transfer,
+                               h)
+        steps += 1
+        dt = min(step, t_end - t)
         for i in range(n):
             tq0[i] = torque_start[i] + torque_rate[i] * (t - t_start)
             tq1[i] = tq0[i] + torque_rate[i] * (0.5 * dt)
@@ -167,23 +227,15 @@ def advance(state, theta, omega, last_torque, t_end, h, t_start, torque_start, t
 
 
 @jit
-def blended_mu(model, p_from, p_to, weight, i, v_s, v_t):
-    """mu of axle i on its blended curve."""
-    mu = axle_mu(model, p_to, i, v_s, v_t)
-    w = weight[i]
-    if w < 1.0:
-        mu = (1.0 - w) * axle_mu(model, p_from, i, v_s, v_t) + w * mu
-    return mu
-
-
-@jit
 def truth(omega, v_t, torque, model, p_from, p_to, weight, c, transfer, blend_length, out):
     """Ground truth of every axle into out rows (mu, d(mu)/dt [1/s], slope d(mu)/dv_s [s/m],
-    creep speed [m/s]); returns dv_t/dt. d(mu)/dt = slope dv_s/dt + d(mu)/dv_t dv_t/dt +
-    d(mu)/dw dw/dt, the partial derivatives by central differences of 1e-5 m/s."""
+    creep speed [m/s]) at the motor torque ``torque`` as applied (``last_torque``); returns
+    dv_t/dt. d(mu)/dt = slope dv_s/dt + d(mu)/dv_t dv_t/dt + d(mu)/dw dw/dt, the partial
+    derivatives by central differences of 1e-5 m/s."""
     n = omega.size
     d_omega = omega.copy()
-    d_v = derivatives(omega, v_t, torque, model, p_from, p_to, weight, c, transfer, d_omega)
+    d_v = derivatives(omega, v_t, torque, model, p_from, p_to, weight, c, transfer, d_omega,
+                      False)
     step = 1e-5
     for i in range(n):
         v_s = omega[i] * c[0] - v_t

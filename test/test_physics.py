@@ -236,3 +236,45 @@ def test_weight_transfer_patterns_and_bad_values():
                         "vehicle": {"load_transfer": [-1.0, 1.0]}}, "test")
     # without weight transfer the plant takes its former path (no transfer shares)
     assert Vehicle().transfer_shares(4).size == 0
+
+
+def test_a_train_slowing_under_its_design_speed_keeps_rk4_stable():
+    """The fixed step is chosen for a design speed; Polach's creep ratio grows as 1/v_t, so a
+    train at 0.12 m/s meets a curve four times steeper than at 0.5 m/s. The plant shortens its
+    step there (``plant_kernel.stable_step``): at the step of 0.5 m/s RK4 would ring at the
+    edge of its stability, with mu of the wrong sign and d(mu)/dt of 1e5 1/s."""
+    from adhesion_sim.adhesion_curves import BlendedCurve, CurveParams
+    v = Vehicle()
+    params = CurveParams.for_conditions("polach_steep", ["dry"])
+    slope = float(BlendedCurve(params, params, np.ones(1)).slope(np.full(1, 1e-5), 0.5)[0])
+    stiffness = v.normal_force * (v.wheel_radius / v.gear_ratio) ** 2 * slope / v.motor_inertia
+    samples = run(parse_scenario({
+        "duration": 0.3, "initial_speed": 0.12, "adhesion_model": "polach_steep",
+        "publish_rate": 2000.0, "integration_step": 1.0 / stiffness,
+        "torque": {"type": "constant", "value": 300.0}}))
+    t = np.array([s.time for s in samples])
+    mu = np.array([s.truth.mu[0] for s in samples])
+    rate = np.array([s.truth.mu_dot[0] for s in samples])
+    quasi_static = v.gear_ratio * 300.0 / (v.normal_force * v.wheel_radius)
+    assert np.all(np.abs(mu / quasi_static - 1.0) < 0.01)
+    assert np.max(np.abs(rate)) < 1e-3
+    assert np.allclose(np.gradient(mu, t)[1:-1], rate[1:-1], atol=1e-4)
+
+
+def test_the_truth_rate_of_a_fading_brake_is_the_rate_of_its_mu():
+    """While an electric brake fades towards standstill the truth's d(mu)/dt is that of its mu:
+    the published torque is the torque as applied, not faded a second time."""
+    from adhesion_sim.plant_kernel import BRAKE_FADE_SPEED
+    sc = parse_scenario({"duration": 1.0, "initial_speed": 10.0, "rail": {"initial": "leaves"},
+                         "torque": {"type": "constant", "value": -12000.0}})
+    samples = run(sc)
+    t = np.array([s.time for s in samples])
+    mu = np.array([s.truth.mu[0] for s in samples])
+    rate = np.array([s.truth.mu_dot[0] for s in samples])
+    wheel = np.array([s.truth.wheel_speed[0] for s in samples])
+    fading = (np.abs(wheel) < BRAKE_FADE_SPEED) & (wheel > 0.01)
+    fading[[0, -1]] = False
+    assert fading.sum() > 10
+    derivative = np.gradient(mu, t)
+    scale = np.max(np.abs(derivative[fading]))
+    assert np.allclose(rate[fading], derivative[fading], atol=0.02 * scale)
