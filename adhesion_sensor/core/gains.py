@@ -39,6 +39,16 @@ Rule (docs/method.md "The method and the choices the paper leaves open"):
      sgn(r) max(|r| - |r - r_s|, 0), r_s r through a lag of INERTIA_TEST_LAGS (30) tau. A slip
      lasting longer than about r_s's lag gets the lead; the pulse a re-adhering wheel leaves in
      r (60-100 ms) barely does.
+   Both corrections are scaled by phi = min(|(53)| / (FOLLOW_FULL |the shadow's (53)|), 1)
+   (``kernels.smo.follow_share``, FOLLOW_FULL 0.5): they replace the lags of a T_L that
+   follows T_m (the stable branch), while past the peak T_L is the curve's and a move of T_m
+   goes into the inertia torque, where (29) alone is right and F - G would leave a bump (a
+   fading brake stopping a locked wheel: 0.05 in mu for 15 ms, campaign run 96). On the
+   campaign this took step settling p95 from 78 to 50 ms (seed 2026) and 82 to 77 ms (held-out
+   seed 11), overshoot p95 7.3 to 5.7 % and 5.7 to 5.5 %, mu RMSE p95 0.0049 to 0.0049 and
+   0.0055 to 0.0049; scaling only F - G (not the lead) lost the lead's balance in slips on a
+   torque ramp (seed 11 settling 108 ms), dropping F - G altogether cost mu RMSE on notches
+   (p95 0.0060).
    The former lead, tau dT_L/dt, tracked every ramp without offset but ran 30-50 % of each
    abrupt step past the new value: a linear filter without lag on a ramp must overshoot a step
    (the error of its step response integrates to the DC delay, zero). INERTIA_TEST_LAGS was

@@ -69,6 +69,8 @@ TORQUE_PATH_FACTOR = 1.0
 #: time constant of the inertia lead's step test (``slow_inertia_rate``) in DC group delays of
 #: (29)
 INERTIA_TEST_LAGS = 30.0
+#: the share of T_m's rate from which T_L counts as following T_m fully (``follow_share``)
+FOLLOW_FULL = 0.5
 
 
 @jit
@@ -231,14 +233,29 @@ def slow_inertia_rate(s, i, lag_time, h):
 
 
 @jit
+def follow_share(s, i):
+    """How far axle i's T_L follows T_m (gains rule 5): |dT_L/dt (53)| over FOLLOW_FULL x
+    |the shadow's (53)| (T_m's rate through the same observer), at most 1; 1 while T_m holds
+    still. On the stable branch T_L follows T_m within a few milliseconds (1); past the peak
+    T_L is the curve's and a move of T_m goes into the inertia torque (near 0), where the
+    torque path's and the observer's step responses would leave their difference in T_L."""
+    rate = s[LOAD_DOT + SHADOW, i]
+    if rate == 0.0:
+        return 1.0
+    return min(abs(s[LOAD_DOT, i] / (FOLLOW_FULL * rate)), 1.0)
+
+
+@jit
 def smo_estimates(s, g, i, lag_time, out):
     """T_L, dT_L/dt, mu (9) and d(mu)/dt (10) of axle i from its state into out. Rule 5 of
     gains: T_L is the filtered equivalent control (29) with its lag on T_m replaced by the
     torque path's ((29) + lag_compensation x (T_m through the torque path - the shadow's
     (29), which is T_m through the load-torque observer)) and its lag on the inertia torque
-    led by ``lag_time`` times the steady part of that torque's rate."""
+    led by ``lag_time`` times the steady part of that torque's rate; both corrections scaled
+    by the share of T_m's moves that T_L follows (``follow_share``)."""
     lead = lag_time * lead_rate(inertia_rate(s, i), s[INERTIA_RATE_SLOW, i])
-    load = s[LOAD, i] + g[G_LAG, i] * (s[TORQUE_PATH2, i] - s[LOAD + SHADOW, i] + lead)
+    path = s[TORQUE_PATH2, i] - s[LOAD + SHADOW, i]
+    load = s[LOAD, i] + g[G_LAG, i] * follow_share(s, i) * (path + lead)
     out[MU] = g[G_MU_PER_LOAD, i] * load
     out[MU_DOT] = g[G_MU_PER_LOAD, i] * s[LOAD_DOT, i]
     out[OUT_LOAD] = load
