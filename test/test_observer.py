@@ -94,6 +94,25 @@ def test_a_load_step_is_followed_without_running_past_it(cls, torque_steps):
 
 
 @BOTH
+def test_a_torque_step_past_the_peak_leaves_the_load_torque_alone(cls):
+    """Gains rule 5, ``follow_share``: past the peak T_L is the curve's, so a step of T_m (a
+    fading brake stopping a locked wheel, a cut in a deep slip) goes into the inertia torque.
+    (29) alone is right there; the torque path's correction, made for a T_L that follows T_m,
+    used to leave a bump of 24 % of the torque step in T_L."""
+    h, w0 = 1e-3, 40.0
+    t = np.arange(0, 2.0, h)
+    load = np.full_like(t, 3000.0)
+    torque = np.where(t < 1.0, 8000.0, 3000.0)
+    accel = (torque - load) / J
+    speed = w0 + np.concatenate([[0.0], np.cumsum(accel[:-1] * h)])
+    theta = np.concatenate([[0.0], np.cumsum(speed[:-1] * h + 0.5 * accel[:-1] * h * h)])
+    est = np.array([o.load_torque[0] for o in run_closed_form(observer(cls=cls), t, theta,
+                                                               torque)])
+    assert np.max(np.abs(est[(t > 0.8) & (t < 1.0)] - 3000.0)) < 1.0
+    assert np.max(np.abs(est[t >= 1.0] - 3000.0)) <= 0.10 * 5000.0
+
+
+@BOTH
 def test_converges_from_wrong_initial_values(cls):
     t = np.arange(0, 1.5, 1e-3)
     load, w0 = 3000.0, 41.0
