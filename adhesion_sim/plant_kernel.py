@@ -184,15 +184,14 @@ def advance(state, theta, omega, last_torque, t_end, h, t_start, torque_start, t
     step = h
     while state[0] < t_end - 1e-12:
         t = state[0]
+        for i in range(n):
+            tq0[i] = torque_start[i] + torque_rate[i] * (t - t_start)
         if steps % GUARD_EVERY == 0:
-            for i in range(n):
-                tq0[i] = torque_start[i] + torque_rate[i] * (t - t_start)
             step = stable_step(omega, state[2], tq0, model, p_from, p_to, weight, c, transfer,
                                h)
         steps += 1
         dt = min(step, t_end - t)
         for i in range(n):
-            tq0[i] = torque_start[i] + torque_rate[i] * (t - t_start)
             tq1[i] = tq0[i] + torque_rate[i] * (0.5 * dt)
             tq2[i] = tq0[i] + torque_rate[i] * dt
         v0 = state[2]
