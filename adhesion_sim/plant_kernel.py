@@ -128,6 +128,13 @@ def blended_mu(model, p_from, p_to, weight, i, v_s, v_t):
     return mu
 
 
+@jit
+def blended_slope(model, p_from, p_to, weight, i, v_s, v_t, step):
+    """d(mu)/dv_s [s/m] of axle i on its blended curve, by central differences of ``step``."""
+    return (blended_mu(model, p_from, p_to, weight, i, v_s + step, v_t)
+            - blended_mu(model, p_from, p_to, weight, i, v_s - step, v_t)) / (2.0 * step)
+
+
 #: RK4 is stable on y' = -lambda y for h lambda < 2.785; past RK4_GUARD the step is shortened
 #: to 1/lambda (``stable_step``)
 RK4_GUARD = 2.0
@@ -136,27 +143,24 @@ GUARD_EVERY = 16
 
 
 @jit
-def stable_step(omega, v_t, torque, model, p_from, p_to, weight, c, transfer, h):
+def stable_step(omega, v_t, torque, model, p_from, p_to, weight, c, transfer, h, scratch):
     """The integration step [s] for the state: ``h``, unless h lambda > RK4_GUARD, lambda being
     the largest d(d omega/dt)/d(omega) of the axles [1/s] (the creep's own stiffness by eqs.
     (1)-(4): |d(mu)/dv_s| N_i k_speed^2 / J_m, plus a fading brake's), then 1/lambda. A train
     slowing under its design speed meets a steeper curve (Polach's creep ratio grows as
-    1/v_t), where a fixed step would ring at the edge of RK4's stability."""
+    1/v_t), where a fixed step would ring at the edge of RK4's stability. ``scratch``: an
+    array of one value per axle it may overwrite."""
     k_speed, k_torque, inertia, normal_force = c[0], c[1], c[2], c[3]
     force = 0.0
     if transfer.size:
-        total, shifted = 0.0, 0.0
         for i in range(omega.size):
-            mu = blended_mu(model, p_from, p_to, weight, i, omega[i] * k_speed - v_t, v_t)
-            total += mu
-            shifted += mu * transfer[i]
-        force = normal_force * total / (1.0 - shifted)
-    delta = 1e-5
+            scratch[i] = blended_mu(model, p_from, p_to, weight, i, omega[i] * k_speed - v_t,
+                                    v_t)
+        force = adhesion_force(scratch, normal_force, transfer)
     stiffness = 0.0
     for i in range(omega.size):
         v_s = omega[i] * k_speed - v_t
-        slope = abs(blended_mu(model, p_from, p_to, weight, i, v_s + delta, v_t)
-                    - blended_mu(model, p_from, p_to, weight, i, v_s - delta, v_t)) / (2 * delta)
+        slope = abs(blended_slope(model, p_from, p_to, weight, i, v_s, v_t, 1e-5))
         load = k_torque if transfer.size == 0 else \
             max(normal_force + transfer[i] * force, 0.0) * k_speed
         axle = slope * k_speed * load / inertia
@@ -188,7 +192,7 @@ def advance(state, theta, omega, last_torque, t_end, h, t_start, torque_start, t
             tq0[i] = torque_start[i] + torque_rate[i] * (t - t_start)
         if steps % GUARD_EVERY == 0:
             step = stable_step(omega, state[2], tq0, model, p_from, p_to, weight, c, transfer,
-                               h)
+                               h, w)
         steps += 1
         dt = min(step, t_end - t)
         for i in range(n):
@@ -239,8 +243,7 @@ def truth(omega, v_t, torque, model, p_from, p_to, weight, c, transfer, blend_le
     for i in range(n):
         v_s = omega[i] * c[0] - v_t
         mu = blended_mu(model, p_from, p_to, weight, i, v_s, v_t)
-        slope = (blended_mu(model, p_from, p_to, weight, i, v_s + step, v_t)
-                 - blended_mu(model, p_from, p_to, weight, i, v_s - step, v_t)) / (2.0 * step)
+        slope = blended_slope(model, p_from, p_to, weight, i, v_s, v_t, step)
         rate = slope * (d_omega[i] * c[0] - d_v)
         if model == 1:
             rate += (blended_mu(model, p_from, p_to, weight, i, v_s, v_t + step)
