@@ -36,6 +36,18 @@ def test_draws_are_reproducible_and_inside_the_ranges():
     assert draw_scenario(3, 0) != draw_scenario(4, 0)
 
 
+def test_another_rate_range_draws_the_same_runs_at_those_rates():
+    """``--rates``: only the publish rate (and the stamp jitter, a share of its period)
+    differ from the campaign's own draw."""
+    for index in range(20):
+        data, low = draw_scenario(3, index), draw_scenario(3, index, (100.0, 500.0))
+        assert 100 <= low["publish_rate"] <= 500
+        assert low["sensors"]["stamp_jitter"] <= 0.1 / low["publish_rate"]
+        for drawn in (data, low):
+            del drawn["publish_rate"], drawn["sensors"]["stamp_jitter"]
+        assert low == data
+
+
 def test_a_cached_run_scores_as_the_simulated_one(tmp_path):
     """``--cache``: the first run simulates and keeps the recording, the second reads it;
     the records agree (timings apart), and a different draw is not mistaken for it."""

@@ -11,25 +11,25 @@ K = 0.625 / 2.6  # r / R_g [m/rad]
 H = 1e-3         # [s]
 
 
-def drive(flag, mu, mu_dot, accel_ms2, torque_rate=0.0, surge=0.0, torque=None):
-    """Feed per-sample signals of one axle (mu, d(mu)/dt [1/s], wheel acceleration [m/s^2]);
-    returns the flag history."""
+def drive(flag, mu, mu_dot, accel_ms2, torque_rate=0.0, surge=0.0, torque=None, h=H):
+    """Feed per-sample signals of one axle (mu, d(mu)/dt [1/s], wheel acceleration [m/s^2]),
+    ``h`` [s] apart; returns the flag history."""
     column = [np.reshape(np.asarray(x, float), (-1, 1)) for x in (mu, mu_dot, accel_ms2)]
     torque = None if torque is None else np.reshape(np.asarray(torque, float), (-1, 1))
-    return drive_axles(flag, *column, torque_rate, surge, torque)[:, 0]
+    return drive_axles(flag, *column, torque_rate, surge, torque, h)[:, 0]
 
 
-def drive_axles(flag, mu, mu_dot, accel_ms2, torque_rate=0.0, surge=0.0, torque=None):
+def drive_axles(flag, mu, mu_dot, accel_ms2, torque_rate=0.0, surge=0.0, torque=None, h=H):
     """Feed per-sample signals of every axle (arrays of shape (samples, axles), or broadcast
-    to it; torque default: 6500 N m in the direction of mu); returns the flag history of the
-    same shape."""
+    to it; torque default: 6500 N m in the direction of mu), ``h`` [s] apart; returns the
+    flag history of the same shape."""
     n, axles = np.shape(mu_dot)
     mu = np.broadcast_to(mu, (n, axles))
     accel = np.broadcast_to(accel_ms2, (n, axles))
     torque = np.sign(mu) * 6500.0 if torque is None else np.broadcast_to(torque, (n, axles))
     return np.array([flag.update(mu[k], np.asarray(mu_dot[k]), accel[k] / K,
                                  np.full(axles, torque_rate), np.full(axles, surge), torque[k],
-                                 np.full(axles, H), np.ones(axles, bool)) for k in range(n)])
+                                 np.full(axles, h), np.ones(axles, bool)) for k in range(n)])
 
 
 def settled(config: PeakFlagConfig | None = None, mu: float = 0.11, accel: float = 0.25,
@@ -52,6 +52,18 @@ def test_slip_onset_raises_after_dwell_and_not_before():
     hist = drive(flag, 0.11, [-0.05] * 30, [2.0] * 30)
     first = int(np.argmax(hist))
     assert hist.any() and 8 <= first <= 11, f"rose at sample {first}"
+
+
+def test_at_a_low_rate_the_dwell_spans_three_samples():
+    """At 100 Hz the 10 ms dwell is one sample, so one sample's noise would raise the flag:
+    slip-onset evidence on one or two samples raises nothing, on three it raises
+    (``kernels.flag.DWELL_SAMPLES``)."""
+    for samples in (1, 2, 3):
+        flag = settled()
+        steady = 100 - samples
+        hist = drive(flag, 0.11, [-0.05] * samples + [0.0] * steady,
+                     [2.0] * samples + [0.25] * steady, h=0.01)
+        assert hist.any() == (samples == 3), samples
 
 
 def test_braking_slide_raises_like_a_traction_slip():

@@ -7,7 +7,8 @@ alike) from the estimated d(mu)/dt and a creep acceleration: the wheel's acceler
 that starts from the wheel's own, rises only as fast as g d|mu| allows and stays within
 (|mu| + margin) g (eq. (6); |mu| of the axle that has the largest: the train is driven by all
 its axles, sum W <= M). Evidence thresholds are the fixed minima or ``noise_factor``
-times the noise measured on each signal.
+times the noise measured on each signal. ``dwell`` spans at least
+``kernels.DWELL_SAMPLES`` samples (below about 300 Hz).
 
 * raised after ``dwell`` of slip onset (|mu| falling while the creep grows), or after
   ``stall_time`` of a stalled creep (growing while the slope bound over the last

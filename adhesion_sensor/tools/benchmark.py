@@ -53,7 +53,7 @@ def run_campaign_command(args) -> None:
         estimators += tuple(name + suffix for name in args.estimators
                             for suffix in (campaign.DATASHEET, campaign.CALIBRATED))
     if args.only is not None and args.write_bags is not None:
-        for path in campaign.write_bags(args.seed, args.only, args.write_bags):
+        for path in campaign.write_bags(args.seed, args.only, args.write_bags, args.rates):
             print(f"wrote {path}")
         return
     t0 = time.perf_counter()
@@ -67,14 +67,15 @@ def run_campaign_command(args) -> None:
     if args.only is not None:
         records = [rec for i in args.only
                    for rec in campaign.run_one(args.seed, i, estimators, args.cache,
-                                               args.calibrated)]
+                                               args.calibrated, args.rates)]
     else:
         records = campaign.run_campaign(args.runs, args.seed, estimators, args.workers,
-                                        progress, args.cache, args.calibrated)
+                                        progress, args.cache, args.calibrated, args.rates)
     seconds = time.perf_counter() - t0
     flags = " --parameter-errors" if args.parameter_errors else ""
     flags += " --train-mass" if args.train_mass else ""
     flags += f" --calibrated {args.calibrated}" if args.calibrated is not None else ""
+    flags += " --rates {:g} {:g}".format(*args.rates) if args.rates is not None else ""
     if list(args.estimators) != list(ESTIMATOR_NAMES):
         flags += " --estimators " + " ".join(args.estimators)
     header = (f"# Peak-flag and accuracy campaign\n\n`adhesion-benchmark campaign --runs "
@@ -83,7 +84,7 @@ def run_campaign_command(args) -> None:
               f"{simulated_note(records)}. "
               "Flag metrics: `adhesion_sensor/core/metrics.py` (`flag_metrics`); worst axle per "
               "run.")
-    text = campaign_report.report_markdown(records, estimators, args.seed, header)
+    text = campaign_report.report_markdown(records, estimators, args.seed, header, args.rates)
     if args.calibrated is not None:
         text += commissioning_section(args.calibrated)
     print(text)
@@ -94,7 +95,8 @@ def run_campaign_command(args) -> None:
         if args.write_bags is not None:
             worst = sorted((r for r in records if r["estimator"] == estimators[0]),
                            key=lambda r: -r["stable_flagged_share"])[:5]
-            campaign.write_bags(args.seed, [r["index"] for r in worst], args.write_bags)
+            campaign.write_bags(args.seed, [r["index"] for r in worst], args.write_bags,
+                                args.rates)
 
 
 def commissioning_section(table: Path) -> str:
@@ -146,6 +148,10 @@ def main(argv: list[str] | None = None) -> int:
                       help="keep the simulated runs in this folder and reuse them (re-scoring "
                            "an estimator or flag change then takes seconds per 100 runs; "
                            "empty it after changing the simulator)")
+    camp.add_argument("--rates", type=float, nargs=2, default=None, metavar=("LOW", "HIGH"),
+                      help="draw each run's publish rate [Hz] from LOW-HIGH (log-uniform) "
+                           "instead of the campaign's range; everything else is drawn as "
+                           "without it")
     camp.add_argument("--out", type=Path, default=Path("results"))
     calib = sub.add_parser("calibration", help="adhesion-calibrate on commissioning runs")
     calib.add_argument("--runs", type=int, default=100)

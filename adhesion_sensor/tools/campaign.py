@@ -255,14 +255,16 @@ def variant(label: str) -> tuple[str, float, float]:
 # ------------------------------------------------------------------------------ running
 
 def run_one(seed: int, index: int, estimators: tuple[str, ...] = ("smo",),
-            cache: Path | None = None, calibration: Path | None = None) -> list[dict]:
+            cache: Path | None = None, calibration: Path | None = None,
+            rates: tuple[float, float] | None = None) -> list[dict]:
     """Run ``index`` of campaign ``seed`` through every estimator; one record per estimator
     (worst axle, or the total over axles for counts). ``cache``: ``cached_record``;
-    ``calibration``: the calibration.csv behind CALIBRATED labels."""
+    ``calibration``: the calibration.csv behind CALIBRATED labels; ``rates``: the publish
+    rates' range (``draw_scenario``)."""
     import time
 
     from adhesion_sim.scenario import parse_scenario
-    data = draw_scenario(seed, index)
+    data = draw_scenario(seed, index, rates)
     scenario = parse_scenario(data, data["name"])
     t0 = time.perf_counter()
     recording = cached_record(scenario, data, cache)
@@ -313,12 +315,13 @@ def run_one(seed: int, index: int, estimators: tuple[str, ...] = ("smo",),
 
 def run_campaign(runs: int, seed: int, estimators: tuple[str, ...] = ("smo",),
                  workers: int = 2, progress=None, cache: Path | None = None,
-                 calibration: Path | None = None) -> list[dict]:
+                 calibration: Path | None = None,
+                 rates: tuple[float, float] | None = None) -> list[dict]:
     """Every run of the campaign (in index order), on ``workers`` processes."""
     from concurrent.futures import ProcessPoolExecutor
     from functools import partial
     job = partial(_run_indexed, seed=seed, estimators=estimators, cache=cache,
-                  calibration=calibration)
+                  calibration=calibration, rates=rates)
     records: list[dict] = []
     if workers <= 1:
         results = map(job, range(runs))
@@ -337,11 +340,13 @@ def run_campaign(runs: int, seed: int, estimators: tuple[str, ...] = ("smo",),
 
 
 def _run_indexed(index: int, seed: int, estimators: tuple[str, ...],
-                 cache: Path | None, calibration: Path | None) -> list[dict]:
-    return run_one(seed, index, estimators, cache, calibration)
+                 cache: Path | None, calibration: Path | None,
+                 rates: tuple[float, float] | None) -> list[dict]:
+    return run_one(seed, index, estimators, cache, calibration, rates)
 
 
-def write_bags(seed: int, indices: list[int], directory) -> list:
+def write_bags(seed: int, indices: list[int], directory,
+               rates: tuple[float, float] | None = None) -> list:
     """Bags (and scenario YAML files) of these runs, for ``adhesion-replay``."""
     from pathlib import Path
 
@@ -353,7 +358,7 @@ def write_bags(seed: int, indices: list[int], directory) -> list:
     directory.mkdir(parents=True, exist_ok=True)
     written = []
     for index in indices:
-        data = draw_scenario(seed, index)
+        data = draw_scenario(seed, index, rates)
         (directory / f"{data['name']}.yaml").write_text(yaml.safe_dump(data, sort_keys=False))
         write_scenario_bag(parse_scenario(data, data["name"]), directory / data["name"])
         written.append(directory / data["name"])

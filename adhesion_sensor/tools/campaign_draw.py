@@ -75,8 +75,10 @@ def load_transfer(seed: int, index: int, n_axles: int) -> list[float]:
     return [round(x, 2) for x in pattern]
 
 
-def draw_scenario(seed: int, index: int) -> dict:
-    """Scenario ``index`` of campaign ``seed`` as a scenario mapping (YAML-ready)."""
+def draw_scenario(seed: int, index: int, rates: tuple[float, float] | None = None) -> dict:
+    """Scenario ``index`` of campaign ``seed`` as a scenario mapping (YAML-ready); ``rates``
+    [Hz]: draw the publish rate from this range instead of RANGES' (everything else drawn
+    is the same)."""
     rng = np.random.default_rng([seed, index])
     uniform = lambda key: float(rng.uniform(*RANGES[key]))  # noqa: E731
     w = uniform("axle_load")
@@ -95,7 +97,7 @@ def draw_scenario(seed: int, index: int) -> dict:
         model = "polach"
     start = str(rng.choice(STARTS))
     n_axles = int(rng.choice([1, 1, 1, 2, 4, 6]))
-    rate = float(np.exp(rng.uniform(*np.log(RANGES["publish_rate"]))))
+    rate = float(np.exp(rng.uniform(*np.log(rates or RANGES["publish_rate"]))))
     rate = round(rate, -1) if rate < 5000 else round(rate, -2)
     rail = str(rng.choice(["dry", "dry", "wet", "leaves"]))
     speed = 0.5 if start == "standstill" and kind != "braking" else uniform("initial_speed")

@@ -104,13 +104,15 @@ def _num(value: float) -> str:
 
 
 def report_markdown(records: list[dict], estimators: tuple[str, ...], seed: int,
-                    header: str) -> str:
-    """results/campaign.md: ranges, per-estimator median / p95 / worst with the worst runs
-    named, and the bars of the default estimator."""
+                    header: str, rates: tuple[float, float] | None = None) -> str:
+    """results/campaign.md: ranges (``rates``: the publish rates' range in place of RANGES'),
+    per-estimator median / p95 / worst with the worst runs named, and the bars of the
+    default estimator."""
     runs = len({r["index"] for r in records})
+    ranges = {**RANGES, "publish_rate": tuple(rates)} if rates is not None else RANGES
     lines = [header, "", f"{runs} runs drawn with seed {seed} from these ranges "
              "(`adhesion_sensor/tools/campaign.py`, `RANGES`, `draw_scenario`): "
-             + ", ".join(f"{k} {v}" for k, v in RANGES.items())
+             + ", ".join(f"{k} {v}" for k, v in ranges.items())
              + f"; curves {', '.join(CURVES)}; torque profiles {', '.join(KINDS)}; starts "
              f"{', '.join(STARTS)}; {DURATION:.0f} s published per run; rail changes dry/wet/"
              "leaves, abrupt (0.5 m) or gradual (5-40 m); weight transfer on every multi-axle "

@@ -75,6 +75,9 @@ EASED_SHARE = 0.5
 #: whose creep falls and is back below its value then has re-adhered (issue #31): evidence
 #: that also counts while the torque still moves.
 READHESION_SHARE = 0.9
+#: [-] fewest samples of evidence that raise or clear the flag (with stamp jitter up to half a
+#: period), whatever ``dwell`` [s] says: at 100 Hz a dwell of 10 ms is one sample.
+DWELL_SAMPLES = 3
 #: [s] memory of the recent |mu| peak behind the bounds on the train's acceleration and of
 #: the budget by which the reference may rise.
 MU_ENVELOPE_DECAY = 0.5
@@ -137,7 +140,10 @@ def peak_axle(f, c, i, mu, mu_dot, motor_accel, torque_rate, torque_surge, torqu
     Sign-symmetric: evidence is read in the direction of the adhesion, d|mu|/dt against
     d|v_s|/dt = direction x (wheel acceleration - train-acceleration reference), so braking
     slides flag as traction slips do."""
-    mu_rate_thr, accel_thr, dwell = c[C_MU_RATE, i], c[C_ACCEL, i], c[C_DWELL, i]
+    mu_rate_thr, accel_thr = c[C_MU_RATE, i], c[C_ACCEL, i]
+    # the dwell spans at least DWELL_SAMPLES samples: below about 300 Hz one sample's noise
+    # would otherwise raise or clear the flag on its own
+    dwell = max(c[C_DWELL, i], (DWELL_SAMPLES - 0.5) * h)
     steady_clear, reference_tc = c[C_STEADY_CLEAR, i], c[C_REFERENCE_TC, i]
     blanking, relative = c[C_BLANKING, i], c[C_RELATIVE, i]
     envelope_tc, margin = c[C_ENVELOPE_TC, i], c[C_MARGIN, i]
