@@ -159,7 +159,9 @@ def test_plausibility_names_each_problem(bag):
     assert codes(theta, -torque) == {"sign_reversed"}
     assert codes(-theta, -torque) == set()          # both reversed: consistent
     assert plaus.encoder_finding("a", 2 * np.pi / 4096) == []
+    assert plaus.encoder_finding("a", 2 * np.pi / 512) == []
     assert [f.code for f in plaus.encoder_finding("a", 360 / 4096)] == ["encoder_counts"]
+    assert [f.code for f in plaus.encoder_finding("a", 2 * np.pi / 256)] == ["coarse_encoder"]
 
 
 def test_calibrate_without_gnss_keeps_the_radius(bag, tmp_path):

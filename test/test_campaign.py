@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from adhesion_sensor.tools.campaign import TRAIN_MASS_GIVEN, run_campaign, run_one
-from adhesion_sensor.tools.campaign_draw import KINDS, RANGES, draw_scenario
+from adhesion_sensor.tools.campaign_draw import KINDS, RANGES, Overrides, draw_scenario
 from adhesion_sensor.tools.campaign_report import summarise
 from adhesion_sim.scenario import parse_scenario
 
@@ -37,14 +37,18 @@ def test_draws_are_reproducible_and_inside_the_ranges():
 
 
 def test_another_rate_range_draws_the_same_runs_at_those_rates():
-    """``--rates``: only the publish rate (and the stamp jitter, a share of its period)
-    differ from the campaign's own draw."""
+    """``--rates`` and ``--encoder-counts``: only the publish rate (and the stamp jitter, a
+    share of its period) and the encoder differ from the campaign's own draw."""
+    overrides = Overrides((100.0, 500.0), 256)
+    assert overrides.flags() == " --rates 100 500 --encoder-counts 256"
     for index in range(20):
-        data, low = draw_scenario(3, index), draw_scenario(3, index, (100.0, 500.0))
+        data, low = draw_scenario(3, index), draw_scenario(3, index, overrides)
         assert 100 <= low["publish_rate"] <= 500
         assert low["sensors"]["stamp_jitter"] <= 0.1 / low["publish_rate"]
+        assert low["sensors"]["encoder_counts"] == 256
         for drawn in (data, low):
             del drawn["publish_rate"], drawn["sensors"]["stamp_jitter"]
+            del drawn["sensors"]["encoder_counts"]
         assert low == data
 
 

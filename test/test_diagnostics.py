@@ -77,6 +77,24 @@ def test_a_divergence_is_held_as_error(settings):
     assert by_name(reporter.report(t))[JOINTS[0]].level == OK
 
 
+def test_an_encoder_too_coarse_for_the_flag_warns(settings):
+    """Fewer than 512 counts per turn (plausibility.MIN_ENCODER_COUNTS), learnt from the
+    angle's steps: the axle's status turns WARN and says why; 1024 counts stay OK."""
+    levels = {}
+    for counts in (256, 1024):
+        pipeline = AdhesionPipeline(settings)
+        reporter = HealthReporter(pipeline, "adhesion_observer", since=0.0)
+        q = 2 * np.pi / counts
+        for k in range(1500):
+            angle = np.floor((40e-3 * k + np.array([0.0, 0.5])) / q) * q
+            pipeline.process(1.0 + 1e-3 * k, JOINTS, angle, np.full(2, 2000.0))
+        axle = by_name(reporter.report(1.0))[JOINTS[0]]
+        levels[counts] = axle.level
+        if counts == 256:
+            assert "encoder of 256 counts per turn" in axle.message, axle.message
+    assert levels == {256: WARN, 1024: OK}
+
+
 def test_latency_only_where_stamp_and_system_clock_agree(settings):
     """Ages on simulated time, or beyond LATENCY_WINDOW (scenario stamps on a wall-time node),
     give "n/a" and the reason; system-clock ages give figures."""

@@ -25,6 +25,7 @@ import numpy as np
 
 from adhesion_sensor.core.metrics import LatencyHistogram
 from adhesion_sensor.core.pipeline import AdhesionPipeline
+from adhesion_sensor.core.plausibility import coarse_encoder
 
 OK, WARN, ERROR = 0, 1, 2      # diagnostic_msgs/DiagnosticStatus levels
 DIVERGENCE_HOLD = 5.0          # [s] an axle's status stays ERROR this long after a divergence
@@ -124,6 +125,10 @@ class HealthReporter:
                 level = max(level, WARN)
                 message += (f"; motor_inertia {watch.inertia[i]:g} kg m^2 contradicted: the "
                             f"data suggest {inertia.value:.4g} +- {inertia.ci95:.2g}")
+            coarse = coarse_encoder(steps[i])
+            if coarse is not None:
+                level = max(level, WARN)
+                message += f"; {coarse}"
             radius, wrong = radii.verdict(i) if radii is not None else (None, False)
             if wrong:
                 level = max(level, WARN)

@@ -1,6 +1,7 @@
 """Plausibility of recorded drive signals (``adhesion-calibrate``'s findings; pure numpy):
 the sample rate against expected_rate, wrapped angles without unwrap_period, the encoder's
-counts per turn, and a reversed torque or angle sign."""
+counts per turn (and too few of them for the peak flag), and a reversed torque or angle
+sign."""
 
 from __future__ import annotations
 
@@ -8,6 +9,10 @@ import itertools
 from dataclasses import dataclass
 
 import numpy as np
+
+#: fewest encoder counts per motor turn the peak flag is made for: with 256 it raised on
+#: steady braking for up to 22 % of the stable time (docs/flag.md, "Its limits")
+MIN_ENCODER_COUNTS = 512
 
 
 @dataclass(frozen=True)
@@ -48,15 +53,26 @@ def plausibility(joint: str, t: np.ndarray, theta_raw: np.ndarray, torque: np.nd
 def encoder_finding(joint: str, step: float) -> list[Finding]:
     """The encoder step the estimator learnt (``AdhesionEstimator.encoder_step`` [rad], NaN
     when not learnt): a finding unless it divides a turn into a whole number of counts (an
-    angle in degrees, or of the wheel instead of the motor shaft, does not)."""
+    angle in degrees, or of the wheel instead of the motor shaft, does not), and one when
+    it divides it into fewer than MIN_ENCODER_COUNTS."""
     if not np.isfinite(step) or step <= 0:
         return []
     counts = 2.0 * np.pi / step
-    if abs(counts - round(counts)) <= 0.02 + 1e-4 * counts:
-        return []
-    return [Finding("encoder_counts", joint, f"the angle moves in steps of {step:.6g}, "
-                    f"{counts:.2f} per turn of 2 pi, not a whole number: is it the motor "
-                    "shaft's angle in radians?")]
+    if abs(counts - round(counts)) > 0.02 + 1e-4 * counts:
+        return [Finding("encoder_counts", joint, f"the angle moves in steps of {step:.6g}, "
+                        f"{counts:.2f} per turn of 2 pi, not a whole number: is it the motor "
+                        "shaft's angle in radians?")]
+    coarse = coarse_encoder(step)
+    return [] if coarse is None else [Finding("coarse_encoder", joint, coarse)]
+
+
+def coarse_encoder(step: float) -> str | None:
+    """What is wrong with an encoder of step ``step`` [rad] (NaN: not learnt) for the peak
+    flag, or None: fewer than MIN_ENCODER_COUNTS counts per motor turn."""
+    if not np.isfinite(step) or step <= 0 or 2.0 * np.pi / step >= MIN_ENCODER_COUNTS - 0.5:
+        return None
+    return (f"encoder of {2.0 * np.pi / step:.0f} counts per turn, fewer than "
+            f"{MIN_ENCODER_COUNTS}: the peak flag may rise in steady running")
 
 
 def _sign_findings(joint, t, theta, torque, mu_per_torque, speed_per_motor_speed, gravity

@@ -43,7 +43,7 @@ def simulated_note(records: list[dict]) -> str:
 
 def run_campaign_command(args) -> None:
     """``adhesion-benchmark campaign``: print progress and the summary, write the report."""
-    from adhesion_sensor.tools import campaign, campaign_report
+    from adhesion_sensor.tools import campaign, campaign_draw, campaign_report
     estimators = tuple(args.estimators)
     if args.parameter_errors:
         estimators += tuple(v for name in estimators for v in campaign.variants(name))
@@ -52,8 +52,10 @@ def run_campaign_command(args) -> None:
     if args.calibrated is not None:
         estimators += tuple(name + suffix for name in args.estimators
                             for suffix in (campaign.DATASHEET, campaign.CALIBRATED))
+    overrides = campaign_draw.Overrides(
+        None if args.rates is None else tuple(args.rates), args.encoder_counts)
     if args.only is not None and args.write_bags is not None:
-        for path in campaign.write_bags(args.seed, args.only, args.write_bags, args.rates):
+        for path in campaign.write_bags(args.seed, args.only, args.write_bags, overrides):
             print(f"wrote {path}")
         return
     t0 = time.perf_counter()
@@ -67,15 +69,15 @@ def run_campaign_command(args) -> None:
     if args.only is not None:
         records = [rec for i in args.only
                    for rec in campaign.run_one(args.seed, i, estimators, args.cache,
-                                               args.calibrated, args.rates)]
+                                               args.calibrated, overrides)]
     else:
         records = campaign.run_campaign(args.runs, args.seed, estimators, args.workers,
-                                        progress, args.cache, args.calibrated, args.rates)
+                                        progress, args.cache, args.calibrated, overrides)
     seconds = time.perf_counter() - t0
     flags = " --parameter-errors" if args.parameter_errors else ""
     flags += " --train-mass" if args.train_mass else ""
     flags += f" --calibrated {args.calibrated}" if args.calibrated is not None else ""
-    flags += " --rates {:g} {:g}".format(*args.rates) if args.rates is not None else ""
+    flags += overrides.flags()
     if list(args.estimators) != list(ESTIMATOR_NAMES):
         flags += " --estimators " + " ".join(args.estimators)
     header = (f"# Peak-flag and accuracy campaign\n\n`adhesion-benchmark campaign --runs "
@@ -84,7 +86,7 @@ def run_campaign_command(args) -> None:
               f"{simulated_note(records)}. "
               "Flag metrics: `adhesion_sensor/core/metrics.py` (`flag_metrics`); worst axle per "
               "run.")
-    text = campaign_report.report_markdown(records, estimators, args.seed, header, args.rates)
+    text = campaign_report.report_markdown(records, estimators, args.seed, header, overrides)
     if args.calibrated is not None:
         text += commissioning_section(args.calibrated)
     print(text)
@@ -96,7 +98,7 @@ def run_campaign_command(args) -> None:
             worst = sorted((r for r in records if r["estimator"] == estimators[0]),
                            key=lambda r: -r["stable_flagged_share"])[:5]
             campaign.write_bags(args.seed, [r["index"] for r in worst], args.write_bags,
-                                args.rates)
+                                overrides)
 
 
 def commissioning_section(table: Path) -> str:
@@ -152,6 +154,9 @@ def main(argv: list[str] | None = None) -> int:
                       help="draw each run's publish rate [Hz] from LOW-HIGH (log-uniform) "
                            "instead of the campaign's range; everything else is drawn as "
                            "without it")
+    camp.add_argument("--encoder-counts", type=int, default=None, metavar="N",
+                      help="give every run an encoder of N counts per turn instead of the "
+                           "drawn one; everything else is drawn as without it")
     camp.add_argument("--out", type=Path, default=Path("results"))
     calib = sub.add_parser("calibration", help="adhesion-calibrate on commissioning runs")
     calib.add_argument("--runs", type=int, default=100)

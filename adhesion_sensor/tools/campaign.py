@@ -21,7 +21,7 @@ from adhesion_sensor.core.metrics import flag_metrics, step_responses
 from adhesion_sensor.core.parameters import ObserverSettings, settings_from
 from adhesion_sensor.core.pipeline import AdhesionPipeline
 from adhesion_sensor.tools.bench_common import PARAMETER_ERRORS
-from adhesion_sensor.tools.campaign_draw import draw_scenario
+from adhesion_sensor.tools.campaign_draw import NO_OVERRIDES, Overrides, draw_scenario
 from adhesion_sim.scenario import Scenario
 from adhesion_sim.simulation import Simulation
 
@@ -256,15 +256,15 @@ def variant(label: str) -> tuple[str, float, float]:
 
 def run_one(seed: int, index: int, estimators: tuple[str, ...] = ("smo",),
             cache: Path | None = None, calibration: Path | None = None,
-            rates: tuple[float, float] | None = None) -> list[dict]:
+            overrides: Overrides = NO_OVERRIDES) -> list[dict]:
     """Run ``index`` of campaign ``seed`` through every estimator; one record per estimator
     (worst axle, or the total over axles for counts). ``cache``: ``cached_record``;
-    ``calibration``: the calibration.csv behind CALIBRATED labels; ``rates``: the publish
-    rates' range (``draw_scenario``)."""
+    ``calibration``: the calibration.csv behind CALIBRATED labels; ``overrides``: what is
+    drawn differently (``draw_scenario``)."""
     import time
 
     from adhesion_sim.scenario import parse_scenario
-    data = draw_scenario(seed, index, rates)
+    data = draw_scenario(seed, index, overrides)
     scenario = parse_scenario(data, data["name"])
     t0 = time.perf_counter()
     recording = cached_record(scenario, data, cache)
@@ -316,12 +316,12 @@ def run_one(seed: int, index: int, estimators: tuple[str, ...] = ("smo",),
 def run_campaign(runs: int, seed: int, estimators: tuple[str, ...] = ("smo",),
                  workers: int = 2, progress=None, cache: Path | None = None,
                  calibration: Path | None = None,
-                 rates: tuple[float, float] | None = None) -> list[dict]:
+                 overrides: Overrides = NO_OVERRIDES) -> list[dict]:
     """Every run of the campaign (in index order), on ``workers`` processes."""
     from concurrent.futures import ProcessPoolExecutor
     from functools import partial
     job = partial(_run_indexed, seed=seed, estimators=estimators, cache=cache,
-                  calibration=calibration, rates=rates)
+                  calibration=calibration, overrides=overrides)
     records: list[dict] = []
     if workers <= 1:
         results = map(job, range(runs))
@@ -341,12 +341,12 @@ def run_campaign(runs: int, seed: int, estimators: tuple[str, ...] = ("smo",),
 
 def _run_indexed(index: int, seed: int, estimators: tuple[str, ...],
                  cache: Path | None, calibration: Path | None,
-                 rates: tuple[float, float] | None) -> list[dict]:
-    return run_one(seed, index, estimators, cache, calibration, rates)
+                 overrides: Overrides) -> list[dict]:
+    return run_one(seed, index, estimators, cache, calibration, overrides)
 
 
 def write_bags(seed: int, indices: list[int], directory,
-               rates: tuple[float, float] | None = None) -> list:
+               overrides: Overrides = NO_OVERRIDES) -> list:
     """Bags (and scenario YAML files) of these runs, for ``adhesion-replay``."""
     from pathlib import Path
 
@@ -358,7 +358,7 @@ def write_bags(seed: int, indices: list[int], directory,
     directory.mkdir(parents=True, exist_ok=True)
     written = []
     for index in indices:
-        data = draw_scenario(seed, index, rates)
+        data = draw_scenario(seed, index, overrides)
         (directory / f"{data['name']}.yaml").write_text(yaml.safe_dump(data, sort_keys=False))
         write_scenario_bag(parse_scenario(data, data["name"]), directory / data["name"])
         written.append(directory / data["name"])

@@ -4,6 +4,8 @@ reads."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from adhesion_sim.adhesion_curves import MODELS
@@ -75,10 +77,35 @@ def load_transfer(seed: int, index: int, n_axles: int) -> list[float]:
     return [round(x, 2) for x in pattern]
 
 
-def draw_scenario(seed: int, index: int, rates: tuple[float, float] | None = None) -> dict:
-    """Scenario ``index`` of campaign ``seed`` as a scenario mapping (YAML-ready); ``rates``
-    [Hz]: draw the publish rate from this range instead of RANGES' (everything else drawn
-    is the same)."""
+@dataclass(frozen=True)
+class Overrides:
+    """What a campaign draws differently from RANGES (``adhesion-benchmark campaign --rates``,
+    ``--encoder-counts``); everything else is drawn as without them."""
+
+    rates: tuple[float, float] | None = None    # [Hz] the publish rate's range (log-uniform)
+    encoder_counts: int | None = None           # every run's encoder counts per turn
+
+    def ranges(self) -> dict:
+        """RANGES with these in place."""
+        ranges = dict(RANGES)
+        if self.rates is not None:
+            ranges["publish_rate"] = tuple(self.rates)
+        if self.encoder_counts is not None:
+            ranges["encoder_counts"] = (self.encoder_counts,)
+        return ranges
+
+    def flags(self) -> str:
+        """The command-line flags that ask for these."""
+        return ("" if self.rates is None else " --rates {:g} {:g}".format(*self.rates)) + (
+            "" if self.encoder_counts is None else f" --encoder-counts {self.encoder_counts}")
+
+
+NO_OVERRIDES = Overrides()
+
+
+def draw_scenario(seed: int, index: int, overrides: Overrides = NO_OVERRIDES) -> dict:
+    """Scenario ``index`` of campaign ``seed`` as a scenario mapping (YAML-ready), drawn with
+    ``overrides``."""
     rng = np.random.default_rng([seed, index])
     uniform = lambda key: float(rng.uniform(*RANGES[key]))  # noqa: E731
     w = uniform("axle_load")
@@ -97,7 +124,7 @@ def draw_scenario(seed: int, index: int, rates: tuple[float, float] | None = Non
         model = "polach"
     start = str(rng.choice(STARTS))
     n_axles = int(rng.choice([1, 1, 1, 2, 4, 6]))
-    rate = float(np.exp(rng.uniform(*np.log(rates or RANGES["publish_rate"]))))
+    rate = float(np.exp(rng.uniform(*np.log(overrides.ranges()["publish_rate"]))))
     rate = round(rate, -1) if rate < 5000 else round(rate, -2)
     rail = str(rng.choice(["dry", "dry", "wet", "leaves"]))
     speed = 0.5 if start == "standstill" and kind != "braking" else uniform("initial_speed")
@@ -161,6 +188,7 @@ def draw_scenario(seed: int, index: int, rates: tuple[float, float] | None = Non
         points[-2][1] = points[-1][1] = float(np.sign(level) * np.sign(points[1][1]) * 0.3
                                              * lowest * per_mu)
     counts = int(rng.choice(RANGES["encoder_counts"]))
+    counts = overrides.encoder_counts or counts
     noise = round(uniform("torque_noise_relative"), 4)
     jitter = uniform("stamp_jitter") / rate
     low_speed = max(0.1, speed - 3.0 * (t1 if kind == "braking" else 0.0))

@@ -8,7 +8,14 @@ import math
 import numpy as np
 
 from adhesion_sensor.core.metrics import STEP_HOLD, STEP_MIN, STEP_TIME
-from adhesion_sensor.tools.campaign_draw import CURVES, DURATION, KINDS, RANGES, STARTS
+from adhesion_sensor.tools.campaign_draw import (
+    CURVES,
+    DURATION,
+    KINDS,
+    NO_OVERRIDES,
+    STARTS,
+    Overrides,
+)
 
 #: Bars for the default estimator (fractions, seconds): the flag's and mu's of issue #10, the
 #: transients' of issue #31, mu's under weight transfer of issue #30.
@@ -104,12 +111,11 @@ def _num(value: float) -> str:
 
 
 def report_markdown(records: list[dict], estimators: tuple[str, ...], seed: int,
-                    header: str, rates: tuple[float, float] | None = None) -> str:
-    """results/campaign.md: ranges (``rates``: the publish rates' range in place of RANGES'),
-    per-estimator median / p95 / worst with the worst runs named, and the bars of the
-    default estimator."""
+                    header: str, overrides: Overrides = NO_OVERRIDES) -> str:
+    """results/campaign.md: ranges (``overrides`` in place), per-estimator median / p95 /
+    worst with the worst runs named, and the bars of the default estimator."""
     runs = len({r["index"] for r in records})
-    ranges = {**RANGES, "publish_rate": tuple(rates)} if rates is not None else RANGES
+    ranges = overrides.ranges()
     lines = [header, "", f"{runs} runs drawn with seed {seed} from these ranges "
              "(`adhesion_sensor/tools/campaign.py`, `RANGES`, `draw_scenario`): "
              + ", ".join(f"{k} {v}" for k, v in ranges.items())
