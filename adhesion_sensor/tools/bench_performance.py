@@ -171,9 +171,8 @@ def run_performance(out: Path, soak_seconds: float, hold_seconds: float,
     if "node" in sections:
         say("\n## Observer node (real DDS, loopback; a feeder process publishes, a separate "
             "sink process subscribes to the estimates)\n")
+        node_against_floor(say, reliable, qos)
         for path, internals, lane in (
-                ("the compiled lane, waiting on the joint_states subscription alone (default)",
-                 True, True),
                 (f"the message path (decode, pipeline, encode in Python pieces; the path "
                  f"before the lane, {LANE_SWITCH}=0)", True, False),
                 (f"rclpy's normal executor delivery ({INTERNALS}=0), the lane", False, True)):
@@ -187,24 +186,6 @@ def run_performance(out: Path, soak_seconds: float, hold_seconds: float,
                 f"inputs taken by the node, {r['received']} estimates at the sink. (Targets: "
                 f"p99 <= 1 ms, <= 15 %.) Feeder send lateness p99 "
                 f"{r['send_late_p99_ms']:.2f} ms.")
-        for kind, label in (("wrapped", "an encoder wrapped to [-pi, pi) (`unwrap_period` "
-                                          "2 pi)"),
-                            ("faults", "20 us stamp jitter, one message in 1,000 sent twice, "
-                                       "one NaN effort in 2,000")):
-            r = node_run(1000.0, 20.0, reliable=reliable, kind=kind)
-            say(f"- the compiled lane, {label}: node CPU {100 * r['cpu_share']:.1f} % of one "
-                f"core; p50 {r['node_p50_ms']:.2f} ms, p99 {r['node_p99_ms']:.2f} ms in the "
-                f"node, p99 {r['p99_ms']:.2f} ms at the sink; {r['node_received']}/"
-                f"{r['sent']} inputs taken by the node, {r['received']} estimates at the "
-                f"sink.")
-        if not reliable:
-            r = node_run(1000.0, 20.0, relay=True)
-            say(f"- the floor: a node on the same wait loop that takes each JointState and "
-                f"publishes a fixed pre-serialised estimate, nothing else "
-                f"(`bench_node.relay_node`), same feeder and sink: node CPU "
-                f"{100 * r['cpu_share']:.1f} % of one core, p50 {r['p50_ms']:.2f} ms, p99 "
-                f"{r['p99_ms']:.2f} ms at the sink, {r['received']}/{r['sent']} at the sink. "
-                f"What rclpy and Fast DDS cost per message before any of the observer's work.")
     if "hold" in sections:
         say(f"\n## Highest input rate without a dropped sample ({hold_seconds:g} s each, "
             f"6 axles, {qos} QoS)\n")
@@ -227,3 +208,50 @@ def run_performance(out: Path, soak_seconds: float, hold_seconds: float,
     path = out / "performance.md"
     old = path.read_text() if append and path.exists() else ""
     path.write_text(old + "\n".join(lines) + "\n")
+
+
+#: rounds of the node's CPU comparison against its floor (one run of each kind per round)
+NODE_ROUNDS = 3
+NODE_KINDS = {
+    "clean": "the compiled lane, waiting on the joint_states subscription alone (default)",
+    "wrapped": "the compiled lane, an encoder wrapped to [-pi, pi) (`unwrap_period` 2 pi)",
+    "faults": "the compiled lane, 20 us stamp jitter, one message in 1,000 sent twice, one "
+              "NaN effort in 2,000",
+    "floor": "the floor: a node on the same wait loop that takes each JointState and "
+             "publishes a fixed pre-serialised estimate, nothing else "
+             "(`bench_node.relay_node`), same feeder and sink; what rclpy and Fast DDS cost "
+             "per message before any of the observer's work",
+}
+
+
+def node_against_floor(say, reliable: bool, qos: str) -> None:
+    """The node at 1 kHz x 6 axles on each recording kind and its floor (issue #27's bar:
+    CPU <= the floor + 3 points), NODE_ROUNDS runs of each, alternating so that the VM's
+    drift falls on every kind alike; each kind's median run reported. The floor (best-effort
+    QoS only) and the bar are left out with ``reliable``."""
+    kinds = [k for k in NODE_KINDS if k != "floor" or not reliable]
+    runs: dict[str, list[dict]] = {k: [] for k in kinds}
+    for _ in range(NODE_ROUNDS):
+        for kind in kinds:
+            runs[kind].append(node_run(1000.0, 20.0, reliable=reliable, relay=kind == "floor",
+                                       kind="clean" if kind == "floor" else kind))
+    cpu = {}
+    for kind in kinds:
+        ordered = sorted(runs[kind], key=lambda r: r["cpu_share"])
+        r = ordered[len(ordered) // 2]
+        cpu[kind] = 100 * r["cpu_share"]
+        shares = ", ".join(f"{100 * x['cpu_share']:.1f}" for x in runs[kind])
+        inside = "" if kind == "floor" else (
+            f"p50 {r['node_p50_ms']:.2f} ms, p99 {r['node_p99_ms']:.2f} ms, max "
+            f"{r['node_max_ms']:.1f} ms in the node (input stamp to estimate published); "
+            f"{r['node_received']}/{r['sent']} inputs taken by the node; ")
+        say(f"- {NODE_KINDS[kind]}: 1 kHz x 6 axles, 20 s, {qos} QoS. Node CPU "
+            f"{cpu[kind]:.1f} % of one core (median of {NODE_ROUNDS} runs: {shares} %); "
+            f"{inside}p50 {r['p50_ms']:.2f} ms, p99 {r['p99_ms']:.2f} ms at the sink, "
+            f"{r['received']} estimates at the sink. Feeder send lateness p99 "
+            f"{r['send_late_p99_ms']:.2f} ms.")
+    if "floor" in cpu:
+        above = ", ".join(f"{kind} +{cpu[kind] - cpu['floor']:.1f}" for kind in kinds
+                          if kind != "floor")
+        say(f"\nAbove the floor (issue #27's bar: <= 3 points; medians of {NODE_ROUNDS} "
+            f"alternating runs): {above} points.\n")
