@@ -50,6 +50,9 @@ def test_another_rate_range_draws_the_same_runs_at_those_rates():
             del drawn["publish_rate"], drawn["sensors"]["stamp_jitter"]
             del drawn["sensors"]["encoder_counts"]
         assert low == data
+    for bad in ({"rates": (500.0, 100.0)}, {"rates": (0.0, 100.0)}, {"encoder_counts": -1}):
+        with pytest.raises(ValueError):
+            Overrides(**bad)
 
 
 def test_a_cached_run_scores_as_the_simulated_one(tmp_path):

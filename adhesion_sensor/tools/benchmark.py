@@ -52,8 +52,11 @@ def run_campaign_command(args) -> None:
     if args.calibrated is not None:
         estimators += tuple(name + suffix for name in args.estimators
                             for suffix in (campaign.DATASHEET, campaign.CALIBRATED))
-    overrides = campaign_draw.Overrides(
-        None if args.rates is None else tuple(args.rates), args.encoder_counts)
+    try:
+        overrides = campaign_draw.Overrides(
+            None if args.rates is None else tuple(args.rates), args.encoder_counts)
+    except ValueError as exc:
+        raise SystemExit(f"adhesion-benchmark campaign: {exc}") from None
     if args.only is not None and args.write_bags is not None:
         for path in campaign.write_bags(args.seed, args.only, args.write_bags, overrides):
             print(f"wrote {path}")

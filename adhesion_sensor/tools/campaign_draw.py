@@ -83,7 +83,14 @@ class Overrides:
     ``--encoder-counts``); everything else is drawn as without them."""
 
     rates: tuple[float, float] | None = None    # [Hz] the publish rate's range (log-uniform)
-    encoder_counts: int | None = None           # every run's encoder counts per turn
+    encoder_counts: int | None = None           # every run's encoder counts per turn (0: ideal)
+
+    def __post_init__(self) -> None:
+        if self.rates is not None and not (len(self.rates) == 2
+                                           and 0.0 < self.rates[0] <= self.rates[1] < 1e6):
+            raise ValueError(f"rates {self.rates}: need 0 < LOW <= HIGH [Hz]")
+        if self.encoder_counts is not None and self.encoder_counts < 0:
+            raise ValueError(f"encoder counts {self.encoder_counts}: need >= 0 (0: ideal)")
 
     def ranges(self) -> dict:
         """RANGES with these in place."""
@@ -188,7 +195,7 @@ def draw_scenario(seed: int, index: int, overrides: Overrides = NO_OVERRIDES) ->
         points[-2][1] = points[-1][1] = float(np.sign(level) * np.sign(points[1][1]) * 0.3
                                              * lowest * per_mu)
     counts = int(rng.choice(RANGES["encoder_counts"]))
-    counts = overrides.encoder_counts or counts
+    counts = counts if overrides.encoder_counts is None else overrides.encoder_counts
     noise = round(uniform("torque_noise_relative"), 4)
     jitter = uniform("stamp_jitter") / rate
     low_speed = max(0.1, speed - 3.0 * (t1 if kind == "braking" else 0.0))
