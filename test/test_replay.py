@@ -68,6 +68,7 @@ def test_report_has_metrics_with_truth(six_axle_replay):
     assert set(report["metrics"]) == set(report["joints"])
     assert all(m["mu_rmse"] < 0.003 for m in report["metrics"].values())
     assert report["rejections"] == {}
+    assert report["findings"] == []
 
 
 def test_existing_out_is_refused_unless_forced(bags, params_file, tmp_path, capsys):
@@ -267,6 +268,35 @@ def test_report_plot_time_runs_from_the_bag_start(bags, params_file):
     panel = plot_panels(result.series, {})[0]
     t = panel["rows"][0][0][0]
     assert panel["start"] == first and t.min() == 0.0 and t.max() < 60.0
+
+
+def test_a_coarse_encoder_is_a_finding_of_the_report(tmp_path, params_file, capsys):
+    """An angle in steps of 2 pi / 256 (plausibility.MIN_ENCODER_COUNTS is 512): report.json
+    lists the finding and the command prints it; the shipped bags have none."""
+    import math
+
+    from adhesion_sensor.io.bagio import (
+        JOINT_STATE,
+        JOINT_STATES_TOPIC,
+        BagWriter,
+        joint_state_message,
+    )
+
+    q = 2 * math.pi / 256
+    with BagWriter(tmp_path / "coarse", "sqlite3") as bag:
+        bag.open(JOINT_STATES_TOPIC, JOINT_STATE)
+        for k in range(1, 3000):
+            t = k * 1e-3
+            msg = joint_state_message(t, ["axle_1_motor_joint"], [math.floor(40.0 * t / q) * q],
+                                      [2000.0])
+            bag.write(JOINT_STATES_TOPIC, JOINT_STATE, msg, k * 1_000_000)
+    out = tmp_path / "out"
+    assert main([str(tmp_path / "coarse"), "--params-file", str(params_file), "--out",
+                 str(out), "--no-plot"]) == 0
+    findings = json.loads((out / "report.json").read_text())["findings"]
+    assert [(f["code"], f["joint"]) for f in findings] == [("coarse_encoder",
+                                                            "axle_1_motor_joint")]
+    assert "warning: axle_1_motor_joint: encoder of 256 counts" in capsys.readouterr().out
 
 
 def test_the_last_line_names_the_report(bags, params_file, tmp_path, capsys):

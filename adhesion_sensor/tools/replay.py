@@ -119,6 +119,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     print(f"{report['messages']} messages, {report['estimates_published']} estimates, "
           f"rejections: {report['rejections'] or 'none'} -> {args.out}")
+    for finding in report["findings"]:
+        print(f"  warning: {finding['joint']}: {finding['message']}")
     for joint, m in report["metrics"].items():
         f = m["flag"]
         delay = f["detection_delay_max"]

@@ -13,6 +13,7 @@ import numpy as np
 from adhesion_sensor.core.metrics import axle_metrics, flag_metrics, score_mask
 from adhesion_sensor.core.parameters import ObserverSettings
 from adhesion_sensor.core.pipeline import describe
+from adhesion_sensor.core.plausibility import encoder_finding
 from adhesion_sensor.io.bagio import (
     ESTIMATE_TOPIC,
     JOINT_STATES_TOPIC,
@@ -100,6 +101,11 @@ def build_report(result: ReplayResult, bag: str | Path, settings: ObserverSettin
                          zip(gate.joints, result.pipeline.estimator.encoder_step)}
         if result.pipeline.estimator else None,
         "gain_warnings": settings.estimator.gain_warnings(settings.nominal_period),
+        # the learnt encoder steps: angles not in radians of the motor shaft, or too coarse
+        # for the peak flag (plausibility.MIN_ENCODER_COUNTS)
+        "findings": [vars(f) for j, q in zip(gate.joints, result.pipeline.estimator.encoder_step)
+                     for f in encoder_finding(j, float(q))]
+        if result.pipeline.estimator else [],
         "metrics": build_metrics(result.series, result.truth),
     }
 
