@@ -282,3 +282,34 @@ def test_train_mass_is_checked_against_the_axle_load():
         settings_from({**base, "train_mass_per_axle": 20000.0})
     with pytest.raises(ValueError, match="train_mass_per_axle"):
         settings_from({**base, "train_mass_per_axle": -1.0})
+
+
+def test_steady_running_beyond_the_assumed_resistance_widens_the_bounds():
+    """A light engine braking lightly at speed: |mu| 0.03, but drag and an up-gradient add
+    0.033 g, so the train decelerates at 0.062 g, beyond (|mu| + train_accel_margin) g. Once
+    quiet running has shown that, the bounds take it in, and after a false rise (a rail
+    change under the wheel) steady running clears the flag; a flag that never saw the quiet
+    running holds it (its bound says no train decelerates so fast)."""
+    decel = -0.062 * 9.81
+
+    def after_a_false_rise(quiet_seconds):
+        flag = settled(mu=-0.03, accel=decel)
+        n = int(quiet_seconds / H)
+        if n:
+            assert not drive(flag, -0.03, [0.0] * n, [decel] * n).any()
+        assert drive(flag, -0.03, [0.1] * 30, [decel - 3.0] * 30)[-1]
+        return drive(flag, -0.03, [0.0] * 1000, [decel] * 1000)
+
+    assert not after_a_false_rise(1.0)[-1]
+    assert after_a_false_rise(0.0).all()
+
+
+def test_a_wheel_running_slowly_away_teaches_the_bounds_nothing():
+    """Past a flat peak the creep can grow slowly enough to stay below the evidence thresholds
+    (|mu| flat, the wheel's acceleration climbing at 1 m/s^3): that is not quiet running, and
+    the bounds on the train's acceleration stay as they were."""
+    from adhesion_sensor.core.kernels import BEYOND_HIGH
+    flag = settled(mu=0.05, accel=0.3)
+    ramp = 0.3 + np.arange(1500) * H * 1.0
+    drive(flag, 0.05, [0.0] * 1500, ramp)
+    assert flag.state[BEYOND_HIGH, 0] == 0.0

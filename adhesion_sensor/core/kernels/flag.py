@@ -7,8 +7,11 @@ import math
 
 from adhesion_sensor.core.kernels.compile import jit
 from adhesion_sensor.core.kernels.layout import (
+    ACCEL_LAG,
     ACCEL_NOISE,
     ACCEL_SLOW,
+    BEYOND_HIGH,
+    BEYOND_LOW,
     BUDGET,
     C_ACCEL,
     C_BLANKING,
@@ -39,6 +42,8 @@ from adhesion_sensor.core.kernels.layout import (
     FLAG,
     MU_AT_RISE,
     MU_ENV,
+    QUIET_ACCEL,
+    QUIET_T,
     RAISE_T,
     RATE_NOISE,
     RATE_SLOW,
@@ -84,6 +89,10 @@ MU_ENVELOPE_DECAY = 0.5
 #: [m/s^3] change of the train's acceleration not caused by the axles' adhesion (drag,
 #: gradient changes) that the reference may follow.
 TRAIN_JERK_DRIFT = 0.05
+#: [s] quiet running (flag down, |mu|, the creep and the wheel's acceleration steady) after
+#: which the bounds on the train's acceleration take in what the wheel shows
+#: (``widen_bounds``: gradient and running resistance beyond ``train_accel_margin``).
+QUIET_TIME = 0.5
 
 
 @jit
@@ -92,7 +101,8 @@ def reset_flag(f, i):
     for row in (FLAG, F_STARTED, STALL_T, RAISE_T, CLEAR_T, STEADY_T, ENV_UP, ENV_DOWN, DIRECTION,
                 F_AGE,
                 RATE_SLOW, RATE_NOISE, ACCEL_SLOW, ACCEL_NOISE, MU_ENV, BUDGET, FALL_ENV,
-                STALL_DV, STALL_DMU, EXCURSION, CLEAR_RISE, TORQUE_AT_RISE, MU_AT_RISE):
+                STALL_DV, STALL_DMU, EXCURSION, CLEAR_RISE, TORQUE_AT_RISE, MU_AT_RISE,
+                BEYOND_HIGH, BEYOND_LOW, QUIET_T, ACCEL_LAG, QUIET_ACCEL):
         f[row, i] = 0.0
 
 
@@ -104,6 +114,19 @@ def train_accel_bounds(mu_envelope, load_share, margin, gravity):
     light engine), plus gradient and drag within ``margin`` (a share of g), so
     direction * a_t lies in [-margin g, (|mu|peak W n / M + margin) g]."""
     return -margin * gravity, (mu_envelope * load_share + margin) * gravity
+
+
+@jit
+def widen_bounds(f, i, along, low, high, clearance, h, time_constant):
+    """Learn how far the train's acceleration ``along`` the adhesion [m/s^2] lies beyond the
+    bounds [low, high] of ``train_accel_bounds`` in quiet running (flag down, |mu| and the
+    creep steady: the wheel runs with the train), i.e. the gradient and running resistance
+    beyond ``train_accel_margin`` (a light engine's drag at speed, a steep line). The widened
+    bounds clear that acceleration by ``clearance`` (its noise threshold); learnt over
+    ``time_constant`` [s] while quiet, held otherwise."""
+    k = 1.0 - math.exp(-h / time_constant)
+    f[BEYOND_HIGH, i] += k * (max(along + clearance - high, 0.0) - f[BEYOND_HIGH, i])
+    f[BEYOND_LOW, i] += k * (max(low - along + clearance, 0.0) - f[BEYOND_LOW, i])
 
 
 @jit
@@ -156,13 +179,18 @@ def peak_axle(f, c, i, mu, mu_dot, motor_accel, torque_rate, torque_surge, torqu
     # estimate that overshoots through zero after a torque cut does not flip it)
     drive = 1.0 if mu >= 0.0 else -1.0
     if f[DIRECTION, i] == 0.0 or (abs(mu) > direction_thr and drive * torque > 0.0):
+        if f[DIRECTION, i] != drive:
+            # the bounds are read along the adhesion: what was learnt beyond them flips
+            f[BEYOND_HIGH, i] = f[BEYOND_LOW, i] = f[QUIET_T, i] = 0.0
+            f[ACCEL_LAG, i] = drive * accel
         f[DIRECTION, i] = drive
     sigma = f[DIRECTION, i]
     f[MU_ENV, i] = max(abs(mu), f[MU_ENV, i] * math.exp(-h / MU_ENVELOPE_DECAY))
     # the train is driven by every axle: the bounds take the largest recent |mu| of them all
     # (the others' as last seen)
-    low, high = train_accel_bounds(largest_of_others(f, MU_ENV, i, f[MU_ENV, i]), load_share,
-                                   margin, gravity)
+    base_low, base_high = train_accel_bounds(largest_of_others(f, MU_ENV, i, f[MU_ENV, i]),
+                                             load_share, margin, gravity)
+    low, high = base_low - f[BEYOND_LOW, i], base_high + f[BEYOND_HIGH, i]
     bounded_accel = sigma * min(max(sigma * accel, low), high)
     if f[F_STARTED, i] == 0.0:
         f[F_STARTED, i] = 1.0
@@ -199,6 +227,23 @@ def peak_axle(f, c, i, mu, mu_dot, motor_accel, torque_rate, torque_surge, torqu
     # after a torque step up the estimate overshoots and returns (d|mu|/dt < 0) while the
     # acceleration it implies is still high: no slip evidence while that transient lasts
     settled = abs(torque_surge) < blanking
+    # quiet running with the flag down (|mu| steady, the creep neither growing nor falling, no
+    # torque transient, and the wheel's acceleration holding still: by (6) a train's changes
+    # only with the adhesion and by TRAIN_JERK_DRIFT, so a wheel running slowly away past a
+    # flat peak is not quiet): the wheel runs with the train, whatever the bounds assumed
+    f[ACCEL_LAG, i] += (1.0 - math.exp(-h / steady_clear)) * (sigma * accel - f[ACCEL_LAG, i])
+    quiet = (not flag and counting and calm and settled and abs(mu_dot) < rate_thr
+             and not rising and not falling)
+    if quiet and f[QUIET_T, i] > 0.0 and abs(f[ACCEL_LAG, i] - f[QUIET_ACCEL, i]) <= \
+            0.5 * acc_thr + TRAIN_JERK_DRIFT * f[QUIET_T, i]:
+        f[QUIET_T, i] += h
+    elif quiet:
+        f[QUIET_T, i] = h
+        f[QUIET_ACCEL, i] = f[ACCEL_LAG, i]
+    else:
+        f[QUIET_T, i] = 0.0
+    if f[QUIET_T, i] >= QUIET_TIME:
+        widen_bounds(f, i, f[ACCEL_LAG, i], base_low, base_high, acc_thr, h, steady_clear)
     # after a change of torque ramp (a notch wound back up) the lagging T_L fakes a creep
     # acceleration of about surge_accel_gain x surge, in the direction of the surge: no slip
     # evidence while that could pass for a growing creep (a surge against the adhesion, the
