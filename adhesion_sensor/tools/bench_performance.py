@@ -20,6 +20,7 @@ from adhesion_sensor.tools.bench_node import INTERNALS, node_run, plant_speed
 from adhesion_sensor.tools.bench_replay import (
     RECORDING_KINDS,
     core_throughput,
+    estimate_only_command,
     replay_command,
     replay_memory,
     replay_throughput,
@@ -113,13 +114,19 @@ def run_performance(out: Path, soak_seconds: float, hold_seconds: float,
                 "medians. Target: <= 2x.\n")
             rbag = Path(tmp) / "reader"
             n = write_long_bag(rbag, 30.0, 1, 20000.0)
-            reads, commands = [], []
+            reads, commands, floors = [], [], []
             for _ in range(3):
                 reads.append(rosbags_read_command(rbag))
                 commands.append(replay_command(rbag)[0])
-            read, command = float(np.median(reads)), float(np.median(commands))
+                floors.append(estimate_only_command(n, 20000.0))
+            read, command, floor = (float(np.median(x)) for x in (reads, commands, floors))
             say(f"{n:,} messages: rosbags read {read:.2f} s, replay command {command:.2f} s: "
                 f"{command / read:.2f}x.")
+            say(f"\nThe floor under it: a process that only starts, imports, loads the kernels "
+                f"from numba's cache and estimates the same {n:,} samples from memory (no bag "
+                f"read, nothing written) takes {floor:.2f} s, {floor / read:.2f}x the rosbags "
+                f"read, leaving {max(2.0 * read - floor, 0.0):.2f} s of the 2x budget for "
+                f"reading, decoding and every output.")
             shutil.rmtree(rbag)
         if "kinds" in sections:
             say("\n## Replay command by recording kind (whole process, default outputs)\n")

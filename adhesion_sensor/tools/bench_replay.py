@@ -112,6 +112,29 @@ def rosbags_read_command(bag: Path) -> float:
     return time.perf_counter() - t0
 
 
+def estimate_only_command(messages: int, rate: float) -> float:
+    """Wall time [s] of a fresh process that does only what no replay can skip: start-up,
+    imports, the kernels from numba's cache and the estimator over ``messages`` samples of
+    one axle at ``rate`` [Hz] held in memory (config/observer.yaml; no bag read, nothing
+    written): the floor under the whole replay command."""
+    code = ("import sys, numpy as np\n"
+            "from adhesion_sensor.core.parameters import load_params_file, settings_from\n"
+            "from adhesion_sensor.core.pipeline import AdhesionPipeline\n"
+            "n, rate = int(sys.argv[2]), float(sys.argv[3])\n"
+            "pipeline = AdhesionPipeline(settings_from(load_params_file(sys.argv[1])))\n"
+            "t = np.arange(1, n + 1) / rate\n"
+            "angle, effort = 40.0 * t[:, None], np.full((n, 1), 2000.0)\n"
+            "names = ['axle_1_motor_joint']\n"
+            "pipeline.process(t[0], names, angle[0], effort[0])\n"
+            "for a in range(1, n, 8192):\n"
+            "    pipeline.process_block(t[a:a + 8192], names, angle[a:a + 8192], "
+            "effort[a:a + 8192])\n")
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-c", code, str(config_path("observer.yaml")),
+                    str(messages), str(rate)], check=True, capture_output=True)
+    return time.perf_counter() - t0
+
+
 def replay_throughput(bag: Path) -> tuple[float, ...]:
     """Messages/s of: rosbags' reader alone (raw bytes), the replay's reader alone (a plain
     sqlite3 bag straight from the file), decoding with rosbags, decoding with the fast
