@@ -313,3 +313,18 @@ def test_a_wheel_running_slowly_away_teaches_the_bounds_nothing():
     ramp = 0.3 + np.arange(1500) * H * 1.0
     drive(flag, 0.05, [0.0] * 1500, ramp)
     assert flag.state[BEYOND_HIGH, 0] == 0.0
+
+
+def test_a_wheel_slowing_as_the_torque_eases_does_not_drag_the_reference_down():
+    """A torque eased over 0.3 s: |mu| falls from 0.04 to 0.03 while the wheel slows from the
+    train's 0.3 m/s^2 to -0.3 m/s^2 (its creep falling back), then runs at the train's new
+    0.3 - g 0.01 m/s^2 with |mu| still easing. By (6) the train's acceleration fell by g 0.01
+    only; a reference that had followed the wheel down would read its return as a growing
+    creep with |mu| falling, a slip onset."""
+    flag = settled(mu=0.04, accel=0.3)
+    ease = np.linspace(0.3, -0.3, 300)
+    mu = np.linspace(0.04, 0.03, 300)
+    assert not drive(flag, mu, [-1 / 30] * 300, ease).any()
+    back = np.linspace(-0.3, 0.3 - 9.81 * 0.01, 100)
+    assert not drive(flag, np.linspace(0.03, 0.028, 100), [-0.02] * 100, back).any()
+    assert not drive(flag, 0.028, [-0.01] * 300, [0.3 - 9.81 * 0.012] * 300).any()

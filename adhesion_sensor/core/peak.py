@@ -4,7 +4,7 @@ By (7), d(mu)/dv_s = (d(mu)/dt) / (dv_s/dt). The flag (``kernels.peak_axle``, do
 it in the direction of the adhesion (traction and braking
 alike) from the estimated d(mu)/dt and a creep acceleration: the wheel's acceleration
 (T_m - T_L)/J_m r/R_g, delayed like d(mu)/dt, minus a reference of the train's acceleration
-that starts from the wheel's own, rises only as fast as g d|mu| allows and stays within
+that starts from the wheel's own, rises and falls only as fast as g d|mu| allows and stays within
 (|mu| + margin) g (eq. (6); |mu| of the axle that has the largest: the train is driven by all
 its axles, sum W <= M). Evidence thresholds are the fixed minima or ``noise_factor``
 times the noise measured on each signal. ``dwell`` spans at least

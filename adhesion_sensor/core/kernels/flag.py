@@ -30,6 +30,7 @@ from adhesion_sensor.core.kernels.layout import (
     C_STALL_TIME,
     C_STEADY_CLEAR,
     C_SURGE_ACCEL,
+    CLEAR_FALL,
     CLEAR_RISE,
     CLEAR_T,
     DIRECTION,
@@ -38,6 +39,7 @@ from adhesion_sensor.core.kernels.layout import (
     EXCURSION,
     F_AGE,
     F_STARTED,
+    FALL_BUDGET,
     FALL_ENV,
     FLAG,
     MU_AT_RISE,
@@ -102,7 +104,7 @@ def reset_flag(f, i):
                 F_AGE,
                 RATE_SLOW, RATE_NOISE, ACCEL_SLOW, ACCEL_NOISE, MU_ENV, BUDGET, FALL_ENV,
                 STALL_DV, STALL_DMU, EXCURSION, CLEAR_RISE, TORQUE_AT_RISE, MU_AT_RISE,
-                BEYOND_HIGH, BEYOND_LOW, QUIET_T, ACCEL_LAG, QUIET_ACCEL):
+                BEYOND_HIGH, BEYOND_LOW, QUIET_T, ACCEL_LAG, QUIET_ACCEL, FALL_BUDGET, CLEAR_FALL):
         f[row, i] = 0.0
 
 
@@ -331,11 +333,14 @@ def peak_axle(f, c, i, mu, mu_dot, motor_accel, torque_rate, torque_surge, torqu
         # (along the direction of the adhesion) by the budget (W n/M) g d|mu| accumulates
         # (W n/M = 1 when the train mass is unknown; decaying
         # over MU_ENVELOPE_DECAY) + TRAIN_JERK_DRIFT h, so a wheel that accelerates away
-        # while |mu| stalls or falls (a slip) cannot drag it along. It follows a falling
-        # acceleration only while the creep is not falling: a wheel decelerating back onto
-        # the curve (re-adhesion) does not drag it down.
+        # while |mu| stalls or falls (a slip) cannot drag it along. Likewise it may fall only
+        # by the budget the axles' fall of |mu| accumulates, (W n/M) g d|mu| + drift, and not
+        # while the creep is falling: a wheel decelerating back onto the curve (re-adhesion,
+        # also under a torque eased slowly enough that the tracker would keep pace with it)
+        # does not drag it down.
         step = sigma * (1.0 - math.exp(-h / reference_tc)) * (bounded_accel - f[REFERENCE, i])
         up = f[BUDGET, i] + TRAIN_JERK_DRIFT * h
+        down = f[FALL_BUDGET, i] + TRAIN_JERK_DRIFT * h
         if f[STEADY_T, i] >= steady_clear:
             pass    # steady running at a plausible acceleration: the wheel runs with the train
         elif not settled:
@@ -344,7 +349,10 @@ def peak_axle(f, c, i, mu, mu_dot, motor_accel, torque_rate, torque_surge, torqu
             step = up
         elif step < 0.0 and falling:
             step = 0.0
+        elif step < -down:
+            step = -down
         f[BUDGET, i] = max(0.0, f[BUDGET, i] - max(step, 0.0))
+        f[FALL_BUDGET, i] = max(0.0, f[FALL_BUDGET, i] - max(-step, 0.0))
         f[REFERENCE, i] += sigma * step
     # the train's acceleration grows with every axle's adhesion: by (6), d(a_t)/dt <=
     # g sum_j (W_j / M) d|mu_j|/dt <= (W n / M) g max_j d|mu_j|/dt. This axle counts
@@ -355,6 +363,11 @@ def peak_axle(f, c, i, mu, mu_dot, motor_accel, torque_rate, torque_surge, torqu
     rise = largest_of_others(f, CLEAR_RISE, i, max(magnitude_rate - rate_noise, 0.0))
     f[BUDGET, i] = (f[BUDGET, i] * math.exp(-h / MU_ENVELOPE_DECAY)
                     + load_share * gravity * rise * h)
+    # and falls only with their fall, counted alike
+    f[CLEAR_FALL, i] = max(-magnitude_rate - rate_thr, 0.0) if counting else 0.0
+    fall = largest_of_others(f, CLEAR_FALL, i, max(-magnitude_rate - rate_noise, 0.0))
+    f[FALL_BUDGET, i] = (f[FALL_BUDGET, i] * math.exp(-h / MU_ENVELOPE_DECAY)
+                         + load_share * gravity * fall * h)
     reference = sigma * f[REFERENCE, i]
     if reference < low or reference > high:
         f[REFERENCE, i] = sigma * min(max(reference, low), high)
