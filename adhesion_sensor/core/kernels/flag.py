@@ -132,6 +132,19 @@ def widen_bounds(f, i, along, low, high, clearance, h, time_constant):
 
 
 @jit
+def add_to_budget(f, i, budget_row, clear_row, rate, rate_thr, rate_noise, counting, gain, h):
+    """Add to what the reference may still move by along one sign (``budget_row``) the
+    largest axle's d|mu|/dt along it (``rate`` [1/s]) times ``gain`` = (W n / M) g
+    [m/s^2] over h [s], forgetting over MU_ENVELOPE_DECAY. This axle counts with its rate
+    beyond its noise level (noise is no adhesion: half of it would feed the budget, and so
+    the reference, on noisy sensors), the other axles with their clear rate only (beyond
+    their noise thresholds, ``clear_row``), as last seen."""
+    f[clear_row, i] = max(rate - rate_thr, 0.0) if counting else 0.0
+    largest = largest_of_others(f, clear_row, i, max(rate - rate_noise, 0.0))
+    f[budget_row, i] = f[budget_row, i] * math.exp(-h / MU_ENVELOPE_DECAY) + gain * largest * h
+
+
+@jit
 def largest_of_others(f, row, i, value):
     """The largest of ``value`` and of row ``row`` over the axles other than i (their last
     values: the flag's train-wide quantities)."""
@@ -354,20 +367,13 @@ def peak_axle(f, c, i, mu, mu_dot, motor_accel, torque_rate, torque_surge, torqu
         f[BUDGET, i] = max(0.0, f[BUDGET, i] - max(step, 0.0))
         f[FALL_BUDGET, i] = max(0.0, f[FALL_BUDGET, i] - max(-step, 0.0))
         f[REFERENCE, i] += sigma * step
-    # the train's acceleration grows with every axle's adhesion: by (6), d(a_t)/dt <=
-    # g sum_j (W_j / M) d|mu_j|/dt <= (W n / M) g max_j d|mu_j|/dt. This axle counts
-    # with its rise beyond its noise level (noise is no adhesion: the positive half of it fed
-    # the budget, and so the reference, on noisy sensors), the other axles with their clear
-    # rise only (beyond their noise thresholds), as last seen.
-    f[CLEAR_RISE, i] = max(magnitude_rate - rate_thr, 0.0) if counting else 0.0
-    rise = largest_of_others(f, CLEAR_RISE, i, max(magnitude_rate - rate_noise, 0.0))
-    f[BUDGET, i] = (f[BUDGET, i] * math.exp(-h / MU_ENVELOPE_DECAY)
-                    + load_share * gravity * rise * h)
-    # and falls only with their fall, counted alike
-    f[CLEAR_FALL, i] = max(-magnitude_rate - rate_thr, 0.0) if counting else 0.0
-    fall = largest_of_others(f, CLEAR_FALL, i, max(-magnitude_rate - rate_noise, 0.0))
-    f[FALL_BUDGET, i] = (f[FALL_BUDGET, i] * math.exp(-h / MU_ENVELOPE_DECAY)
-                         + load_share * gravity * fall * h)
+    # the train's acceleration grows (falls) with every axle's adhesion: by (6),
+    # d(a_t)/dt <= g sum_j (W_j / M) d|mu_j|/dt <= (W n / M) g max_j d|mu_j|/dt
+    gain = load_share * gravity
+    add_to_budget(f, i, BUDGET, CLEAR_RISE, magnitude_rate, rate_thr, rate_noise, counting,
+                  gain, h)
+    add_to_budget(f, i, FALL_BUDGET, CLEAR_FALL, -magnitude_rate, rate_thr, rate_noise,
+                  counting, gain, h)
     reference = sigma * f[REFERENCE, i]
     if reference < low or reference > high:
         f[REFERENCE, i] = sigma * min(max(reference, low), high)
