@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import pytest
 
+from adhesion_sensor.tools.bench_accuracy import sweep_case
 from adhesion_sensor.tools.replay_report import build_metrics
 from adhesion_sensor.tools.replay_run import replay
 
@@ -64,3 +65,12 @@ def test_notch_wound_down_and_back_up_never_flags(bags, settings):
     result = replay(bags / "notch_reversal", settings)
     for joint, m in build_metrics(result.series, result.truth).items():
         assert m["flag"]["rises"] == 0 and m["flag"]["stable_flagged_share"] == 0.0, joint
+
+
+def test_a_heavy_trains_noisy_ramp_through_the_peak_is_flagged_in_time():
+    """The accuracy sweep's torque ramp through the peak (a train of 4 x the axle load per
+    axle, 3 % torque noise): the wheel's noisy acceleration must not ratchet the reference
+    above the train's (its falls held to the budget of |mu|'s fall alone took detection from
+    91 to 201 ms)."""
+    row, = sweep_case("noise 3%", 1000.0, 4096, 0.03, ("smo",))
+    assert row["missed"] == 0 and row["flag_delay"] <= 0.15, row

@@ -56,8 +56,9 @@ def convergence_time(t, err, tol=0.005, hold=0.5) -> float:
     return float("nan")
 
 
-def sweep_case(label: str, rate: float, counts: int, noise: float) -> list[dict]:
-    """Metrics of every estimator on a simulated torque ramp through the peak with these
+def sweep_case(label: str, rate: float, counts: int, noise: float,
+               estimators: tuple[str, ...] = ESTIMATOR_NAMES) -> list[dict]:
+    """Metrics of each of ``estimators`` on a simulated torque ramp through the peak with these
     sensors (encoder counts per revolution, relative torque noise) at ``rate`` [Hz]."""
     data = dict(SWEEP_BASE, publish_rate=rate,
                 sensors={"encoder_counts": counts, "torque_noise_relative": noise, "seed": 11})
@@ -69,7 +70,7 @@ def sweep_case(label: str, rate: float, counts: int, noise: float) -> list[dict]
     theta = np.array([s.motor_angle for s in samples])
     torque = np.array([s.motor_torque for s in samples])
     rows = []
-    for name in ESTIMATOR_NAMES:
+    for name in estimators:
         est = AdhesionEstimator(settings_for(name).estimator, 1, 1.0 / rate)
         mu, md, flag, valid = (np.empty(len(t)) for _ in range(4))
         for k in range(len(t)):

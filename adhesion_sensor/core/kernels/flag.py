@@ -39,6 +39,7 @@ from adhesion_sensor.core.kernels.layout import (
     EXCURSION,
     F_AGE,
     F_STARTED,
+    FALL_BEYOND,
     FALL_BUDGET,
     FALL_ENV,
     FLAG,
@@ -95,6 +96,12 @@ TRAIN_JERK_DRIFT = 0.05
 #: which the bounds on the train's acceleration take in what the wheel shows
 #: (``widen_bounds``: gradient and running resistance beyond ``train_accel_margin``).
 QUIET_TIME = 0.5
+#: [-] share of the creep-acceleration threshold by which the reference may fall beyond the
+#: fall of |mu| within a steady clear time. Held to the budget alone, the reference could not
+#: come back from the noise the rise budget lets it follow (a heavy train's noisy ramp: 0.3-0.5
+#: m/s^2 above the train, detection 91 -> 201 ms); with the whole threshold, a wheel slowing
+#: as a torque is eased still dragged it far enough to read its return as a slip.
+FALL_NOISE_SHARE = 0.5
 
 
 @jit
@@ -104,7 +111,8 @@ def reset_flag(f, i):
                 F_AGE,
                 RATE_SLOW, RATE_NOISE, ACCEL_SLOW, ACCEL_NOISE, MU_ENV, BUDGET, FALL_ENV,
                 STALL_DV, STALL_DMU, EXCURSION, CLEAR_RISE, TORQUE_AT_RISE, MU_AT_RISE,
-                BEYOND_HIGH, BEYOND_LOW, QUIET_T, ACCEL_LAG, QUIET_ACCEL, FALL_BUDGET, CLEAR_FALL):
+                BEYOND_HIGH, BEYOND_LOW, QUIET_T, ACCEL_LAG, QUIET_ACCEL, FALL_BUDGET, CLEAR_FALL,
+                FALL_BEYOND):
         f[row, i] = 0.0
 
 
@@ -363,7 +371,13 @@ def peak_axle(f, c, i, mu, mu_dot, motor_accel, torque_rate, torque_surge, torqu
         elif step < 0.0 and falling:
             step = 0.0
         elif step < -down:
-            step = -down
+            # beyond the budget by at most FALL_NOISE_SHARE of the creep-acceleration
+            # threshold within a steady clear time: the tracker's own noise (which the rise
+            # budget lets it follow up), not a wheel slowing systematically
+            step = -down - min(-step - down,
+                               max(FALL_NOISE_SHARE * acc_thr - f[FALL_BEYOND, i], 0.0))
+        f[FALL_BEYOND, i] = (f[FALL_BEYOND, i] * math.exp(-h / steady_clear)
+                             + max(-step - down, 0.0))
         f[BUDGET, i] = max(0.0, f[BUDGET, i] - max(step, 0.0))
         f[FALL_BUDGET, i] = max(0.0, f[FALL_BUDGET, i] - max(-step, 0.0))
         f[REFERENCE, i] += sigma * step
