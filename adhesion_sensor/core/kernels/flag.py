@@ -127,29 +127,29 @@ def train_accel_bounds(mu_envelope, load_share, margin, gravity):
 
 
 @jit
-def widen_bounds(f, i, along, low, high, clearance, h, time_constant):
+def widen_bounds(f, i, along, low, high, clearance, k):
     """Learn how far the train's acceleration ``along`` the adhesion [m/s^2] lies beyond the
     bounds [low, high] of ``train_accel_bounds`` in quiet running (flag down, |mu| and the
     creep steady: the wheel runs with the train), i.e. the gradient and running resistance
     beyond ``train_accel_margin`` (a light engine's drag at speed, a steep line). The widened
-    bounds clear that acceleration by ``clearance`` (its noise threshold); learnt over
-    ``time_constant`` [s] while quiet, held otherwise."""
-    k = 1.0 - math.exp(-h / time_constant)
+    bounds clear that acceleration by ``clearance`` (its noise threshold); learnt by the share
+    ``k`` of a sample's time over the learning time constant while quiet, held otherwise."""
     f[BEYOND_HIGH, i] += k * (max(along + clearance - high, 0.0) - f[BEYOND_HIGH, i])
     f[BEYOND_LOW, i] += k * (max(low - along + clearance, 0.0) - f[BEYOND_LOW, i])
 
 
 @jit
-def add_to_budget(f, i, budget_row, clear_row, rate, rate_thr, rate_noise, counting, gain, h):
+def add_to_budget(f, i, budget_row, clear_row, rate, rate_thr, rate_noise, counting, gain, h,
+                  decay):
     """Add to what the reference may still move by along one sign (``budget_row``) the
     largest axle's d|mu|/dt along it (``rate`` [1/s]) times ``gain`` = (W n / M) g
-    [m/s^2] over h [s], forgetting over MU_ENVELOPE_DECAY. This axle counts with its rate
-    beyond its noise level (noise is no adhesion: half of it would feed the budget, and so
-    the reference, on noisy sensors), the other axles with their clear rate only (beyond
-    their noise thresholds, ``clear_row``), as last seen."""
+    [m/s^2] over h [s], forgetting by ``decay`` (over MU_ENVELOPE_DECAY). This axle counts
+    with its rate beyond its noise level (noise is no adhesion: half of it would feed the
+    budget, and so the reference, on noisy sensors), the other axles with their clear rate
+    only (beyond their noise thresholds, ``clear_row``), as last seen."""
     f[clear_row, i] = max(rate - rate_thr, 0.0) if counting else 0.0
     largest = largest_of_others(f, clear_row, i, max(rate - rate_noise, 0.0))
-    f[budget_row, i] = f[budget_row, i] * math.exp(-h / MU_ENVELOPE_DECAY) + gain * largest * h
+    f[budget_row, i] = f[budget_row, i] * decay + gain * largest * h
 
 
 @jit
@@ -208,7 +208,9 @@ def peak_axle(f, c, i, mu, mu_dot, motor_accel, torque_rate, torque_surge, torqu
             f[ACCEL_LAG, i] = drive * accel
         f[DIRECTION, i] = drive
     sigma = f[DIRECTION, i]
-    f[MU_ENV, i] = max(abs(mu), f[MU_ENV, i] * math.exp(-h / MU_ENVELOPE_DECAY))
+    envelope_decay = math.exp(-h / MU_ENVELOPE_DECAY)
+    steady_decay = math.exp(-h / steady_clear)
+    f[MU_ENV, i] = max(abs(mu), f[MU_ENV, i] * envelope_decay)
     # the train is driven by every axle: the bounds take the largest recent |mu| of them all
     # (the others' as last seen)
     base_low, base_high = train_accel_bounds(largest_of_others(f, MU_ENV, i, f[MU_ENV, i]),
@@ -254,7 +256,7 @@ def peak_axle(f, c, i, mu, mu_dot, motor_accel, torque_rate, torque_surge, torqu
     # torque transient, and the wheel's acceleration holding still: by (6) a train's changes
     # only with the adhesion and by TRAIN_JERK_DRIFT, so a wheel running slowly away past a
     # flat peak is not quiet): the wheel runs with the train, whatever the bounds assumed
-    f[ACCEL_LAG, i] += (1.0 - math.exp(-h / steady_clear)) * (sigma * accel - f[ACCEL_LAG, i])
+    f[ACCEL_LAG, i] += (1.0 - steady_decay) * (sigma * accel - f[ACCEL_LAG, i])
     quiet = (not flag and counting and calm and settled and abs(mu_dot) < rate_thr
              and not rising and not falling)
     if quiet and f[QUIET_T, i] > 0.0 and abs(f[ACCEL_LAG, i] - f[QUIET_ACCEL, i]) <= \
@@ -266,7 +268,7 @@ def peak_axle(f, c, i, mu, mu_dot, motor_accel, torque_rate, torque_surge, torqu
     else:
         f[QUIET_T, i] = 0.0
     if f[QUIET_T, i] >= QUIET_TIME:
-        widen_bounds(f, i, f[ACCEL_LAG, i], base_low, base_high, acc_thr, h, steady_clear)
+        widen_bounds(f, i, f[ACCEL_LAG, i], base_low, base_high, acc_thr, 1.0 - steady_decay)
     # after a change of torque ramp (a notch wound back up) the lagging T_L fakes a creep
     # acceleration of about surge_accel_gain x surge, in the direction of the surge: no slip
     # evidence while that could pass for a growing creep (a surge against the adhesion, the
@@ -376,8 +378,7 @@ def peak_axle(f, c, i, mu, mu_dot, motor_accel, torque_rate, torque_surge, torqu
             # budget lets it follow up), not a wheel slowing systematically
             step = -down - min(-step - down,
                                max(FALL_NOISE_SHARE * acc_thr - f[FALL_BEYOND, i], 0.0))
-        f[FALL_BEYOND, i] = (f[FALL_BEYOND, i] * math.exp(-h / steady_clear)
-                             + max(-step - down, 0.0))
+        f[FALL_BEYOND, i] = f[FALL_BEYOND, i] * steady_decay + max(-step - down, 0.0)
         f[BUDGET, i] = max(0.0, f[BUDGET, i] - max(step, 0.0))
         f[FALL_BUDGET, i] = max(0.0, f[FALL_BUDGET, i] - max(-step, 0.0))
         f[REFERENCE, i] += sigma * step
@@ -385,9 +386,9 @@ def peak_axle(f, c, i, mu, mu_dot, motor_accel, torque_rate, torque_surge, torqu
     # d(a_t)/dt <= g sum_j (W_j / M) d|mu_j|/dt <= (W n / M) g max_j d|mu_j|/dt
     gain = load_share * gravity
     add_to_budget(f, i, BUDGET, CLEAR_RISE, magnitude_rate, rate_thr, rate_noise, counting,
-                  gain, h)
+                  gain, h, envelope_decay)
     add_to_budget(f, i, FALL_BUDGET, CLEAR_FALL, -magnitude_rate, rate_thr, rate_noise,
-                  counting, gain, h)
+                  counting, gain, h, envelope_decay)
     reference = sigma * f[REFERENCE, i]
     if reference < low or reference > high:
         f[REFERENCE, i] = sigma * min(max(reference, low), high)
