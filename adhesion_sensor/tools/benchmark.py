@@ -165,6 +165,10 @@ def main(argv: list[str] | None = None) -> int:
     calib.add_argument("--runs", type=int, default=100)
     calib.add_argument("--seed", type=int, default=2026)
     calib.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    calib.add_argument("--cache", type=Path, default=None,
+                       help="keep the commissioning bags in this folder and reuse them "
+                            "(re-scoring a calibration change then takes seconds per "
+                            "vehicle; empty it after changing the simulator)")
     calib.add_argument("--out", type=Path, default=Path("results"))
     survey = sub.add_parser("survey", help="fleet survey: 1 and 2 workers, memory, validation")
     survey.add_argument("--fleet", type=Path, default=Path("build/fleet"),
@@ -193,7 +197,7 @@ def main(argv: list[str] | None = None) -> int:
         run_campaign_command(args)
     elif args.what == "calibration":
         from adhesion_sensor.tools.calibration_bench import run_calibration
-        run_calibration(args.out, args.runs, args.seed, args.workers)
+        run_calibration(args.out, args.runs, args.seed, args.workers, args.cache)
     elif args.what == "survey":
         from adhesion_sensor.tools.survey_benchmark import run_survey_benchmark
         run_survey_benchmark(args.fleet, args.out, args.figures)

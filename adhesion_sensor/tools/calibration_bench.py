@@ -13,6 +13,9 @@ calibrated value's error and whether its 95 % interval holds the plant's value.
 
 from __future__ import annotations
 
+import hashlib
+import json
+import shutil
 import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -88,16 +91,31 @@ def datasheet(vehicle: dict, seed: int, index: int) -> dict[str, float]:
     return {name: vehicle[name] * float(rng.uniform(*ERRORS[name])) for name in ERRORS}
 
 
-def run_one(seed: int, index: int) -> list[dict]:
-    """Simulate, calibrate and score vehicle (seed, index): one row per axle and value."""
+def commissioning_bag(data: dict, folder: Path) -> Path:
+    """The bag of commissioning scenario ``data`` in ``folder``, written unless a bag of the
+    same scenario is there (named by a hash of ``data``; the simulator's code is not part of
+    the name: empty the folder after changing it)."""
     from adhesion_sim.offline import write_scenario_bag
     from adhesion_sim.scenario import parse_scenario
+    key = hashlib.sha256(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest()
+    bag = folder / f"{data['name']}_{key[:12]}"
+    if not bag.exists():
+        partial = folder / f"{bag.name}.partial"
+        shutil.rmtree(partial, ignore_errors=True)
+        folder.mkdir(parents=True, exist_ok=True)
+        write_scenario_bag(parse_scenario(data, data["name"]), partial, truth=False)
+        partial.replace(bag)
+    return bag
+
+
+def run_one(seed: int, index: int, cache: Path | None = None) -> list[dict]:
+    """Simulate, calibrate and score vehicle (seed, index): one row per axle and value.
+    ``cache``: keep the commissioning bag in this folder and reuse it (``commissioning_bag``)."""
     data = commissioning_run(seed, index)
     vehicle = data["vehicle"]
     datasheet_values = datasheet(vehicle, seed, index)
     with tempfile.TemporaryDirectory() as tmp:
-        bag = Path(tmp) / "bag"
-        write_scenario_bag(parse_scenario(data, data["name"]), bag, truth=False)
+        bag = commissioning_bag(data, Path(tmp) if cache is None else Path(cache))
         result = calibrate([bag], {**datasheet_values, "gear_ratio": vehicle["gear_ratio"],
                                    "axle_load": vehicle["axle_load"],
                                    "expected_rate": data["publish_rate"]})
@@ -119,14 +137,16 @@ def run_one(seed: int, index: int) -> list[dict]:
     return rows
 
 
-def run_calibration(out: Path, runs: int, seed: int, workers: int) -> None:
-    """Run ``runs`` commissioning vehicles on ``workers`` processes; writes
-    ``out``/calibration.md and .csv."""
+def run_calibration(out: Path, runs: int, seed: int, workers: int,
+                    cache: Path | None = None) -> None:
+    """Run ``runs`` commissioning vehicles on ``workers`` processes (``cache``: ``run_one``);
+    writes ``out``/calibration.md and .csv."""
     import csv
     t0 = time.perf_counter()
     rows: list[dict] = []
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        for done, part in enumerate(pool.map(run_one, [seed] * runs, range(runs)), 1):
+        for done, part in enumerate(pool.map(run_one, [seed] * runs, range(runs),
+                                                      [cache] * runs), 1):
             rows += part
             if done % 10 == 0:
                 print(f"  {done}/{runs} vehicles ({time.perf_counter() - t0:.0f} s)", flush=True)
@@ -137,8 +157,10 @@ def run_calibration(out: Path, runs: int, seed: int, workers: int) -> None:
         writer.writerows(rows)
     text = report(rows, f"`adhesion-benchmark calibration --runs {runs} --seed {seed}` on "
                         f"{machine()}, {time.strftime('%Y-%m-%d')}, "
-                        f"{time.perf_counter() - t0:.0f} s (simulation, bag writing and "
-                        f"calibration of every run, {workers} processes).")
+                        f"{time.perf_counter() - t0:.0f} s ("
+                        + ("simulation, bag writing and " if cache is None else
+                           "bags reused from --cache where there, else simulated and written; ")
+                        + f"calibration of every run, {workers} processes).")
     (out / "calibration.md").write_text(text)
     print(text)
 
