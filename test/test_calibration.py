@@ -69,6 +69,21 @@ def test_inertia_window_recovers_eq_3_in_closed_form():
     assert np.isnan(cal.inertia_window(t, np.array(samples), np.full_like(t, 6000.0))[0])
 
 
+def test_windows_combine_without_favouring_the_low_readings():
+    """Windows whose fits err additively in 1/J_m (as eq. (3)'s fit is linear in it), at
+    15 % of it: their combination lands on J_m within 1 % (four standard errors). A mean of
+    J_m weighted by errors proportional to each reading favours the low ones (-6 % here)."""
+    rng = np.random.default_rng(7)
+    j_m, share, n = 40.0, 0.15, 4000
+    inverse = (1.0 + share * rng.standard_normal(n)) / j_m
+    readings, errors = 1.0 / inverse, share / j_m / inverse ** 2
+    estimate = cal.combine(readings, errors, n * cal.WINDOW)
+    assert estimate.value == pytest.approx(j_m, rel=0.01)
+    assert estimate.ci95 == pytest.approx(1.96 * share * j_m / np.sqrt(n), rel=0.1)
+    assert estimate.windows == n
+    assert cal.combine([j_m] * 3, [0.0] * 3, 0.6).value == pytest.approx(j_m)
+
+
 def test_only_a_step_excites_the_fit():
     """The torque's departure from a quadratic over the window: a 20 % step shows about 0.04
     of the range; a ramp (an eased torque, which only the torque noise would make

@@ -24,10 +24,13 @@ T_L's time constant J_m / beta in following the creep). A window counts when
   branch, or on a flat curve). On a stable branch the creep follows the torque within 1-3 ms
   and the fit reads the train's reflected mass instead;
 - J_m's standard error is below MAX_RELATIVE_ERROR of it.
-Each window's standard error is widened by MODEL_ERROR in quadrature (the scatter of windows
-of one axle beyond their standard errors on the commissioning benchmark). Windows are
-combined by inverse variance, the interval widened by their scatter (Birge ratio) where it
-exceeds their errors; an axle is calibrated when its 95 % interval is within MAX_INTERVAL.
+Windows are combined in 1/J_m, the unknown each fit is linear in, so that its error is
+additive there (a mean of J_m itself, weighted by errors proportional to each window's J_m,
+would favour the windows that read low). Each window's standard error of 1/J_m is widened in
+quadrature by MODEL_ERROR of the windows' median (the scatter of one axle's windows beyond
+their standard errors on the commissioning benchmark); the inverse-variance mean's interval
+is widened by their scatter (Birge ratio) where it exceeds their errors. An axle is
+calibrated when its 95 % interval is within MAX_INTERVAL.
 
 **r** (eq. (1), v_d = omega r / R_g). With v_s small, the distance the train runs equals the
 wheel's: r = R_g D / (theta_end - theta_start). D is summed from the chords between GNSS fixes
@@ -144,21 +147,26 @@ def inertia_centres(t: np.ndarray, torque: np.ndarray) -> list[int]:
 
 
 def combine(values: list[float], sigmas: list[float], basis: float) -> Estimate:
-    """Inverse-variance mean with a 95 % interval, widened by the scatter (Birge ratio)."""
-    v, s = np.asarray(values), np.asarray(sigmas)
-    w = 1.0 / s ** 2
-    mean = float((w * v).sum() / w.sum())
+    """J_m [kg m^2] with a 95 % interval from windows' J_m and the standard errors of their
+    fits (module docstring): the inverse-variance mean of 1/J_m, each window's error widened
+    by MODEL_ERROR of the windows' median in quadrature, the interval widened by the scatter
+    (Birge ratio)."""
+    j, s = np.asarray(values, float), np.asarray(sigmas, float)
+    inverse = 1.0 / j
+    model = MODEL_ERROR * float(np.median(inverse))
+    w = 1.0 / ((s / j ** 2) ** 2 + model ** 2)
+    mean = float((w * inverse).sum() / w.sum())
     sigma = float(np.sqrt(1.0 / w.sum()))
-    if len(v) > 1:
-        birge = float(np.sqrt((w * (v - mean) ** 2).sum() / (len(v) - 1)))
+    if len(j) > 1:
+        birge = float(np.sqrt((w * (inverse - mean) ** 2).sum() / (len(j) - 1)))
         sigma *= max(1.0, birge)
-    return Estimate(mean, Z95 * sigma, len(v), basis)
+    return Estimate(1.0 / mean, Z95 * sigma / mean ** 2, len(j), basis)
 
 
 def inertia_windows(t: np.ndarray, theta: np.ndarray, torque: np.ndarray,
                     after: float = -np.inf, taken: np.ndarray | None = None
                     ) -> tuple[list[tuple[float, float]], float]:
-    """(J_m, standard error with MODEL_ERROR) of every window of one axle's samples (stamps
+    """(J_m, its fit's standard error) of every window of one axle's samples (stamps
     [s], unwrapped angle [rad], torque [N m]; ``taken``: False where a sample was rejected,
     whose windows are skipped) centred after ``after`` [s] that passes the module docstring's
     tests, and the stamp of the last centre tried (``after`` if none); ``combine`` the
@@ -177,7 +185,7 @@ def inertia_windows(t: np.ndarray, theta: np.ndarray, torque: np.ndarray,
             continue
         j, sigma, coupling = inertia_window(t[window], theta[window], torque[window])
         if np.isfinite(j) and abs(coupling) <= COUPLING and sigma < MAX_RELATIVE_ERROR * j:
-            out.append((j, float(np.hypot(sigma, MODEL_ERROR * j))))
+            out.append((j, float(sigma)))
     return out, last
 
 

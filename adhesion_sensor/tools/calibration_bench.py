@@ -6,7 +6,8 @@ weight transfer, axles, curve family, encoder, torque noise, stamp jitter; recor
 up to MAX_RATE) and drives the commissioning run of ``commissioning_run``: COAST seconds
 coasting from 30 m/s with GNSS (2 m RMS per axis at 10 Hz), then a slip test on a wet section:
 the torque 15 % above the wet peak (at 15 m/s, and with the torque that accelerates the train
-with the wheel), six 20 % torque cuts while the wheels slip, eased off. The observer starts
+with the wheel), twelve 20 % torque cuts of 0.25 s every 0.5 s while the wheels slip, eased
+off. The observer starts
 from a datasheet off by J_m x U(0.7, 1.3) and r x U(0.96, 1.04); the report gives each
 calibrated value's error and whether its 95 % interval holds the plant's value.
 """
@@ -33,8 +34,10 @@ MAX_RATE = 1000.0   # [Hz] commissioning recordings are made at most this fast
 GNSS_NOISE = 2.0    # [m] RMS per axis
 SLIP = 1.15         # [-] slip-test torque over the wet peak (with the train's acceleration)
 SLOWEST = 15.0      # [m/s] the wet peak taken at this speed (the coast ends above it)
-CUTS = 6            # torque cuts in the slip test, 0.2 s each, 0.4 s apart
+CUTS = 12           # torque cuts in the slip test
 CUT = 0.2           # [-] share of the torque each cut takes off
+CUT_LENGTH = 0.25   # [s] each cut, and the slip between two cuts: every edge is more than
+CUT_PERIOD = 0.5    # [s] calibration.WINDOW from the next, so each gives a J_m window
 ERRORS = {"motor_inertia": (0.7, 1.3), "wheel_radius": (0.96, 1.04)}
 BARS = {"motor_inertia": 0.05, "wheel_radius": 0.005}
 
@@ -56,8 +59,9 @@ def commissioning(vehicle: dict, model: str, coast: float = COAST, speed: float 
     points = [[0.0, 0.0], [t, 0.0], [t + 0.5, slip], [t + 1.0, slip]]
     t += 1.0
     for _ in range(CUTS):
-        points += [[t + 0.01, cut], [t + 0.2, cut], [t + 0.21, slip], [t + 0.4, slip]]
-        t += 0.4
+        points += [[t + 0.01, cut], [t + CUT_LENGTH, cut], [t + CUT_LENGTH + 0.01, slip],
+                   [t + CUT_PERIOD, slip]]
+        t += CUT_PERIOD
     points += [[t + 0.3, 0.0], [t + 3.0, 0.0]]
     return {"duration": t + 3.0, "publish_from": 0.0, "initial_speed": speed,
             "gradient": 0.0, "vehicle": vehicle, "adhesion_model": model,
