@@ -7,9 +7,9 @@ up to MAX_RATE) and drives the commissioning run of ``commissioning_run``: COAST
 coasting from 30 m/s with GNSS (2 m RMS per axis at 10 Hz), then a slip test on a wet section:
 the torque 15 % above the wet peak (at 15 m/s, and with the torque that accelerates the train
 with the wheel), twelve 20 % torque cuts of 0.25 s every 0.5 s while the wheels slip, eased
-off. The observer starts
-from a datasheet off by J_m x U(0.7, 1.3) and r x U(0.96, 1.04); the report gives each
-calibrated value's error and whether its 95 % interval holds the plant's value.
+off. The observer starts from a datasheet off by J_m x U(0.7, 1.3) and r x U(0.96, 1.04); the
+report gives each calibrated value's error and whether its 95 % interval holds the plant's
+value.
 """
 
 from __future__ import annotations
@@ -95,14 +95,19 @@ def datasheet(vehicle: dict, seed: int, index: int) -> dict[str, float]:
     return {name: vehicle[name] * float(rng.uniform(*ERRORS[name])) for name in ERRORS}
 
 
+def cached_bag_path(data: dict, folder: Path) -> Path:
+    """Where ``commissioning_bag`` keeps the bag of scenario ``data`` in ``folder``."""
+    key = hashlib.sha256(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest()
+    return folder / f"{data['name']}_{key[:12]}"
+
+
 def commissioning_bag(data: dict, folder: Path) -> Path:
     """The bag of commissioning scenario ``data`` in ``folder``, written unless a bag of the
     same scenario is there (named by a hash of ``data``; the simulator's code is not part of
     the name: empty the folder after changing it)."""
     from adhesion_sim.offline import write_scenario_bag
     from adhesion_sim.scenario import parse_scenario
-    key = hashlib.sha256(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest()
-    bag = folder / f"{data['name']}_{key[:12]}"
+    bag = cached_bag_path(data, folder)
     if not bag.exists():
         partial = folder / f"{bag.name}.partial"
         shutil.rmtree(partial, ignore_errors=True)
@@ -147,6 +152,8 @@ def run_calibration(out: Path, runs: int, seed: int, workers: int,
     writes ``out``/calibration.md and .csv."""
     import csv
     t0 = time.perf_counter()
+    reused = 0 if cache is None else sum(
+        cached_bag_path(commissioning_run(seed, i), Path(cache)).exists() for i in range(runs))
     rows: list[dict] = []
     with ProcessPoolExecutor(max_workers=workers) as pool:
         for done, part in enumerate(pool.map(run_one, [seed] * runs, range(runs),
@@ -161,10 +168,9 @@ def run_calibration(out: Path, runs: int, seed: int, workers: int,
         writer.writerows(rows)
     text = report(rows, f"`adhesion-benchmark calibration --runs {runs} --seed {seed}` on "
                         f"{machine()}, {time.strftime('%Y-%m-%d')}, "
-                        f"{time.perf_counter() - t0:.0f} s ("
-                        + ("simulation, bag writing and " if cache is None else
-                           "bags reused from --cache where there, else simulated and written; ")
-                        + f"calibration of every run, {workers} processes).")
+                        f"{time.perf_counter() - t0:.0f} s (simulation and bag writing of "
+                        f"{runs - reused} runs, {reused} bags read from --cache; calibration "
+                        f"of every run, {workers} processes).")
     (out / "calibration.md").write_text(text)
     print(text)
 
