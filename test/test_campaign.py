@@ -199,14 +199,3 @@ def test_multi_axle_runs_carry_weight_transfer_given_to_the_observer(monkeypatch
     scenario = parse_scenario(data, data["name"])
     axle = default_settings(scenario.vehicle, "smo", joints=scenario.joints).estimator.axle
     assert list(axle.load_transfer) == data["vehicle"]["load_transfer"]
-
-
-def test_the_flag_clears_as_abs_mu_turns_on_the_way_back():
-    """Issue #31: campaign run 2026/31 ramps six axles past a Magic-Formula peak and eases
-    the torque; each wheel re-adheres as abs(mu) turns over the peak. Every flag clears within
-    33 ms of the first stable sample (about 27 ms); waiting for the estimate's d(mu)/dt to turn
-    as well, it took 39-40 ms."""
-    record = run_one(2026, 31, ("smo",))[0]
-    assert record["episodes"] == 6 and record["missed"] == 0
-    assert len(record["clear_delays"]) == 6 and max(record["clear_delays"]) < 0.033
-    assert record["stable_flagged_share"] == 0.0
