@@ -45,7 +45,6 @@ from adhesion_sensor.core.kernels.layout import (
     FLAG,
     MU_AT_RISE,
     MU_ENV,
-    MU_TOP,
     QUIET_ACCEL,
     QUIET_T,
     RAISE_T,
@@ -103,14 +102,6 @@ QUIET_TIME = 0.5
 #: m/s^2 above the train, detection 91 -> 201 ms); with the whole threshold, a wheel slowing
 #: as a torque is eased still dragged it far enough to read its return as a slip.
 FALL_NOISE_SHARE = 0.5
-#: [-] fall of |mu| below its recent top while the creep falls with the flag up (``MU_TOP``)
-#: that shows the wheel back over the peak, on the stable branch (re-adhesion evidence; the
-#: estimate's d|mu|/dt turns 10-40 ms later than |mu| itself), at least the fall a rate at
-#: its threshold makes in TOP_TIME.
-TOP_DROP = 0.05
-#: [s] memory of that top: a slow fall of |mu| over seconds, as in a slide while the rail
-#: turns bad, shows no top (seed 7 run 25, with a top that never forgot: cleared mid-slide).
-TOP_TIME = 0.1
 
 
 @jit
@@ -121,7 +112,7 @@ def reset_flag(f, i):
                 RATE_SLOW, RATE_NOISE, ACCEL_SLOW, ACCEL_NOISE, MU_ENV, BUDGET, FALL_ENV,
                 STALL_DV, STALL_DMU, EXCURSION, CLEAR_RISE, TORQUE_AT_RISE, MU_AT_RISE,
                 BEYOND_HIGH, BEYOND_LOW, QUIET_T, ACCEL_LAG, QUIET_ACCEL, FALL_BUDGET, CLEAR_FALL,
-                FALL_BEYOND, MU_TOP):
+                FALL_BEYOND):
         f[row, i] = 0.0
 
 
@@ -289,15 +280,7 @@ def peak_axle(f, c, i, mu, mu_dot, motor_accel, torque_rate, torque_surge, torqu
     # (d|mu|/dt -+ rate_thr) / (d|v_s|/dt -+ acc_thr).
     # |mu| falls, the creep grows
     onset = shrinks and rising and settled and ramp_settled and not rebounding
-    # the recent top of |mu| while the creep falls with the flag up: coming back over the
-    # peak |mu| rises until the wheel crosses it, then falls along the stable branch
-    top_decay = math.exp(-h / TOP_TIME)
-    f[MU_TOP, i] = max(abs(mu), top_decay * f[MU_TOP, i] + (1.0 - top_decay) * abs(mu)) \
-        if flag and falling else abs(mu)
-    past_top = flag and falling and abs(mu) < f[MU_TOP, i] - max(
-        TOP_DROP * f[MU_TOP, i], rate_thr * TOP_TIME)
-    # ... or |mu| recovers as the creep falls
-    negative = onset or (grows and falling and not past_top)
+    negative = onset or (grows and falling)     # ... or |mu| recovers as the creep falls
     # |mu| and the creep move together along a clearly positive slope, or |mu| moves while
     # the wheel keeps pace with the train (a steep, i.e. stable, part of the curve), or the
     # torque was eased: below EASED_SHARE of its value at the rise, with |mu| below that share
@@ -337,8 +320,7 @@ def peak_axle(f, c, i, mu, mu_dot, motor_accel, torque_rate, torque_surge, torqu
     # re-adhesion, also while the torque is still being eased (the slope evidence above waits
     # for the torque to settle): the torque below READHESION_SHARE of its value at the rise,
     # the creep falling and back below its value then, |mu| falling unless the torque moves
-    readhered = (flag and falling and f[EXCURSION, i] < 0.0
-                 and (shrinks or past_top or not calm)
+    readhered = (flag and falling and f[EXCURSION, i] < 0.0 and (shrinks or not calm)
                  and sigma * torque < READHESION_SHARE * f[TORQUE_AT_RISE, i])
     f[CLEAR_T, i] = f[CLEAR_T, i] + h if (positive or readhered) and not negative else 0.0
     f[STEADY_T, i] = f[STEADY_T, i] + h if steady and not negative else 0.0

@@ -81,20 +81,18 @@ S_Z0, S_Z1, S_Z2, S_LOAD, S_RATE = range(len(STO_ROWS))
 #: ``accel_lag`` the wheel's acceleration along the adhesion (lagged), ``quiet_accel`` that
 #: when the quiet run began; ``rise_budget`` / ``fall_budget`` what the reference may still
 #: rise or fall by (``clear_rise`` / ``clear_fall``: each axle's |mu| rate beyond its noise),
-#: ``fall_beyond`` how far it has recently fallen beyond its budget; ``mu_top`` the largest
-#: |mu| while the creep has been falling with the flag up.
+#: ``fall_beyond`` how far it has recently fallen beyond its budget.
 FLAG_ROWS = ("flag", "started", "reference", "stall_time", "envelope_up", "envelope_down",
              "raise_time", "clear_time", "steady_time", "direction", "age", "rate_slow",
              "rate_noise", "accel_slow", "accel_noise", "mu_envelope", "rise_budget",
              "fall_envelope", "stall_creep", "stall_mu", "excursion", "clear_rise",
              "torque_at_rise", "mu_at_rise", "beyond_high", "beyond_low", "quiet_time",
-             "accel_lag", "quiet_accel", "fall_budget", "clear_fall", "fall_beyond",
-             "mu_top")
+             "accel_lag", "quiet_accel", "fall_budget", "clear_fall", "fall_beyond")
 FLAG, F_STARTED, REFERENCE, STALL_T, ENV_UP, ENV_DOWN, RAISE_T, CLEAR_T, STEADY_T, \
     DIRECTION, F_AGE, RATE_SLOW, RATE_NOISE, ACCEL_SLOW, ACCEL_NOISE, MU_ENV, BUDGET, \
     FALL_ENV, STALL_DV, STALL_DMU, EXCURSION, CLEAR_RISE, TORQUE_AT_RISE, MU_AT_RISE, \
     BEYOND_HIGH, BEYOND_LOW, QUIET_T, ACCEL_LAG, QUIET_ACCEL, FALL_BUDGET, CLEAR_FALL, \
-    FALL_BEYOND, MU_TOP = range(33)
+    FALL_BEYOND = range(32)
 
 #: Flag configuration rows, one column per axle (PeakFlagConfig fields plus r / R_g, g, the
 #: surge gain and W / train mass per axle).
