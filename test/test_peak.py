@@ -201,6 +201,20 @@ def test_a_torque_surge_blocks_slip_evidence():
     assert drive(flag, 0.11, [-0.05] * 30, [2.0] * 30).any()
 
 
+def test_a_surge_blanks_only_the_creep_growth_it_could_fake():
+    """After a change of torque ramp the lagging T_L fakes about surge_accel_gain x surge of
+    creep acceleration: growth within that fake (plus the threshold) is no slip evidence, but
+    a creep growing far faster is, or a light motor's gain on the surge's noise flicker
+    blanks real slips (campaign run 2026/69: up to 110 ms)."""
+    gain, surge = 10.0, 0.05     # a fake of 0.5 m/s^2, beyond the 0.3 m/s^2 threshold
+    flag = PeakFlag(PeakFlagConfig(), 1, K, surge_accel_gain=gain)
+    n = int(PeakFlagConfig().settle_time / H) + 200
+    assert not drive(flag, 0.11, [0.0] * n, [0.25] * n).any()
+    assert not drive(flag, 0.11, [-0.05] * 100, [0.25 + 0.7] * 100, surge=surge).any()
+    raised = drive(flag, 0.11, [-0.05] * 30, [0.25 + 3.0] * 30, surge=surge)
+    assert raised[-1] and not raised[:5].any()
+
+
 def test_steady_operating_point_clears():
     flag = settled(PeakFlagConfig(steady_clear_time=0.3))
     drive(flag, 0.11, [-0.1] * 50, [3.0] * 50)

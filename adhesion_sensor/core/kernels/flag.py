@@ -272,8 +272,12 @@ def peak_axle(f, c, i, mu, mu_dot, motor_accel, torque_rate, torque_surge, torqu
     # after a change of torque ramp (a notch wound back up) the lagging T_L fakes a creep
     # acceleration of about surge_accel_gain x surge, in the direction of the surge: no slip
     # evidence while that could pass for a growing creep (a surge against the adhesion, the
-    # torque eased, fakes none; the reference still tracks: the transient is slow)
-    ramp_settled = c[C_SURGE_ACCEL, i] * sigma * torque_surge < acc_thr
+    # torque eased, fakes none; the reference still tracks: the transient is slow), unless
+    # the creep grows by more than the threshold beyond it: torque noise makes the surge
+    # flicker, and a light motor's gain turns that flicker into fakes beyond the threshold,
+    # which blanked real slips for up to 100 ms
+    fake_growth = c[C_SURGE_ACCEL, i] * sigma * torque_surge
+    ramp_settled = fake_growth < acc_thr or creep_accel - fake_growth > acc_thr
     plausible = low <= sigma * accel <= high    # the wheel moves as a train can
     # The slope d|mu|/d|v_s| = (d|mu|/dt) / (d|v_s|/dt), eq. (7), read with the noise margins:
     # while the creep grows (rising), the evidence bounds it between
