@@ -203,15 +203,16 @@ def test_a_torque_surge_blocks_slip_evidence():
 
 def test_a_surge_blanks_only_the_creep_growth_it_could_fake():
     """After a change of torque ramp the lagging T_L fakes about surge_accel_gain x surge of
-    creep acceleration: growth within that fake (plus the threshold) is no slip evidence, but
-    a creep growing far faster is, or a light motor's gain on the surge's noise flicker
-    blanks real slips (campaign run 2026/69: up to 110 ms)."""
-    gain, surge = 10.0, 0.05     # a fake of 0.5 m/s^2, beyond the 0.3 m/s^2 threshold
+    creep acceleration: growth within FAKE_MARGIN times that fake (plus the threshold) is no
+    slip evidence, but a creep growing far faster is, or a light motor's gain on the surge's
+    noise flicker blanks real slips (campaign run 2026/69: up to 110 ms)."""
+    gain, surge = 20.0, 0.05     # a fake of 1 m/s^2, beyond the 0.3 m/s^2 threshold
     flag = PeakFlag(PeakFlagConfig(), 1, K, surge_accel_gain=gain)
     n = int(PeakFlagConfig().settle_time / H) + 200
     assert not drive(flag, 0.11, [0.0] * n, [0.25] * n).any()
-    assert not drive(flag, 0.11, [-0.05] * 100, [0.25 + 0.7] * 100, surge=surge).any()
-    raised = drive(flag, 0.11, [-0.05] * 30, [0.25 + 3.0] * 30, surge=surge)
+    for growth in (1.2, 3.0):    # within the fake, and within FAKE_MARGIN times it
+        assert not drive(flag, 0.11, [-0.05] * 100, [0.25 + growth] * 100, surge=surge).any()
+    raised = drive(flag, 0.11, [-0.05] * 30, [0.25 + 6.0] * 30, surge=surge)
     assert raised[-1] and not raised[:5].any()
 
 

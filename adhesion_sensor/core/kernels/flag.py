@@ -96,6 +96,10 @@ TRAIN_JERK_DRIFT = 0.05
 #: which the bounds on the train's acceleration take in what the wheel shows
 #: (``widen_bounds``: gradient and running resistance beyond ``train_accel_margin``).
 QUIET_TIME = 0.5
+#: [-] growth beyond this many times the fake a torque surge is modelled to cause still counts
+#: as slip evidence (``surge_accel_gain`` is the SMO's lag 3/w_o; an estimate that overshoots
+#: its step, as the Kalman filter's does by up to 100 %, fakes more)
+FAKE_MARGIN = 3.0
 #: [-] share of the creep-acceleration threshold by which the reference may fall beyond the
 #: fall of |mu| within a steady clear time. Held to the budget alone, the reference could not
 #: come back from the noise the rise budget lets it follow (a heavy train's noisy ramp: 0.3-0.5
@@ -273,11 +277,11 @@ def peak_axle(f, c, i, mu, mu_dot, motor_accel, torque_rate, torque_surge, torqu
     # acceleration of about surge_accel_gain x surge, in the direction of the surge: no slip
     # evidence while that could pass for a growing creep (a surge against the adhesion, the
     # torque eased, fakes none; the reference still tracks: the transient is slow), unless
-    # the creep grows by more than the threshold beyond it: torque noise makes the surge
-    # flicker, and a light motor's gain turns that flicker into fakes beyond the threshold,
-    # which blanked real slips for up to 100 ms
+    # the creep grows by more than the threshold beyond FAKE_MARGIN times it: torque noise
+    # makes the surge flicker, and a light motor's gain turns that flicker into fakes beyond
+    # the threshold, which blanked real slips for up to 100 ms
     fake_growth = c[C_SURGE_ACCEL, i] * sigma * torque_surge
-    ramp_settled = fake_growth < acc_thr or creep_accel - fake_growth > acc_thr
+    ramp_settled = fake_growth < acc_thr or creep_accel - FAKE_MARGIN * fake_growth > acc_thr
     plausible = low <= sigma * accel <= high    # the wheel moves as a train can
     # The slope d|mu|/d|v_s| = (d|mu|/dt) / (d|v_s|/dt), eq. (7), read with the noise margins:
     # while the creep grows (rising), the evidence bounds it between
