@@ -26,7 +26,8 @@ times the noise measured on each signal. ``dwell`` spans at least
   the curve looks steady; it is past the peak until the wheel comes back);
 * no evidence during ``settle_time`` after the estimate turns valid, while the torque moves
   faster than ``torque_rate_blanking`` (clearing) or while the observers' transient after a
-  torque step lasts (the torque surge).
+  torque step lasts (the torque surge; a creep growing beyond ``kernels.flag.FAKE_MARGIN``
+  times what the surge can fake still counts).
 """
 
 from __future__ import annotations
