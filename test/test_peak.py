@@ -210,7 +210,7 @@ def test_a_surge_blanks_only_the_creep_growth_it_could_fake():
     flag = PeakFlag(PeakFlagConfig(), 1, K, surge_accel_gain=gain)
     n = int(PeakFlagConfig().settle_time / H) + 200
     assert not drive(flag, 0.11, [0.0] * n, [0.25] * n).any()
-    for growth in (1.2, 3.0):    # within the fake, and within FAKE_MARGIN times it
+    for growth in (1.2, 3.0):    # within the fake, then FAKE_MARGIN x it, plus the threshold
         assert not drive(flag, 0.11, [-0.05] * 100, [0.25 + growth] * 100, surge=surge).any()
     raised = drive(flag, 0.11, [-0.05] * 30, [0.25 + 6.0] * 30, surge=surge)
     assert raised[-1] and not raised[:5].any()
