@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import hashlib
+import json
 import os
 import platform
 from pathlib import Path
@@ -14,6 +16,12 @@ from adhesion_sensor.core.parameters import (
     load_params_file,
     settings_from,
 )
+
+
+def scenario_key(data: dict) -> str:
+    """A name for the drawn scenario ``data`` that changes with any of its values (12 hex
+    digits of a SHA-256 of its sorted JSON): the benchmarks' caches keep runs under it."""
+    return hashlib.sha256(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest()[:12]
 
 
 def machine() -> str:

@@ -14,8 +14,6 @@ value.
 
 from __future__ import annotations
 
-import hashlib
-import json
 import shutil
 import tempfile
 import time
@@ -24,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from adhesion_sensor.tools.bench_common import machine
+from adhesion_sensor.tools.bench_common import machine, scenario_key
 from adhesion_sensor.tools.calibrate import calibrate
 from adhesion_sensor.tools.campaign_draw import _peak_mu, draw_scenario
 
@@ -97,8 +95,7 @@ def datasheet(vehicle: dict, seed: int, index: int) -> dict[str, float]:
 
 def cached_bag_path(data: dict, folder: Path) -> Path:
     """Where ``commissioning_bag`` keeps the bag of scenario ``data`` in ``folder``."""
-    key = hashlib.sha256(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest()
-    return folder / f"{data['name']}_{key[:12]}"
+    return folder / f"{data['name']}_{scenario_key(data)}"
 
 
 def commissioning_bag(data: dict, folder: Path) -> Path:

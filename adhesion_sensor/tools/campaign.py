@@ -9,8 +9,6 @@ run can be written out and replayed (``--write-worst DIR``).
 
 from __future__ import annotations
 
-import hashlib
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,7 +18,7 @@ import numpy as np
 from adhesion_sensor.core.metrics import flag_metrics, step_responses
 from adhesion_sensor.core.parameters import ObserverSettings, settings_from
 from adhesion_sensor.core.pipeline import AdhesionPipeline
-from adhesion_sensor.tools.bench_common import PARAMETER_ERRORS
+from adhesion_sensor.tools.bench_common import PARAMETER_ERRORS, scenario_key
 from adhesion_sensor.tools.campaign_draw import NO_OVERRIDES, Overrides, draw_scenario
 from adhesion_sim.scenario import Scenario
 from adhesion_sim.simulation import Simulation
@@ -81,8 +79,7 @@ def cached_record(scenario: Scenario, data: dict, cache: Path | None) -> Recordi
     empty the folder after changing it."""
     if cache is None:
         return record(scenario)
-    key = hashlib.sha256(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest()
-    path = Path(cache) / f"{data['name']}_{key[:12]}.npz"
+    path = Path(cache) / f"{data['name']}_{scenario_key(data)}.npz"
     if path.exists():
         with np.load(path) as f:
             return Recording(joints=list(f["joints"]), stamp=f["stamp"], theta=f["theta"],
