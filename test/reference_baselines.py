@@ -86,7 +86,7 @@ class ReferenceBase:
             out[k, kn.PEAK] = peak & est.converged
             out[k, kn.DIVERGED] = 0.0
             for i in np.flatnonzero(active[k]):
-                if kn.diverged(over, i, out[k, kn.RESIDUAL, i], bound, needed):
+                if kn.diverged(over, i, out[k, :, i], bound, needed):
                     kn.reset_start(self.base, i)
                     kn.reset_flag(flag_state, i)
                     out[k, kn.CONVERGED, i] = out[k, kn.PEAK, i] = 0.0
@@ -142,8 +142,8 @@ class DisturbanceObserver(ReferenceBase):
 
     def _on_first(self, mask, theta, torque) -> None:
         self.last_theta[mask] = theta[mask]
-        self.load[mask] = self.load_prev[mask] = torque[mask]
-        self.load_dot[mask] = 0.0
+        self.load[mask] = self.load_prev[mask] = self.inner[mask] = torque[mask]
+        self.load_dot[mask] = self.speed[mask] = 0.0
 
     def _on_second(self, mask, theta, torque, speed) -> None:
         self.speed[mask] = speed[mask]

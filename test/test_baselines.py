@@ -109,12 +109,19 @@ def test_implicit_super_twisting_step_satisfies_its_implicit_equation():
             assert abs(z2[0] - z2_before[0]) <= 1e-3 * height * (1 + 1e-12)
 
 
+#: samples of the reference comparison below
+REFERENCE_SAMPLES = 3000
 #: the baselines against their plain-numpy reference (test/reference_baselines.py): the
-#: largest difference allowed, relative to each output row's largest magnitude (0: equal to
-#: the last bit). The Kalman filter's covariance spans 26 decades, so the kernel's exact
-#: discretisation and the reference's Van Loan series part at about 1e-8; the implicit
-#: observer's cube root at about 1e-12.
-REFERENCE_TOLERANCE = {"dob": 0.0, "kalman": 1e-6, "sto": 0.0, "sto_implicit": 1e-9}
+#: largest difference allowed, relative to each output row's largest magnitude. The compiled
+#: kernels call libm's exp and pow, numpy its own SIMD loops, chosen by the CPU's features:
+#: each result may differ by a few units in the last place (numpy documents <= 4 ulp), so a
+#: recursion that neither grows nor damps a rounding difference can part by
+#: 4 eps per sample (eps: float64's 2.2e-16), REFERENCE_SAMPLES x 4 eps = 2.7e-12 at most;
+#: the DOB and the super-twisting observer are such recursions. The Kalman filter's covariance
+#: spans 26 decades, so the kernel's exact discretisation and the reference's Van Loan series
+#: part at about 1e-8; the implicit observer's cube root at about 1e-12.
+ROUNDING = REFERENCE_SAMPLES * 4 * np.finfo(float).eps
+REFERENCE_TOLERANCE = {"dob": ROUNDING, "kalman": 1e-6, "sto": ROUNDING, "sto_implicit": 1e-9}
 
 
 @pytest.mark.parametrize("name", sorted(REFERENCE_TOLERANCE))
@@ -131,7 +138,7 @@ def test_compiled_baselines_equal_their_numpy_reference(name):
     config = settings_for(name).estimator
     gains = config.gains(1e-3)
     rng = np.random.default_rng(11)
-    m, n = 3000, 3
+    m, n = REFERENCE_SAMPLES, 3
     t = np.arange(m)[:, None] * 1e-3
     theta = 20.0 * t + 0.5 * t ** 2 + rng.normal(0.0, 1e-4, (m, n))
     torque = 5000.0 + 3000.0 * np.sin(3.0 * t) + rng.normal(0.0, 20.0, (m, n))

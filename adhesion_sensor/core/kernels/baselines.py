@@ -89,10 +89,10 @@ def dob_axle(s, base, g, i, theta, torque, dt, out):
     through a first-order filter at omega_o (exact discretisation per dt)."""
     w, j = g[G_LOAD_BANDWIDTH, i], g[G_INERTIA, i]
     phase, speed = start_axle(base, i, theta, torque, dt)
-    if phase == FRESH:
+    if phase == FRESH:              # every row, so that a reset also clears a NaN
         s[D_LAST_THETA, i] = theta
-        s[D_LOAD, i] = s[D_LOAD_PREV, i] = torque
-        s[D_LOAD_DOT, i] = 0.0
+        s[D_LOAD, i] = s[D_LOAD_PREV, i] = s[D_INNER, i] = torque
+        s[D_LOAD_DOT, i] = s[D_SPEED, i] = 0.0
     elif phase == SECOND:
         s[D_SPEED, i] = speed
         s[D_LAST_THETA, i] = theta

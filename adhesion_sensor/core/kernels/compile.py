@@ -3,6 +3,14 @@
 numba compiles a kernel to machine code (issue #5: numpy's per-call overhead limited one axle
 to about 10 k samples/s); without numba, or with ``ADHESION_NO_JIT=1``, the very same Python
 runs (same results; about 100 times slower over blocks, 2-12 times per sample).
+
+The kernels use numba's ``numpy`` error model: a float division by zero gives +-inf or NaN as
+IEEE 754 (and numpy) define it, an integer one 0, instead of raising ZeroDivisionError as the
+default ``python`` model does. A kernel runs inside the node's subscription callback, so a
+raise there ends the node; a non-finite value instead reaches the divergence watch
+(``watch.diverged``), which resets that axle and counts it, and the gate, which rejects and
+counts non-finite inputs (docs/architecture.md, "Errors inside the kernels"). The model also
+spares every division its zero test.
 """
 
 from __future__ import annotations
@@ -18,7 +26,7 @@ try:
         raise ImportError("ADHESION_NO_JIT set")
     import numba
 
-    plain_jit = numba.njit(cache=True, nogil=True)
+    plain_jit = numba.njit(cache=True, nogil=True, error_model="numpy")
     COMPILED = True
 except ImportError:
     def plain_jit(function):

@@ -21,14 +21,13 @@ from adhesion_sensor.core.kernels.layout import (
     MU_DOT,
     OUT_ROWS,
     PEAK,
-    RESIDUAL,
     SMO_IMPLICIT,
     TORQUE_RATE,
     TORQUE_SURGE,
 )
 from adhesion_sensor.core.kernels.smo import smo_axle, smo_hold, smo_implicit_axle
 from adhesion_sensor.core.kernels.start import reset_start
-from adhesion_sensor.core.kernels.watch import diverged
+from adhesion_sensor.core.kernels.watch import diverged, finite_outputs
 
 
 @jit
@@ -95,14 +94,15 @@ def estimator_run(observer, flag, watch, samples, out):
         for i in range(n):
             row = rows[i]
             if with_flag:
-                if active[k, i] and row[CONVERGED] == 1.0:
+                # a non-finite estimate is no evidence: the watch below resets the axle
+                if active[k, i] and row[CONVERGED] == 1.0 and finite_outputs(row):
                     peak_axle(f, c, i, row[MU], row[MU_DOT], row[ACCEL], row[TORQUE_RATE],
                               row[TORQUE_SURGE], torque[k, i], dt[k, i])
                 row[PEAK] = 1.0 if f[FLAG, i] == 1.0 and row[CONVERGED] == 1.0 else 0.0
             else:
                 row[PEAK] = 0.0
             row[DIVERGED] = 0.0
-            if active[k, i] and diverged(over, i, row[RESIDUAL], bound[i], needed):
+            if active[k, i] and diverged(over, i, row, bound[i], needed):
                 reset_start(base, i)
                 if with_flag:
                     reset_flag(f, i)

@@ -90,8 +90,8 @@ def joint_state_message(seconds: float, names: Sequence[str], position: ArrayLik
     """sensor_msgs/JointState with position and effort, velocity empty."""
     t = typestore().types
     return t[JOINT_STATE](header=header(seconds), name=list(names),
-                          position=np.asarray(position, float),
-                          velocity=np.zeros(0), effort=np.asarray(effort, float))
+                          position=np.ascontiguousarray(position, float),
+                          velocity=np.zeros(0), effort=np.ascontiguousarray(effort, float))
 
 
 def plant_state_message(seconds: float, names: Sequence[str], truth: TruthLike) -> object:
