@@ -22,14 +22,14 @@ from adhesion_sensor.core.pipeline import AdhesionPipeline
 JOINTS = ["axle_1_motor_joint", "axle_2_motor_joint"]
 
 
-def feed(pipeline, first, last, stuck_from=None):
-    """Samples first..last-1 at 1 kHz: 40 rad/s, 2000 N m; axle 1's encoder sticks from
-    ``stuck_from`` on (a fault the divergence watch resets)."""
+def feed(pipeline, first, last, stuck_from=None, torque=2000.0):
+    """Samples first..last-1 at 1 kHz: 40 rad/s, ``torque`` [N m]; axle 1's encoder sticks
+    from ``stuck_from`` on (a fault the divergence watch resets)."""
     for k in range(first, last):
         angle = [40e-3 * k, 40e-3 * k + 0.5]
         if stuck_from is not None and k >= stuck_from:
             angle[0] = 40e-3 * stuck_from + 50.0
-        pipeline.process(1.0 + 1e-3 * k, JOINTS, np.array(angle), np.full(2, 2000.0))
+        pipeline.process(1.0 + 1e-3 * k, JOINTS, np.array(angle), np.full(2, torque))
 
 
 def by_name(statuses):
@@ -123,3 +123,65 @@ def test_every_parameter_default_lies_in_its_range():
         validate_value("peak.dwell", 5.0)
     with pytest.raises(ValueError, match=r"peak\.stall_time"):
         validate_value("peak.stall_time", 2.0)
+
+
+def test_static_ranges_refuse_values_that_silence_the_sensor(settings, params_file):
+    """max_abs_torque below the designed load torque, a gap threshold of a minute or of one
+    sample period, a flag threshold ten times its default: refused, naming the parameter."""
+    from adhesion_sensor.core.parameters import load_params_file, settings_from
+    base = load_params_file(params_file)
+    for change, name in (({"max_abs_torque": 1.0}, "max_abs_torque"),
+                         ({"gap_threshold": 60.0}, "gap_threshold"),
+                         ({"gap_threshold": 1e-3}, "gap_threshold"),
+                         ({"peak.mu_rate_threshold": 0.05}, r"peak\.mu_rate_threshold")):
+        with pytest.raises(ValueError, match=name):
+            settings_from({**base, **change})
+    assert settings_from({**base, "max_abs_torque": 1e5, "gap_threshold": 0.5})
+
+
+def running(params_file, torque=2000.0, **extra):
+    """A pipeline with the node's live watches after 2 s of samples at ``torque`` [N m], and
+    its parameters."""
+    from adhesion_sensor.core.parameters import load_params_file, settings_from
+    values = {**load_params_file(params_file), "joints": JOINTS, **extra}
+    pipeline = AdhesionPipeline(settings_from(values), watch_parameters=True)
+    feed(pipeline, 0, 2000, torque=torque)
+    return pipeline, values
+
+
+def test_live_changes_that_would_stop_or_blunt_estimation_are_refused(params_file):
+    from adhesion_sensor.core.parameters import settings_from
+    pipeline, values = running(params_file, torque=30000.0)
+    for change, text in (({"motor_inertia": 1e6}, "motor_inertia"),
+                         ({"gear_ratio": values["gear_ratio"] / 3}, "gear_ratio"),
+                         ({"max_abs_torque": 4e4}, "efforts of the last seconds"),
+                         ({"expected_rate": 10.0}, "measured joint_states rate")):
+        candidate = settings_from({**values, **change, "gap_threshold": 1.0})
+        with pytest.raises(ValueError, match=text):
+            pipeline.check(candidate)
+    pipeline.reconfigure(settings_from({**values, "motor_inertia": values["motor_inertia"]
+                                        * 1.2, "max_abs_torque": 5e4}))
+    assert pipeline.settings.gate.max_abs_torque == 5e4
+
+
+def test_no_estimates_is_an_error_naming_the_cause(params_file):
+    """Messages still arrive but none is estimated (every effort beyond max_abs_torque): the
+    input status is ERROR once that lasted longer than gap_threshold, naming the parameter;
+    OK again once estimates come back."""
+    pipeline, _ = running(params_file, max_abs_torque=4e4)
+    reporter = HealthReporter(pipeline, "adhesion_observer", since=0.0)
+    assert by_name(reporter.report(1.0))["input"].level == OK
+    for k in range(2000, 2050):
+        pipeline.process(1.0 + 1e-3 * k, JOINTS, np.array([40e-3 * k, 40e-3 * k + 0.5]),
+                         np.full(2, 5e4))
+    status = by_name(reporter.report(1.2))["input"]
+    assert status.level == ERROR and "no estimates" in status.message
+    assert "implausible_torque" in status.message and "max_abs_torque" in status.message
+    feed(pipeline, 2050, 2100)
+    assert by_name(reporter.report(2.2))["input"].level == OK
+
+
+def test_a_rate_far_from_expected_rate_is_a_warning(params_file):
+    pipeline, _ = running(params_file, expected_rate=200.0, gap_threshold=0.1)
+    status = by_name(HealthReporter(pipeline, "n", since=0.0).report(1.0))["input"]
+    assert status.level == WARN and "expected_rate" in status.message

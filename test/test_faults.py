@@ -4,6 +4,7 @@ handled, counted and reported on /diagnostics, and the node keeps running (issue
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 import pytest
@@ -222,3 +223,26 @@ def test_random_malformed_messages_are_all_accounted_for(tmp_path_factory, param
     assert received == 2 * len(batch) == probe.sent
     assert published == len(probe.estimates)
     assert published + rejected == received, values
+
+
+def test_no_estimates_is_on_diagnostics_within_a_second_naming_the_cause(observer):
+    """Messages keep coming but none can be estimated (only joints the node does not observe):
+    an ERROR input status naming the parameter arrives within 1 s, not at the next period."""
+    probe, _, _ = observer
+    clean(probe, 0, 300)
+    probe.latest_diagnostics()
+    start = time.monotonic()
+    seen = len(probe.diagnostics)
+    k = 300
+    error = None
+    while error is None and time.monotonic() - start < 3.0:
+        probe.send(T0 + k * 1e-3, ["pantograph_joint"], [0.0], [0.0])
+        k += 1
+        probe.spin(0.005)
+        for array in probe.diagnostics[seen:]:
+            level, message, _ = probe._as_dict(array)["/adhesion_observer: input"]
+            if level == DiagnosticStatus.ERROR:
+                error = (time.monotonic() - start, message)
+        seen = len(probe.diagnostics)
+    assert error is not None, "no ERROR on /diagnostics"
+    assert error[0] < 1.0 and "no estimates" in error[1] and "joints" in error[1], error

@@ -2,13 +2,16 @@
 period, as plain statuses the node only copies into diagnostic_msgs/DiagnosticArray.
 
 Policy (docs/nodes.md "What happens when"): the input status is OK while messages arrive, WARN
-("no joint_states") in a period without any; an axle is ERROR for DIVERGENCE_HOLD seconds after
-a divergence reset ("observer diverged and was reset") or in a period without samples ("no
-samples"), WARN while its estimate converges, else OK ("ok" or "at adhesion peak"); WARN
-as well when the live data contradict its motor_inertia (``parameter_watch.InertiaWatch``: torque
-steps the load torque does not follow give J_m more than 15 % off, beyond their interval).
-Status names start with the node's fully qualified name (``/loco1/adhesion_observer: input``),
-so the observers of several locomotives stay apart.
+("no joint_states") in a period without any, WARN when they arrive at more than LIVE_FACTOR
+from expected_rate, ERROR ("no estimates") while messages arrive but none has been estimated
+for longer than gap_threshold, whatever the cause, naming the rejection that dominates since
+the last estimate and the parameter behind it (``REASON_PARAMETERS``); an axle is ERROR for
+DIVERGENCE_HOLD seconds after a divergence reset ("observer diverged and was reset") or in a
+period without samples ("no samples"), WARN while its estimate converges, else OK ("ok" or "at
+adhesion peak"); WARN as well when the live data contradict its motor_inertia
+(``parameter_watch.InertiaWatch``: torque steps the load torque does not follow give J_m more
+than 15 % off, beyond their interval). Status names start with the node's fully qualified name
+(``/loco1/adhesion_observer: input``), so the observers of several locomotives stay apart.
 
 Latency (``latency_*_ms``) is the system time at which an estimate is published minus its
 input stamp, and is reported only where the two share a clock: not while the node runs on
@@ -19,12 +22,13 @@ time); ``latency_basis`` says which.
 
 from __future__ import annotations
 
+from collections import Counter
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from adhesion_sensor.core.metrics import LatencyHistogram
-from adhesion_sensor.core.pipeline import AdhesionPipeline
+from adhesion_sensor.core.pipeline import LIVE_FACTOR, AdhesionPipeline
 from adhesion_sensor.core.plausibility import coarse_encoder
 
 OK, WARN, ERROR = 0, 1, 2      # diagnostic_msgs/DiagnosticStatus levels
@@ -33,6 +37,10 @@ LATENCY_WINDOW = (-1.0, 10.0)  # [s] input ages taken as latencies (the stamp on
 SYSTEM_CLOCK = "system clock"
 NOT_COMPARABLE = "none: the input stamps are not on this node's system clock"
 SIMULATED = "none: the node runs on simulated time (/clock)"
+#: The parameter behind each rejection reason, named when that reason stops the estimates.
+REASON_PARAMETERS = {"implausible_torque": "max_abs_torque", "gap": "gap_threshold",
+                     "unknown_joint": "joints", "missing_joint": "joints",
+                     "out_of_order": "time_reset_threshold", "time_reset": "time_reset_threshold"}
 
 
 @dataclass
@@ -62,6 +70,34 @@ class HealthReporter:
     _received: int = 0
     _samples: dict = field(default_factory=dict)
     _divergence: dict = field(default_factory=dict)   # joint -> (events seen, time of last)
+    _published: int = 0               # estimates published at the last ``silence`` call
+    _estimate_at: float | None = None  # [s] when that count last grew (None: at ``since``)
+    _received_then: int = 0           # messages received by then
+    _counts_then: Counter = field(default_factory=Counter)   # the rejections by then
+
+    def silence(self, now: float) -> float:
+        """[s] since the last estimate (or since start) while messages have arrived since; 0
+        when there is none to miss. Called each period by ``report`` and, more often, by the
+        node's watchdog."""
+        p = self.pipeline
+        if self._estimate_at is None:
+            self._estimate_at = self.since
+        if p.published != self._published:
+            self._published, self._estimate_at = p.published, now
+            self._received_then, self._counts_then = p.gate.received, Counter(p.counts)
+        return 0.0 if p.gate.received == self._received_then else now - self._estimate_at
+
+    def _silence_cause(self) -> str:
+        """The rejection that grew most since the last estimate, and its parameter."""
+        grown = Counter(self.pipeline.counts)
+        grown.subtract(self._counts_then)
+        grown = +grown
+        if not grown:
+            return "no rejection counted: the estimator took no sample"
+        reason, count = grown.most_common(1)[0]
+        parameter = REASON_PARAMETERS.get(reason)
+        return (f"{count} rejected as {reason} since the last estimate"
+                + (f"; check parameter {parameter}" if parameter else ""))
 
     def add_ages(self, ages: list[float], simulated: bool) -> None:
         """One period's input ages [s] (system time at publication minus the input stamp);
@@ -95,13 +131,24 @@ class HealthReporter:
         early = self.pipeline.early_fixes
         values += [("gnss_fixes_received", str(early + (radii.received if radii else 0))),
                    ("gnss_fixes_unused", str(early + (radii.unused if radii else 0)))]
-        statuses = [Status(f"{self.node_name}: input", self.node_name,
-                           OK if rate > 0 else WARN,
-                           "receiving" if rate > 0 else "no joint_states", values)]
+        level, message = (OK, "receiving") if rate > 0 else (WARN, "no joint_states")
+        expected = self.pipeline.settings.expected_rate
+        watch = self.pipeline.inertia_watch
+        stamped = watch.recent()[1] if watch is not None and rate > 0 else np.nan
+        if np.isfinite(stamped) and not expected / LIVE_FACTOR <= stamped <= expected * \
+                LIVE_FACTOR:
+            level, message = WARN, (f"samples stamped at {stamped:.1f} Hz, more than a "
+                                    f"factor of {LIVE_FACTOR:g} from parameter "
+                                    f"expected_rate ({expected:g} Hz)")
+        silent = self.silence(now)
+        if silent > self.pipeline.settings.gate.gap_threshold:
+            level, message = ERROR, (f"receiving, but no estimates for {silent:.2f} s: "
+                                     f"{self._silence_cause()}")
+        values.append(("seconds_without_estimates", f"{silent:.3f}"))
+        statuses = [Status(f"{self.node_name}: input", self.node_name, level, message, values)]
         est = self.pipeline.estimator
         steps = est.encoder_step if est is not None else np.full(len(self.pipeline.health),
                                                                   np.nan)
-        watch = self.pipeline.inertia_watch
         if watch is not None:
             radii.update(*watch.update())
         for i, (joint, h) in enumerate(self.pipeline.health.items()):

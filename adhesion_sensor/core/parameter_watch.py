@@ -59,6 +59,19 @@ class InertiaWatch:
             order, t = order[keep:], t[keep:]
         return t, self.ring[order]
 
+    def recent(self) -> tuple[float, float]:
+        """(the largest |torque| [N m] the gate took in the ring's samples, the median rate
+        [Hz] of its samples; NaN where fewer than 10 samples): what a live change of
+        max_abs_torque or expected_rate is checked against
+        (``AdhesionPipeline.check``)."""
+        t, samples = self.ordered()
+        if len(t) < 10:
+            return np.nan, np.nan
+        taken = samples[:, 2] == 1.0
+        torque = np.abs(samples[:, 1])[taken]
+        return (float(torque.max()) if torque.size else np.nan,
+                float(1.0 / np.median(np.diff(t))))
+
     def update(self) -> tuple[np.ndarray, np.ndarray]:
         """Fit the windows centred after the last one tried per axle; returns ``ordered()``
         (``RadiusWatch.update`` reads the same samples)."""

@@ -52,17 +52,21 @@ _FLAG_DOCS = {
                     "creep acceleration (0: fixed thresholds only)",
 }
 
-#: [low, high] of each flag setting: a factor of about 5 around its default on times and
-#: thresholds, so that no accepted runtime change can hold the flag back by more than its
-#: detection bar (campaign p95 ~0.1 s) or keep it from ever clearing.
+#: [low, high] of each flag setting: within a factor of 3 of its default on times and
+#: thresholds, so that no accepted change can hold the flag back by more than its detection
+#: bar (campaign p95 ~0.1 s) or keep it from ever clearing.
 _FLAG_RANGES = {
-    "mu_rate_threshold": (0.0, 0.05), "creep_accel_threshold": (0.0, 2.0),
-    "dwell": (0.0, 0.05), "steady_clear_time": (0.05, 1.0),
-    "reference_time_constant": (0.005, 0.25), "torque_rate_blanking": (0.02, 2.0),
-    "relative_threshold": (0.0, 0.5), "envelope_time_constant": (0.05, 1.5),
-    "train_accel_margin": (0.0, 0.2), "direction_threshold": (0.005, 0.1),
-    "settle_time": (0.0, 1.0), "noise_factor": (0.0, 6.0), "stall_time": (0.01, 0.2),
+    "mu_rate_threshold": (0.0, 0.015), "creep_accel_threshold": (0.0, 0.9),
+    "dwell": (0.0, 0.03), "steady_clear_time": (0.07, 0.6),
+    "reference_time_constant": (0.017, 0.15), "torque_rate_blanking": (0.07, 0.6),
+    "relative_threshold": (0.0, 0.5), "envelope_time_constant": (0.1, 0.9),
+    "train_accel_margin": (0.0, 0.09), "direction_threshold": (0.007, 0.06),
+    "settle_time": (0.1, 0.9), "noise_factor": (0.0, 6.0), "stall_time": (0.017, 0.15),
 }
+#: the shortest gap_threshold in nominal sample periods: a shorter one takes the jitter of
+#: ordinary samples for gaps and re-initialises the axles on every few samples
+GAP_PERIODS = 3.0
+
 
 SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("joints", [], "axle motor joints to observe (empty: those of the first message)"),
@@ -92,11 +96,13 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("observer_bandwidth", 0.0, "[rad/s] omega_o; 0: min(50, 0.2 / h)", 0.0, 1e5),
     ParamSpec("expected_rate", 1000.0, "[Hz] nominal joint_states rate (sample period h of "
               "the gain design)", 1.0, 100_000.0),
-    ParamSpec("gap_threshold", 0.1, "[s] silence of a joint that re-initialises it", 1e-4,
-              60.0),
+    ParamSpec("gap_threshold", 0.1, "[s] silence of a joint that re-initialises it (at least "
+              "3 sample periods of expected_rate); also how long the node goes without "
+              "estimates before /diagnostics says so", 1e-4, 1.0),
     ParamSpec("time_reset_threshold", 0.5, "[s] backwards stamp jump that resets all axles",
               1e-4, 3600.0),
-    ParamSpec("max_abs_torque", 1e6, "[N m] larger efforts are rejected as implausible", 1.0,
+    ParamSpec("max_abs_torque", 1e6, "[N m] larger efforts are rejected as implausible (at "
+              "least max_load_torque, and above the efforts of the last seconds)", 1.0,
               1e9),
     ParamSpec("unwrap_period", 0.0, "[rad] encoder wrap period to unwrap (2 pi for +-pi "
               "angles); 0: off", 0.0, 1e9),
@@ -216,13 +222,24 @@ def settings_from(values: dict) -> ObserverSettings:
                                  "max_load_torque", "max_load_torque_rate",
                                  "observer_bandwidth", "estimator")
                         or k.startswith(("gains.", "peak."))}
+    period = 1.0 / merged["expected_rate"]
+    if merged["gap_threshold"] < GAP_PERIODS * period:
+        raise ValueError(f"gap_threshold={merged['gap_threshold']} s is shorter than "
+                         f"{GAP_PERIODS:g} sample periods at expected_rate="
+                         f"{merged['expected_rate']} Hz ({GAP_PERIODS * period:g} s): ordinary "
+                         "samples would count as gaps and re-initialise the axles")
     gate = GateConfig(gap_threshold=merged["gap_threshold"],
                       time_reset_threshold=merged["time_reset_threshold"],
                       max_abs_torque=merged["max_abs_torque"],
                       unwrap_period=merged["unwrap_period"])
-    return ObserverSettings(list(merged["joints"]),
-                            EstimatorConfig.from_parameters(estimator_values), gate,
-                            merged["expected_rate"])
+    estimator = EstimatorConfig.from_parameters(estimator_values)
+    design_torque = float(np.max(estimator.max_load_torque))
+    if merged["max_abs_torque"] < design_torque:
+        raise ValueError(f"max_abs_torque={merged['max_abs_torque']} N m is below the load "
+                         f"torque the observer is designed for ({design_torque:.6g} N m, "
+                         "max_load_torque): the efforts of a pull near the adhesion limit "
+                         "would be rejected as implausible and estimation would stop")
+    return ObserverSettings(list(merged["joints"]), estimator, gate, merged["expected_rate"])
 
 
 def flatten(tree: dict, prefix: str = "") -> dict:

@@ -18,6 +18,22 @@ from adhesion_sensor.core.parameters import ObserverSettings
 
 #: Outputs that are 0/1 flags in the kernel rows.
 FLAG_OUTPUTS = ("converged", "peak", "diverged")
+#: A live change of a physical parameter or of expected_rate stays within this factor of the
+#: value in use (``AdhesionPipeline.check``).
+LIVE_FACTOR = 2.0
+#: A live max_abs_torque stays above this many times the efforts of the last seconds.
+TORQUE_MARGIN = 1.5
+#: The physical parameters a live change may correct, and their units.
+PHYSICAL_UNITS = {"motor_inertia": "kg m^2", "gear_ratio": "-", "wheel_radius": "m",
+                  "axle_load": "kg"}
+
+
+def _shown(value) -> str:
+    """A parameter value as a message shows it: a number, or a list of per-axle numbers."""
+    array = np.asarray(value, float)
+    return f"{float(array):g}" if array.ndim == 0 else str([float(f"{v:g}") for v in array])
+
+
 #: Reasons of an observer re-initialisation, beside the gate's ``gap`` and ``time_reset``.
 HEALTH_REASONS = {
     "divergence": "output residual beyond the relay boundary layer for too long: axle reset",
@@ -142,11 +158,41 @@ class AdhesionPipeline:
         return +total
 
     def check(self, settings: ObserverSettings) -> None:
-        """ValueError if ``settings`` cannot be applied while running (changes nothing)."""
+        """ValueError if ``settings`` cannot be applied while running (changes nothing): the
+        joints and the estimator are start-up values; a physical parameter may move by at
+        most a factor LIVE_FACTOR (a correction of a datasheet value: another vehicle is a
+        restart); with the live data of the inertia watch, max_abs_torque must stay above
+        TORQUE_MARGIN times the efforts taken in its last seconds and expected_rate within
+        LIVE_FACTOR of the measured rate, since either change would stop or blunt estimation.
+        """
         if self.gate.locked and settings.joints and settings.joints != self.gate.joints:
             raise ValueError("joints is read at start-up; restart the node to change it")
-        if self.estimator is not None:
-            self.estimator.check(settings.estimator)
+        if self.estimator is None:
+            return
+        self.estimator.check(settings.estimator)
+        old, new = self.settings.estimator.axle, settings.estimator.axle
+        for name, unit in PHYSICAL_UNITS.items():
+            ratio = np.asarray(getattr(new, name), float) / np.asarray(getattr(old, name), float)
+            if np.any(ratio > LIVE_FACTOR) or np.any(ratio < 1.0 / LIVE_FACTOR):
+                raise ValueError(
+                    f"{name} {_shown(getattr(old, name))} -> {_shown(getattr(new, name))} "
+                    f"{unit} moves more than a factor of {LIVE_FACTOR:g} while running: a live "
+                    f"change corrects a datasheet value; for another vehicle restart the node "
+                    f"with it")
+        if self.inertia_watch is None:
+            return
+        torque, rate = self.inertia_watch.recent()
+        limit = settings.gate.max_abs_torque
+        if np.isfinite(torque) and limit < TORQUE_MARGIN * torque:
+            raise ValueError(f"max_abs_torque={limit:g} N m is below {TORQUE_MARGIN:g} times "
+                             f"the efforts of the last seconds (up to {torque:.6g} N m): they "
+                             "would be rejected as implausible and estimation would stop")
+        expected = settings.expected_rate
+        if np.isfinite(rate) and not rate / LIVE_FACTOR <= expected <= rate * LIVE_FACTOR:
+            raise ValueError(f"expected_rate={expected:g} Hz is more than a factor of "
+                             f"{LIVE_FACTOR:g} from the measured joint_states rate "
+                             f"({rate:.1f} Hz): the gains would be designed for another "
+                             "sample period")
 
     def reconfigure(self, settings: ObserverSettings) -> None:
         """Apply new settings between samples (bumpless); ValueError, before anything is

@@ -56,6 +56,8 @@ from adhesion_sensor.nodes.node_main import (
 )
 
 EFFECTIVE = "effective."  # read-only parameters: the values in use (designed or overridden)
+#: [s] how often the node checks that estimates still come (``_watch_estimates``)
+WATCHDOG_PERIOD = 0.1
 
 HELP = usage(NODE_NAME, "The cascaded sliding-mode adhesion observer (paper eqs. (14)-(53)): "
              "subscribes joint_states,\npublishes adhesion/estimate (mu, d(mu)/dt, peak flag, "
@@ -173,6 +175,9 @@ class ObserverMixin:
         self._ages: list[float] = []
         self._simulated = self._on_simulated_time()
         self.diagnostics_timer = self.create_timer(1.0, self._publish_diagnostics)
+        # "no estimates" is published as soon as it holds, not at the next period
+        self._silence_reported = False
+        self.watchdog_timer = self.create_timer(WATCHDOG_PERIOD, self._watch_estimates)
         bandwidth = self.get_parameter(EFFECTIVE + "observer_bandwidth").value
         self.get_logger().info(
             f"observing {self.settings.joints or 'the joints of the first message'}; "
@@ -227,6 +232,16 @@ class ObserverMixin:
         self._last_change = f"{change} (at {stamp:.3f} s)"
         self.get_logger().info(f"parameters applied: {change}")
         self._applied(self.settings)
+
+    def _watch_estimates(self) -> None:
+        """Publish /diagnostics at once when estimates stop for longer than gap_threshold
+        while messages still arrive (``HealthReporter.silence``), once per such stretch."""
+        silent = self.reporter.silence(self.get_clock().now().nanoseconds * 1e-9)
+        if silent <= self.settings.gate.gap_threshold:
+            self._silence_reported = False
+        elif not self._silence_reported:
+            self._silence_reported = True
+            self._publish_diagnostics()
 
     def _publish_diagnostics(self) -> None:
         """diagnostic_msgs/DiagnosticArray on /diagnostics: the statuses of
@@ -368,6 +383,7 @@ class ManagedObserverNode(ObserverMixin, LifecycleNode):
         self.destroy_subscription(self.subscription)
         self.destroy_subscription(self.gnss)
         self.destroy_timer(self.diagnostics_timer)
+        self.destroy_timer(self.watchdog_timer)
         self.destroy_lifecycle_publisher(self.publisher)
         self.destroy_publisher(self.diagnostics)
 
