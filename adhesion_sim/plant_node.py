@@ -67,10 +67,13 @@ PARAMS = (
     NodeParam("block_size", 64, "samples simulated and published per call when running as "
               "fast as possible, open loop (1: one at a time, as when paced)", 1, 100_000),
     NodeParam("start_delay", 0.5, "[s] wall time to wait before the first sample", 0.0, 60.0),
-    NodeParam("wait_for_subscribers", 0,
-              "wait (up to 30 s) until joint_states has this many subscribers", 0, 1000),
+    NodeParam("wait_for_subscribers", 1,
+              "wait (up to wait_timeout) until joint_states has this many subscribers (an "
+              "observer still compiling its kernels has none yet); 0: start at once", 0, 1000),
     NodeParam("wait_for_truth_subscribers", 0,
-              "wait (up to 30 s) until plant/truth has this many subscribers", 0, 1000),
+              "wait (up to wait_timeout) until plant/truth has this many subscribers", 0, 1000),
+    NodeParam("wait_timeout", 120.0, "[s] longest wait for those subscribers; then the "
+              "scenario starts anyway, with a warning", 0.0, 3600.0),
 )
 
 HELP = usage("plant_node", "The wheel-rail plant simulator (paper eqs. (1)-(6)): publishes "
@@ -217,11 +220,15 @@ class PlantNode(Node):
             executor.spin_once(timeout_sec=0.0)
         return False
 
-    def _wait_for_peers(self, executor, stop, timeout: float = 30.0) -> None:
-        """Wait until the expected subscribers (and, in command mode, a commander) match."""
-        deadline = time.monotonic() + timeout
+    def _wait_for_peers(self, executor, stop) -> None:
+        """Wait until the expected subscribers (and, in command mode, a commander) match, at
+        most ``wait_timeout`` seconds."""
+        deadline = time.monotonic() + self.params["wait_timeout"]
         want = self.params["wait_for_subscribers"]
         want_truth = self.params["wait_for_truth_subscribers"]
+        if self.pub_joints.get_subscription_count() < want:
+            self.get_logger().info(f"waiting for {want} joint_states subscriber(s) "
+                                   f"(wait_for_subscribers; 0 starts at once)")
         while time.monotonic() < deadline and not stop.is_set() and (
                 self.pub_joints.get_subscription_count() < want
                 or self.pub_truth.get_subscription_count() < want_truth

@@ -79,15 +79,7 @@ fi
 
 "$py" -c "from adhesion_msgs.msg import AdhesionEstimate, PlantState" \
   || { echo "[bootstrap] adhesion_msgs does not import" >&2; exit 1; }
-# compile the estimator kernels and the node's message lane into numba's cache once (about
-# 2 s and 5-15 s), not in every node
-"$py" -c "from adhesion_sensor.core.parameters import config_path, load_params_file, settings_from
-from adhesion_sensor.io.message_lane import warm_up_lane
-warm_up_lane(settings_from(load_params_file(config_path('observer.yaml'))))" \
-  || { echo "[bootstrap] the estimator kernels do not compile" >&2; exit 1; }
-# and the plant's integrator (else the first live sample of every plant node waits for it)
-"$py" -c "from adhesion_sim.scenario import load_scenario
-from adhesion_sim.simulation import Simulation
-list(Simulation(load_scenario('case1_dry_to_wet', duration=0.002)).run())" \
-  || { echo "[bootstrap] the plant kernel does not compile" >&2; exit 1; }
+# compile the observer's kernels, the node's message lane and the plant's integrator into
+# numba's cache once (about 2 s, 5-15 s and 2 s), not in every node (tools/warm_up.py)
+"$venv/bin/adhesion-warm-up" || { echo "[bootstrap] the kernels do not compile" >&2; exit 1; }
 echo "[bootstrap] ready in $((SECONDS - t0)) s"

@@ -243,3 +243,42 @@ def test_observer_requires_physical_parameters(tmp_path):
     proc = start([executable("adhesion_observer")], log, ros_env())
     assert proc.wait(timeout=30) == 2
     assert "motor_inertia" in log.read_text() and "required" in log.read_text()
+
+
+def test_the_plant_waits_for_a_subscriber_by_default(tmp_path, rclpy_context):
+    """Started alone with its defaults, the plant holds the scenario until joint_states has a
+    subscriber (an observer still loading), then runs it whole from its first sample."""
+    import rclpy
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+
+    scenario = tmp_path / "wait.yaml"
+    scenario.write_text("duration: 0.2\nn_axles: 1\npublish_rate: 500\n"
+                        "torque: {type: constant, value: 3000}\n")
+    log = tmp_path / "plant.log"
+    proc = start([executable("plant_node"), "--ros-args", "-p", f"scenario:={scenario}",
+                  "-p", "start_delay:=0.0", "-p", "speed_factor:=0.0"], log, ros_env())
+    node = None
+    try:
+        deadline = time.monotonic() + 30.0
+        while "waiting for 1 joint_states subscriber" not in log.read_text() and \
+                time.monotonic() < deadline and proc.poll() is None:
+            time.sleep(0.05)
+        time.sleep(2.0)
+        assert proc.poll() is None, f"the plant ran unheard: {log.read_text()}"
+        got = []
+        node = rclpy.create_node("late_probe", context=rclpy_context)
+        node.create_subscription(JointState, "joint_states", got.append,
+                                 QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT))
+        executor = rclpy.executors.SingleThreadedExecutor(context=rclpy_context)
+        executor.add_node(node)
+        while proc.poll() is None and time.monotonic() < deadline + 30.0:
+            executor.spin_once(timeout_sec=0.01)
+        for _ in range(50):
+            executor.spin_once(timeout_sec=0.01)
+    finally:
+        stop(proc)
+        if node is not None:
+            node.destroy_node()
+    assert proc.returncode == 0, log.read_text()
+    assert len(got) >= 95 and got[0].header.stamp.sec == 0, len(got)

@@ -255,7 +255,7 @@ def plant_speed(scenario: str, truth_subscriber: bool, block_size: int = 64) -> 
         log = Path(tmp) / "plant.log"
         plant = start([executable("plant_node"), "--ros-args", "-p", f"scenario:={scenario}",
                        "-p", "speed_factor:=0.0", "-p", "start_delay:=0.5", "-p",
-                       f"block_size:={block_size}", "-p",
+                       f"block_size:={block_size}", "-p", "wait_for_subscribers:=0", "-p",
                        f"wait_for_truth_subscribers:={int(truth_subscriber)}"], log, env)
         plant.wait(timeout=300)
         if sink is not None:
