@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import shutil
+import sys
 import time
 from pathlib import Path
 
@@ -18,21 +19,45 @@ STORAGE = {"case1_dry_to_wet": "sqlite3", "case2_torque_ramp": "mcap",
            "wet_to_dry": "mcap", "notch_reversal": "sqlite3"}
 
 
+def is_bag(path: Path) -> bool:
+    """A rosbag2 folder (what this tool writes and may replace): a folder with metadata.yaml."""
+    return path.is_dir() and (path / "metadata.yaml").is_file()
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("scenarios", nargs="*", help="scenario names (default: all shipped)")
+    parser = argparse.ArgumentParser(
+        prog="adhesion-make-bags",
+        description="Simulate scenarios and write each as a rosbag2 of /joint_states, "
+                    "/plant/truth (and /gnss/fix with a route), named after the scenario: "
+                    "OUT/<name> (an existing bag of that name is replaced; nothing else is).")
+    parser.add_argument("scenarios", nargs="*",
+                        help="shipped scenario names, or paths to scenario YAML files (the "
+                             "bag is named after the file); default: every shipped scenario")
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT,
                         help="output directory (default: test/data/bags under the current "
                              "folder)")
     parser.add_argument("--plots", type=Path, default=None,
                         help="also write <scenario>.png truth plots (mu, v_s, T_m) here")
+    parser.add_argument("--storage", choices=("sqlite3", "mcap"), default=None,
+                        help="storage of the bags (default: mcap, or the shipped bag's)")
     args = parser.parse_args(argv)
-    for name in args.scenarios or list_scenarios():
-        target = args.out / name
+    try:
+        scenarios = [load_scenario(name) for name in args.scenarios or list_scenarios()]
+    except ValueError as exc:           # ScenarioError: names the file and the field
+        print(f"adhesion-make-bags: error: {exc}", file=sys.stderr)
+        return 2
+    for scenario in scenarios:
+        name = scenario.name
+        target = args.out / Path(name).name
+        if target.exists() and not is_bag(target):
+            print(f"adhesion-make-bags: error: {target} exists and is not a bag; not "
+                  f"replacing it (choose another --out)", file=sys.stderr)
+            return 2
         if target.exists():
             shutil.rmtree(target)
         t0 = time.perf_counter()
-        n = write_scenario_bag(load_scenario(name), target, STORAGE.get(name, "sqlite3"))
+        storage = args.storage or STORAGE.get(name, "mcap")
+        n = write_scenario_bag(scenario, target, storage)
         size = sum(f.stat().st_size for f in target.rglob("*") if f.is_file())
         print(f"{name}: {n} samples, {size / 1e6:.1f} MB, {time.perf_counter() - t0:.1f} s")
         if args.plots:

@@ -278,3 +278,11 @@ def test_the_parameter_watches_start_afresh_after_time_goes_back():
         inertia.last_centre[0] = 13.5                  # as if a step had been fitted there
     estimate, wrong = radius.verdict(0)
     assert not wrong and abs(estimate.value / 0.6 - 1) < 0.005
+
+
+def test_joints_not_in_the_recording_are_named_with_the_recordings_joints(bags):
+    from adhesion_sensor.io.bagio import BagError
+    with pytest.raises(BagError, match=r"rear_joint in none of them; the recording's joints: "
+                                       r"axle_1_motor_joint"):
+        Recording(bags / "case1_dry_to_wet", "/joint_states", "/gnss/fix",
+                  ["axle_1_motor_joint", "rear_joint"])

@@ -213,6 +213,10 @@ def test_live_recording_matches_offline_bag(tmp_path, speed):
     (["-p", "gear_ratio:=-1.0"], "gear_ratio"),
     (["-p", "peak.dwell:=-0.5"], "peak.dwell"),
     (["-p", "joints:=[a, a]"], "joints must not repeat"),
+    (["-p", "expected_rat:=500.0"], "unknown parameter 'expected_rat': did you mean "
+                                    "'expected_rate'?"),
+    (["-p", "max_abs_torque:=1.0"], "max_abs_torque"),
+    (["--params-file", "/no/such/params.yaml"], "Couldn't parse params file"),
 ])
 def test_observer_refuses_bad_parameters(tmp_path, params_file, args, message):
     proc, log = start_observer(tmp_path, params_file, args)

@@ -116,6 +116,42 @@ def test_corrupt_bag_names_the_file(bags, params_file, tmp_path, capsys):
     assert not list(tmp_path.glob(".o.partial.*")), "staging folder cleaned up"
 
 
+@pytest.mark.parametrize("joints", [["front_joint", "rear_joint"],
+                                    ["axle_1_motor_joint", "rear_joint"]])
+def test_joints_not_in_the_recording_are_an_error_naming_its_joints(bags, params_file,
+                                                                   tmp_path, capsys, joints):
+    """Joint names the recording does not carry (all, or one of two): a clear error listing
+    the recording's joints, and no output folder."""
+    import yaml
+    values = yaml.safe_load(params_file.read_text())
+    next(iter(values.values()))["ros__parameters"]["joints"] = joints
+    params = tmp_path / "p.yaml"
+    params.write_text(yaml.safe_dump(values))
+    code = main([str(bags / "case1_dry_to_wet"), "--params-file", str(params), "--out",
+                 str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert code == 2 and "rear_joint" in err, err
+    assert "the recording's joints: axle_1_motor_joint" in err and "Traceback" not in err
+    assert not (tmp_path / "o").exists()
+    assert not list(tmp_path.glob(".o.partial.*"))
+
+
+def test_a_misspelled_parameter_is_refused_with_the_right_spelling(bags, params_file,
+                                                                    tmp_path, capsys):
+    params = tmp_path / "p.yaml"
+    params.write_text(params_file.read_text() + "    expected_rat: 500.0\n")
+    code = main([str(bags / "case1_dry_to_wet"), "--params-file", str(params), "--out",
+                 str(tmp_path / "o")])
+    assert code == 2 and "did you mean 'expected_rate'?" in capsys.readouterr().err
+
+
+def test_a_report_without_estimates_still_draws(tmp_path):
+    """Nothing estimated (every sample rejected): report.png says so instead of failing."""
+    from adhesion_sensor.tools.replay_report import draw_panels
+    draw_panels(tmp_path / "report.png", [], "adhesion replay: empty")
+    assert (tmp_path / "report.png").stat().st_size > 1000
+
+
 def test_missing_bag_and_bad_params(bags, tmp_path, capsys):
     with pytest.raises(BagError, match="no such bag"):
         bag_topics(tmp_path / "none")

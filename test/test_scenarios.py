@@ -82,3 +82,27 @@ def test_torque_profiles_evaluate_as_written(tmp_path):
     assert [steps(t) for t in (0.0, 0.49, 0.5, 0.79, 0.9)] == [100, 100, 200, 200, -50]
     assert [ramp(t) for t in (0.0, 0.2, 0.4, 1.0)] == pytest.approx([10, 10, 30, 40])
     assert np.all(np.isfinite([ramp(5.0), steps(5.0)]))
+
+
+def test_make_bags_takes_a_scenario_file_and_replaces_only_bags(tmp_path, monkeypatch, capsys):
+    """``adhesion-make-bags /abs/myloco.yaml --out DIR`` (and a relative path) writes DIR/myloco,
+    the bag named after the file; a non-bag in the way is refused, never deleted."""
+    from adhesion_sensor.io.bagio import bag_topics
+    from adhesion_sim.make_bags import main
+    scenario = tmp_path / "myloco.yaml"
+    scenario.write_text("duration: 0.05\nn_axles: 1\npublish_rate: 500\n"
+                        "torque: {type: constant, value: 3000}\n")
+    out = tmp_path / "bags"
+    assert main([str(scenario), "--out", str(out)]) == 0
+    assert "/joint_states" in bag_topics(out / "myloco")
+    monkeypatch.chdir(tmp_path)
+    assert main(["myloco.yaml", "--out", "bags"]) == 0, "an existing bag is replaced"
+    assert scenario.is_file() and not (out / "myloco.yaml").exists()
+    (out / "keep").mkdir()
+    (out / "keep" / "notes.txt").write_text("mine")
+    (tmp_path / "keep.yaml").write_text(scenario.read_text())
+    assert main(["keep.yaml", "--out", "bags"]) == 2
+    assert "is not a bag" in capsys.readouterr().err
+    assert (out / "keep" / "notes.txt").read_text() == "mine"
+    assert main(["no_such_scenario", "--out", "bags"]) == 2
+    assert "no_such_scenario" in capsys.readouterr().err

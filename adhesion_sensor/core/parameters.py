@@ -3,6 +3,7 @@ parameter YAML files and the README (namespace ``adhesion_observer``)."""
 
 from __future__ import annotations
 
+import difflib
 from dataclasses import dataclass, fields
 from pathlib import Path
 
@@ -163,11 +164,19 @@ def effective_values(settings: ObserverSettings) -> dict[str, float | list[float
     return {k: [float(x) for x in v] if np.ndim(v) else float(v) for k, v in values.items()}
 
 
+def unknown_parameter(name: str) -> str:
+    """The error for a parameter name the observer does not have, with the closest names."""
+    close = difflib.get_close_matches(name, SPEC_BY_NAME, n=3, cutoff=0.6)
+    return (f"unknown parameter {name!r}"
+            + (f": did you mean {' or '.join(repr(c) for c in close)}?" if close else
+               " (the observer's parameters: adhesion_observer --help)"))
+
+
 def validate_value(name: str, value: object) -> object:
     """The value, type-checked and range-checked; ValueError says why not."""
     spec = SPEC_BY_NAME.get(name)
     if spec is None:
-        raise ValueError(f"unknown parameter {name!r}")
+        raise ValueError(unknown_parameter(name))
     if name == "joints":
         if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) and v
                                                            for v in value):

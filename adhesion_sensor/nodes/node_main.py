@@ -192,7 +192,11 @@ def run_node(name: str, make: Callable, argv: list[str] | None,
     stop = stopping.install()         # already installed by the entry point: the same event
     if stop.is_set():                 # a signal during start-up
         return 0
-    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    except rclpy_implementation.RCLError as exc:    # an unreadable --params-file, bad --ros-args
+        print(f"{name}: error: {str(exc).split(', at ')[0]}", file=sys.stderr)
+        return 2
     try:
         node = make()
     except (*errors, InvalidParameterValueException, InvalidParameterTypeException) as exc:

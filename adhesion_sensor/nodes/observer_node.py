@@ -35,6 +35,7 @@ from adhesion_sensor.core.parameters import (
     ObserverSettings,
     effective_values,
     settings_from,
+    unknown_parameter,
     validate_value,
 )
 from adhesion_sensor.core.pipeline import AdhesionPipeline
@@ -56,6 +57,8 @@ from adhesion_sensor.nodes.node_main import (
 )
 
 EFFECTIVE = "effective."  # read-only parameters: the values in use (designed or overridden)
+#: parameters every rclpy node has (given to the observer, they are not misspellings)
+IGNORED_OVERRIDES = ("use_sim_time", "start_type_description_service")
 #: [s] how often the node checks that estimates still come (``_watch_estimates``)
 WATCHDOG_PERIOD = 0.1
 
@@ -84,6 +87,12 @@ class ObserverMixin:
                 self._declaration_errors[spec.name] = exc.args[0] if exc.args else str(exc)
                 self.declare_parameter(spec.name, spec_declared_value(spec), spec_descriptor(spec),
                                        ignore_override=True)
+        # a value given for a name the node does not declare (a misspelling) would be
+        # dropped by rclpy without a word: it fails the configuration instead
+        for name in sorted(self._parameter_overrides):
+            if name not in SPEC_BY_NAME and name not in IGNORED_OVERRIDES and \
+                    not name.startswith(("qos_overrides.", EFFECTIVE)):
+                self._declaration_errors[name] = unknown_parameter(name)
         for name, description in EFFECTIVE_DOCS.items():
             source = EFFECTIVE_SOURCE.get(name, name)
             self.declare_parameter(EFFECTIVE + name, 0.0, ParameterDescriptor(

@@ -45,6 +45,7 @@ class Recording:
         stamps, theta, torque, fixes = [], [], [], []
         self.dropped = 0
         self.joints = list(joints)
+        names: set[str] = set()        # every joint name of the recording, for the errors
         for item in read_joint_states(bag, topic, extra):
             msg = item.message
             if item.topic != topic:
@@ -54,6 +55,7 @@ class Recording:
                 continue
             if not self.joints:
                 self.joints = list(msg.name)
+            names.update(msg.name)
             index = {name: k for k, name in enumerate(msg.name)}
             try:
                 cols = [index[name] for name in self.joints]
@@ -69,8 +71,11 @@ class Recording:
             theta.append(p)
             torque.append(e)
         if len(stamps) < 100:
+            absent = [joint for joint in self.joints if joint not in names]
             raise BagError(f"{bag}: fewer than 100 usable {topic} messages of the joints "
-                           f"{self.joints}")
+                           f"{self.joints}"
+                           + (f"; {', '.join(absent)} in none of them" if absent else "")
+                           + f"; the recording's joints: {', '.join(sorted(names)) or '(none)'}")
         self.bag = bag
         self.t = np.array(stamps)
         self.theta_raw = np.array(theta)

@@ -186,6 +186,14 @@ def draw_panels(path: Path | str, panels: list[dict], title: str) -> None:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
+    if not panels:          # nothing estimated: say so rather than draw empty axes
+        fig = Figure(figsize=(7, 1.6))
+        FigureCanvasAgg(fig)
+        fig.text(0.5, 0.6, title, ha="center", fontsize=10)
+        fig.text(0.5, 0.3, "no sample of the observed joints was estimated: see the "
+                 "rejections in report.json", ha="center", fontsize=9)
+        fig.savefig(path, dpi=90, pil_kwargs={"compress_level": 1})
+        return
     fig = Figure(figsize=(4.2 * len(panels) + 1, 10))
     FigureCanvasAgg(fig)
     axes = fig.subplots(4, len(panels), squeeze=False, sharex="col")

@@ -92,17 +92,25 @@ def replay(bag: str | Path, settings: ObserverSettings, topic: str = JOINT_STATE
     run = _Run(AdhesionPipeline(settings), every, keep_outputs, sink,
                Progress(topics[topic], progress))
     truth: dict[int, tuple] = {}
+    names: set[str] = set()          # every joint name the recording's messages carry
     t0 = time.perf_counter()
     for item in read_joint_state_blocks(bag, topic, wanted[1:]):
         msg = item.message
         if item.topic == truth_topic:
             truth[round(stamp_seconds(msg.header.stamp) * 1e9)] = truth_row(msg)
-        elif isinstance(msg, JointBlock):
+            continue
+        names.update(msg.name)
+        if isinstance(msg, JointBlock):
             run.block(msg)
         else:
             run.sample(msg)
     run.bar.update(run.count)
     run.bar.close()
+    absent = [joint for joint in settings.joints if joint not in names]
+    if absent:
+        raise ValueError(f"{bag}: joint(s) {', '.join(absent)} of the parameter 'joints' are "
+                         f"in no {topic} message; the recording's joints: "
+                         f"{', '.join(sorted(names)) or '(none)'}")
     return ReplayResult(run.outputs, run.series, truth, run.pipeline, run.count,
                         time.perf_counter() - t0)
 
