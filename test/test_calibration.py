@@ -286,3 +286,22 @@ def test_joints_not_in_the_recording_are_named_with_the_recordings_joints(bags):
                                        r"axle_1_motor_joint"):
         Recording(bags / "case1_dry_to_wet", "/joint_states", "/gnss/fix",
                   ["axle_1_motor_joint", "rear_joint"])
+
+
+@pytest.mark.parametrize("factor", [1.2, 0.8, 1.0])
+def test_the_replay_reports_a_motor_inertia_the_data_contradict(bag, tmp_path, factor):
+    """J_m 20 % off (either way) is a finding of the replay's report, by the node's rule and
+    in the node's words; the right J_m is not."""
+    from adhesion_sensor.tools.replay import run_replay
+    params = tmp_path / "p.yaml"
+    write_params(params, {**DATASHEET, "motor_inertia": 25.0 * factor, "wheel_radius": 0.6})
+    report = run_replay(bag, params, tmp_path / "out", plot=False, background=False)
+    found = [f for f in report["findings"] if f["code"] == "motor_inertia"]
+    if factor == 1.0:
+        assert not found
+        return
+    assert {f["joint"] for f in found} == {"axle_1_motor_joint", "axle_2_motor_joint"}
+    for f in found:
+        assert f"motor_inertia {25.0 * factor:g} kg m^2 contradicted" in f["message"]
+        value = float(f["message"].split("suggest ")[1].split()[0])
+        assert abs(value / 25.0 - 1) < 0.05, f["message"]

@@ -136,13 +136,14 @@ def inertia_centres(t: np.ndarray, torque: np.ndarray) -> list[int]:
     change = np.zeros(len(torque))
     change[lag:-lag] = np.abs(torque[2 * lag:] - torque[:-2 * lag])
     centres: list[int] = []
-    for k in np.argsort(-change):
-        if change[k] < EXCITATION * span:
-            break
-        if k < half or k + half >= len(t):
+    # greedy, largest change first; ``taken`` marks the samples within 2 half of a centre
+    taken = np.zeros(len(t), bool)
+    candidates = np.flatnonzero(change >= EXCITATION * span)
+    for k in candidates[np.argsort(-change[candidates], kind="stable")]:
+        if k < half or k + half >= len(t) or taken[k]:
             continue
-        if all(abs(k - c) > 2 * half for c in centres):
-            centres.append(int(k))
+        centres.append(int(k))
+        taken[max(0, k - 2 * half):k + 2 * half + 1] = True
     return sorted(centres)
 
 

@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from adhesion_sensor.core.metrics import LatencyHistogram
+from adhesion_sensor.core.parameter_watch import inertia_message
 from adhesion_sensor.core.pipeline import LIVE_FACTOR, AdhesionPipeline
 from adhesion_sensor.core.plausibility import coarse_encoder
 
@@ -170,8 +171,7 @@ class HealthReporter:
             inertia, contradicted = watch.verdict(i) if watch is not None else (None, False)
             if contradicted:
                 level = max(level, WARN)
-                message += (f"; motor_inertia {watch.inertia[i]:g} kg m^2 contradicted: the "
-                            f"data suggest {inertia.value:.4g} +- {inertia.ci95:.2g}")
+                message += f"; {inertia_message(float(watch.inertia[i]), inertia)}"
             coarse = coarse_encoder(steps[i])
             if coarse is not None:
                 level = max(level, WARN)

@@ -87,14 +87,97 @@ class InertiaWatch:
         return t, samples
 
     def verdict(self, i: int) -> tuple[Estimate | None, bool]:
-        """(axle i's J_m from the data so far, or None; whether it contradicts the parameter
-        by more than CHECK_TOLERANCE beyond its interval in CHECK_WINDOWS windows or more)."""
-        if not self.windows[i]:
-            return None, False
-        estimate = combine(*zip(*self.windows[i]), len(self.windows[i]) * WINDOW)
-        off = abs(estimate.value - self.inertia[i])
-        return estimate, (estimate.windows >= CHECK_WINDOWS and off > estimate.ci95
-                          and off > CHECK_TOLERANCE * self.inertia[i])
+        """``inertia_verdict`` of axle i's windows so far."""
+        return inertia_verdict(self.windows[i], float(self.inertia[i]))
+
+
+def inertia_verdict(windows: list[tuple[float, float]], inertia: float
+                    ) -> tuple[Estimate | None, bool]:
+    """(J_m [kg m^2] from ``windows``, or None without one; whether it contradicts the
+    parameter ``inertia`` by more than CHECK_TOLERANCE beyond its interval in CHECK_WINDOWS
+    windows or more)."""
+    if not windows:
+        return None, False
+    estimate = combine(*zip(*windows), len(windows) * WINDOW)
+    off = abs(estimate.value - inertia)
+    return estimate, (estimate.windows >= CHECK_WINDOWS and off > estimate.ci95
+                      and off > CHECK_TOLERANCE * inertia)
+
+
+def inertia_message(inertia: float, estimate: Estimate) -> str:
+    """The words of a contradicted J_m, as /diagnostics and the replay's report say them."""
+    return (f"motor_inertia {inertia:g} kg m^2 contradicted: the data suggest "
+            f"{estimate.value:.4g} +- {estimate.ci95:.2g}")
+
+
+class InertiaScan:
+    """The inertia watch over a whole recording, in blocks (the replay's report): each block's
+    samples with the last 2 WINDOW seconds before them, in pieces of CHECK_SPAN seconds as the
+    node's ring holds them, searched for the windows of ``inertia_windows``; ``verdict`` as the
+    node's. Samples with a non-finite value or an effort beyond ``max_abs_torque`` are not
+    taken; stamps that do not increase are left out."""
+
+    def __init__(self, n_axles: int, inertia, unwrap_period: float, max_abs_torque: float):
+        self.inertia = np.broadcast_to(np.asarray(inertia, float), n_axles).copy()
+        self.unwrap_period, self.max_abs_torque = unwrap_period, max_abs_torque
+        self.windows: list[list[tuple[float, float]]] = [[] for _ in range(n_axles)]
+        self.last_centre = np.full(n_axles, -np.inf)
+        #: the samples kept for the next block: stamps, unwrapped angles, torques, taken, and
+        #: the last raw angle (the unwrapping's reference)
+        self.tail: tuple | None = None
+
+    def feed(self, stamp: np.ndarray, position: np.ndarray, effort: np.ndarray) -> None:
+        """A block of messages of the observed layout: stamps (m,) [s], raw angles and
+        efforts (m, n) [rad, N m]."""
+        before = -np.inf if self.tail is None else self.tail[0][-1]
+        rising = stamp > np.maximum.accumulate(np.concatenate([[before], stamp[:-1]]))
+        t, raw, torque = stamp[rising], position[rising], effort[rising]
+        if not len(t):
+            return
+        taken = np.isfinite(raw) & np.isfinite(torque) & (np.abs(torque) <= self.max_abs_torque)
+        # a non-finite angle holds the last finite one (its windows are not taken)
+        held = np.maximum.accumulate(np.where(np.isfinite(raw), np.arange(len(t))[:, None], 0),
+                                     axis=0)
+        filled = np.take_along_axis(raw, held, axis=0)
+        filled = np.where(np.isfinite(filled), filled, 0.0)
+        if self.tail is not None:
+            t0, theta0, torque0, taken0, last_raw = self.tail
+            reference = np.where(np.isfinite(last_raw), last_raw, filled[0])
+            theta = self._unwrap(np.vstack([reference, filled]))[1:] - reference + theta0[-1]
+            t = np.concatenate([t0, t])
+            theta = np.vstack([theta0, theta])
+            torque = np.vstack([torque0, torque])
+            taken = np.vstack([taken0, taken])
+        else:
+            theta = self._unwrap(filled)
+        last_raw = filled[-1]
+        start = 0
+        while start < len(t):
+            end = int(np.searchsorted(t, t[start] + CHECK_SPAN + 2 * WINDOW))
+            self._scan(t[start:end], theta[start:end], torque[start:end], taken[start:end])
+            if end >= len(t):
+                break
+            start = int(np.searchsorted(t, t[end] - 2 * WINDOW))
+        keep = int(np.searchsorted(t, t[-1] - 2 * WINDOW))
+        self.tail = (t[keep:], theta[keep:], torque[keep:], taken[keep:], last_raw)
+
+    def _unwrap(self, theta: np.ndarray) -> np.ndarray:
+        if self.unwrap_period > 0.0:
+            return np.unwrap(theta, period=self.unwrap_period, axis=0)
+        return theta
+
+    def _scan(self, t, theta, torque, taken) -> None:
+        if len(t) < 10:
+            return
+        for i in range(theta.shape[1]):
+            found, self.last_centre[i] = inertia_windows(
+                t, theta[:, i], np.where(taken[:, i], torque[:, i], 0.0), self.last_centre[i],
+                taken[:, i])
+            self.windows[i] += found
+
+    def verdict(self, i: int) -> tuple[Estimate | None, bool]:
+        """``inertia_verdict`` of axle i's windows of the whole recording so far."""
+        return inertia_verdict(self.windows[i], float(self.inertia[i]))
 
 
 #: The node's own check of r (``RadiusWatch``): the share by which the data must contradict

@@ -11,9 +11,10 @@ from pathlib import Path
 import numpy as np
 
 from adhesion_sensor.core.metrics import axle_metrics, flag_metrics, score_mask
+from adhesion_sensor.core.parameter_watch import inertia_message
 from adhesion_sensor.core.parameters import ObserverSettings
 from adhesion_sensor.core.pipeline import describe
-from adhesion_sensor.core.plausibility import encoder_finding
+from adhesion_sensor.core.plausibility import Finding, encoder_finding
 from adhesion_sensor.io.bagio import (
     ESTIMATE_TOPIC,
     JOINT_STATES_TOPIC,
@@ -72,6 +73,24 @@ def build_metrics(series: dict[str, Series], truth: dict) -> dict:
     return metrics
 
 
+def findings(result: ReplayResult) -> list[dict]:
+    """What the recording says against the parameters, per joint: the encoder's counts
+    (``encoder_finding``) and J_m (``InertiaScan``, the node's rule)."""
+    estimator, joints = result.pipeline.estimator, result.pipeline.gate.joints
+    if estimator is None:
+        return []
+    found = [f for j, q in zip(joints, estimator.encoder_step)
+             for f in encoder_finding(j, float(q))]
+    scan = result.inertia
+    for i, joint in enumerate(joints if scan is not None else []):
+        estimate, contradicted = scan.verdict(i)
+        if contradicted:
+            words = inertia_message(float(scan.inertia[i]), estimate)
+            found.append(Finding("motor_inertia", joint,
+                                 f"{words} ({estimate.windows} torque steps)"))
+    return [vars(f) for f in found]
+
+
 def build_report(result: ReplayResult, bag: str | Path, settings: ObserverSettings) -> dict:
     """Summary, rejection counts and (with truth) per-axle error metrics."""
     gate = result.pipeline.gate
@@ -103,9 +122,7 @@ def build_report(result: ReplayResult, bag: str | Path, settings: ObserverSettin
         "gain_warnings": settings.estimator.gain_warnings(settings.nominal_period),
         # the learnt encoder steps: angles not in radians of the motor shaft, or too coarse
         # for the peak flag (plausibility.MIN_ENCODER_COUNTS)
-        "findings": [vars(f) for j, q in zip(gate.joints, result.pipeline.estimator.encoder_step)
-                     for f in encoder_finding(j, float(q))]
-        if result.pipeline.estimator else [],
+        "findings": findings(result),
         "metrics": build_metrics(result.series, result.truth),
     }
 

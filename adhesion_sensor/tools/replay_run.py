@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from adhesion_sensor.core.parameter_watch import InertiaScan
 from adhesion_sensor.core.parameters import ObserverSettings
 from adhesion_sensor.core.pipeline import AdhesionPipeline, BlockOutput, SensorOutput
 from adhesion_sensor.io.bagio import (
@@ -49,6 +50,7 @@ class ReplayResult:
     pipeline: AdhesionPipeline
     messages: int
     seconds: float
+    inertia: InertiaScan | None = None    # J_m from the recording (the report's findings)
 
 
 class Progress:
@@ -112,7 +114,7 @@ def replay(bag: str | Path, settings: ObserverSettings, topic: str = JOINT_STATE
                          f"in no {topic} message; the recording's joints: "
                          f"{', '.join(sorted(names)) or '(none)'}")
     return ReplayResult(run.outputs, run.series, truth, run.pipeline, run.count,
-                        time.perf_counter() - t0)
+                        time.perf_counter() - t0, run.inertia)
 
 
 @dataclass
@@ -127,6 +129,7 @@ class _Run:
     count: int = 0
     outputs: list = field(default_factory=list)
     series: dict = field(default_factory=dict)
+    inertia: InertiaScan | None = None
 
     def _emit(self, out: SensorOutput) -> None:
         if self.sink is not None:
@@ -174,6 +177,12 @@ class _Run:
                 self.sample(sample)
             return
         m = len(stamp)
+        if self.inertia is None:
+            settings = self.pipeline.settings
+            self.inertia = InertiaScan(len(block.joints), settings.estimator.axle.motor_inertia,
+                                       settings.gate.unwrap_period,
+                                       settings.gate.max_abs_torque)
+        self.inertia.feed(stamp, position, msg.effort[start:])
         if self.sink is not None and hasattr(self.sink, "block") and not self.keep_outputs:
             for part in block.runs():
                 if isinstance(part, BlockOutput):
