@@ -8,8 +8,11 @@ import sys
 import time
 from pathlib import Path
 
+from adhesion_sensor.core.parameters import load_params_file
+from adhesion_sim.adhesion_curves import MODELS
+from adhesion_sim.commissioning import commissioning_scenario
 from adhesion_sim.offline import write_scenario_bag
-from adhesion_sim.scenario import list_scenarios, load_scenario
+from adhesion_sim.scenario import list_scenarios, load_scenario, parse_scenario
 
 DEFAULT_OUT = Path("test/data/bags")   # relative to the current folder (a source checkout)
 #: Shipped bags alternate storages so both formats are exercised by the tests.
@@ -40,10 +43,20 @@ def main(argv: list[str] | None = None) -> int:
                         help="also write <scenario>.png truth plots (mu, v_s, T_m) here")
     parser.add_argument("--storage", choices=("sqlite3", "mcap"), default=None,
                         help="storage of the bags (default: mcap, or the shipped bag's)")
+    parser.add_argument("--commissioning", type=Path, metavar="PARAMS.yaml", default=None,
+                        help="instead of scenarios: OUT/commissioning, a commissioning run "
+                             "(coast with GNSS, slip test with torque cuts) of the vehicle of "
+                             "this observer params file, for adhesion-calibrate")
+    parser.add_argument("--curve", default="polach", choices=MODELS,
+                        help="adhesion curve family of --commissioning (default: polach)")
     args = parser.parse_args(argv)
     try:
-        scenarios = [load_scenario(name) for name in args.scenarios or list_scenarios()]
-    except ValueError as exc:           # ScenarioError: names the file and the field
+        if args.commissioning is not None:
+            data = commissioning_scenario(load_params_file(args.commissioning), args.curve)
+            scenarios = [parse_scenario(data, str(args.commissioning))]
+        else:
+            scenarios = [load_scenario(name) for name in args.scenarios or list_scenarios()]
+    except (ValueError, KeyError) as exc:   # ScenarioError names the file and the field
         print(f"adhesion-make-bags: error: {exc}", file=sys.stderr)
         return 2
     for scenario in scenarios:

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The documentation site: Sphinx + MyST over README.md, docs/, results/ and CHANGELOG.rst,
 # warnings as errors (every internal link and heading anchor checked). Output:
-# build/docs/index.html (open build/docs/docs/index.html for the start page).
+# build/docs/ (the start page is build/docs/docs/index.html).
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"

@@ -13,7 +13,7 @@ from adhesion_sensor.core import calibration as cal
 from adhesion_sensor.core import plausibility as plaus
 from adhesion_sensor.core.parameters import load_params_file, settings_from
 from adhesion_sensor.tools.calibrate import Recording, calibrate, main
-from adhesion_sensor.tools.calibration_bench import commissioning
+from adhesion_sim.commissioning import commissioning
 from adhesion_sim.offline import write_scenario_bag
 from adhesion_sim.scenario import parse_scenario
 

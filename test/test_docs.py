@@ -23,6 +23,26 @@ def test_the_site_builds_without_a_warning(tmp_path):
                          capture_output=True, text=True, timeout=300)
     assert run.returncode == 0, run.stderr[-4000:]
     assert (tmp_path / "html" / "docs" / "locomotive.html").exists()
+    start = re.search(r"start page `build/docs/([\w/.]+)`", (ROOT / "README.md").read_text())
+    assert start and (tmp_path / "html" / start.group(1)).exists(), "the README's start page"
+
+
+def test_every_page_of_the_site_has_its_own_title():
+    """The site's navigation lists each page by its H1: no two alike (eleven campaign pages
+    were all "Peak-flag and accuracy campaign"), and no page repeats its H1 as its first
+    section."""
+    index = (ROOT / "docs" / "index.md").read_text()
+    pages = [ROOT / "docs" / f"{name}.md" for name in
+             re.findall(r"^([\w./-]+)$", index, re.M) if (ROOT / "docs" / f"{name}.md").exists()]
+    assert len(pages) > 20
+    titles = {}
+    for page in pages:
+        headings = [line for line in page.read_text().splitlines() if line.startswith("#")]
+        title = headings[0].lstrip("# ").strip()
+        assert title not in titles, f"{page} and {titles[title]}: {title!r}"
+        titles[title] = page
+        first = next((h.lstrip("# ").strip() for h in headings[1:] if h.startswith("## ")), "")
+        assert first != title, f"{page}: its first section repeats the title"
 
 
 @pytest.mark.ros

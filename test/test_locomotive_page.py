@@ -48,10 +48,11 @@ def drive(tmp_path: Path, name: str) -> subprocess.Popen:
 
 
 def test_the_locomotive_page_runs_as_written(rclpy_context, tmp_path):
-    params, record, calibrate, replay, live = page_commands()
-    assert [Path(c[0]).name for c in (params, record, calibrate, replay, live)] == [
-        "adhesion-params", "adhesion-record", "adhesion-calibrate", "adhesion-replay",
-        "adhesion_observer"]
+    params, record, calibrate, simulate, commission, replay, live = page_commands()
+    assert [Path(c[0]).name for c in (params, record, calibrate, simulate, commission, replay,
+                                      live)] == [
+        "adhesion-params", "adhesion-record", "adhesion-calibrate", "adhesion-make-bags",
+        "adhesion-calibrate", "adhesion-replay", "adhesion_observer"]
     run = subprocess.run(params, cwd=tmp_path, capture_output=True, text=True, env=ros_env())
     assert run.returncode == 0, run.stderr
     assert "/**:" in (tmp_path / "my_loco.yaml").read_text()
@@ -71,6 +72,18 @@ def test_the_locomotive_page_runs_as_written(rclpy_context, tmp_path):
     assert "nothing to calibrate from" in run.stderr and "no slip" in run.stderr \
         and "no GNSS topic /gnss/fix" in run.stderr
     assert not (tmp_path / "my_loco_calibrated.yaml").exists()
+
+    # the simulator's commissioning run of the same vehicle: calibrated back to its values
+    for command in (simulate, commission):
+        run = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True,
+                             env=ros_env())
+        assert run.returncode == 0, run.stdout + run.stderr
+    import yaml
+    calibrated = yaml.safe_load((tmp_path / "my_loco_calibrated.yaml").read_text())
+    values = calibrated["/**"]["ros__parameters"]
+    assert values["joints"] == JOINTS
+    assert all(abs(j / 40.0 - 1) < 0.05 for j in values["motor_inertia"]), values
+    assert all(abs(r / 0.625 - 1) < 0.005 for r in values["wheel_radius"]), values
 
     run = subprocess.run(replay, cwd=tmp_path, capture_output=True, text=True, env=ros_env())
     assert run.returncode == 0, run.stderr

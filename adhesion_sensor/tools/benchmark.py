@@ -83,7 +83,9 @@ def run_campaign_command(args) -> None:
     flags += overrides.flags()
     if list(args.estimators) != list(ESTIMATOR_NAMES):
         flags += " --estimators " + " ".join(args.estimators)
-    header = (f"# Peak-flag and accuracy campaign\n\n`adhesion-benchmark campaign --runs "
+    title = campaign_title(args.seed, args.runs, overrides.flags(), args.parameter_errors,
+                           args.train_mass)
+    header = (f"{title}\n\n`adhesion-benchmark campaign --runs "
               f"{args.runs} --seed {args.seed}{flags}` on {machine()}, "
               f"{time.strftime('%Y-%m-%d')}, {seconds:.0f} s with {args.workers} worker(s)"
               f"{simulated_note(records)}. "
@@ -118,6 +120,16 @@ def commissioning_section(table: Path) -> str:
                       f"adhesion-calibrate's values per axle from {table} (its commissioning "
                       f"runs: results/calibration.md), the datasheet's where it calibrated "
                       f"none:", "", *summary_lines(rows), ""])
+
+
+def campaign_title(seed: int, runs: int, variant: str, parameter_errors: bool,
+                   train_mass: bool) -> str:
+    """The H1 of a campaign's results page: the seed, the runs and what the draw varies from
+    the default campaign (the site lists every campaign by it)."""
+    parts = [f"seed {seed}, {runs} runs"]
+    parts += ["parameter errors"] * parameter_errors + ["train mass"] * train_mass
+    parts += [f"`{variant.strip()}`"] if variant.strip() else []
+    return f"# Peak-flag and accuracy campaign: {', '.join(parts)}"
 
 
 def main(argv: list[str] | None = None) -> int:

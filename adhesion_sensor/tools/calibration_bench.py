@@ -3,7 +3,8 @@ campaign's vehicles (issue #30).
 
 Each run takes vehicle ``index`` of campaign ``seed`` (``campaign_draw``: its vehicle without
 weight transfer, axles, curve family, encoder, torque noise, stamp jitter; recorded at its rate
-up to MAX_RATE) and drives the commissioning run of ``commissioning_run``: COAST seconds
+up to MAX_RATE) and drives the commissioning run of ``commissioning_run``
+(``adhesion_sim.commissioning``): COAST seconds
 coasting from 30 m/s with GNSS (2 m RMS per axis at 10 Hz), then a slip test on a wet section:
 the torque 15 % above the wet peak (at 15 m/s, and with the torque that accelerates the train
 with the wheel), twelve 20 % torque cuts of 0.25 s every 0.5 s while the wheels slip, eased
@@ -24,51 +25,12 @@ import numpy as np
 
 from adhesion_sensor.tools.bench_common import machine, scenario_key
 from adhesion_sensor.tools.calibrate import calibrate
-from adhesion_sensor.tools.campaign_draw import _peak_mu, draw_scenario
+from adhesion_sensor.tools.campaign_draw import draw_scenario
+from adhesion_sim.commissioning import commissioning
 
-COAST = 50.0        # [s] coasting with GNSS
-SPEED = 30.0        # [m/s] at the start
 MAX_RATE = 1000.0   # [Hz] commissioning recordings are made at most this fast
-GNSS_NOISE = 2.0    # [m] RMS per axis
-SLIP = 1.15         # [-] slip-test torque over the wet peak (with the train's acceleration)
-SLOWEST = 15.0      # [m/s] the wet peak taken at this speed (the coast ends above it)
-CUTS = 12           # torque cuts in the slip test
-CUT = 0.2           # [-] share of the torque each cut takes off
-CUT_LENGTH = 0.25   # [s] each cut, and the slip between two cuts: every edge is more than
-CUT_PERIOD = 0.5    # [s] calibration.WINDOW from the next, so each gives a J_m window
 ERRORS = {"motor_inertia": (0.7, 1.3), "wheel_radius": (0.96, 1.04)}
 BARS = {"motor_inertia": 0.05, "wheel_radius": 0.005}
-
-
-def commissioning(vehicle: dict, model: str, coast: float = COAST, speed: float = SPEED,
-                  seed: int = 0) -> dict:
-    """The commissioning part of a scenario mapping for ``vehicle`` (a scenario's vehicle
-    section) on adhesion curve family ``model``: ``coast`` seconds coasting from ``speed``
-    [m/s] with GNSS, then the slip test on a wet section (module docstring)."""
-    per_mu = vehicle["axle_load"] * 9.81 * vehicle["wheel_radius"] / vehicle["gear_ratio"]
-    # the wet peak at the slowest speed the coast may end at (the peak grows as the train
-    # slows), and the torque that accelerates the train with the wheel (a light engine's
-    # wheels otherwise stay on the stable branch): J_m (R_g / r)^2 / train mass per axle
-    train = vehicle.get("train_mass_per_axle") or vehicle["axle_load"]
-    carried = vehicle["motor_inertia"] * (vehicle["gear_ratio"] / vehicle["wheel_radius"]) ** 2
-    slip = SLIP * _peak_mu(model, "wet", SLOWEST) * per_mu * (1.0 + carried / train)
-    cut = (1.0 - CUT) * slip
-    t = coast
-    points = [[0.0, 0.0], [t, 0.0], [t + 0.5, slip], [t + 1.0, slip]]
-    t += 1.0
-    for _ in range(CUTS):
-        points += [[t + 0.01, cut], [t + CUT_LENGTH, cut], [t + CUT_LENGTH + 0.01, slip],
-                   [t + CUT_PERIOD, slip]]
-        t += CUT_PERIOD
-    points += [[t + 0.3, 0.0], [t + 3.0, 0.0]]
-    return {"duration": t + 3.0, "publish_from": 0.0, "initial_speed": speed,
-            "gradient": 0.0, "vehicle": vehicle, "adhesion_model": model,
-            "torque": {"type": "piecewise_linear",
-                       "points": [[round(a, 3), round(b, 1)] for a, b in points]},
-            "rail": {"initial": "dry", "blend_length": 0.5,
-                     "changes": [{"condition": "wet", "at_time": coast - 0.5}]},
-            "route": {"start": [48.0, 11.0], "heading": 60.0, "noise": GNSS_NOISE,
-                      "rate": 10.0, "seed": seed}}
 
 
 def commissioning_run(seed: int, index: int) -> dict:

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from adhesion_sim.adhesion_curves import MODELS
+from adhesion_sim.commissioning import peak_mu
 
 #: Documented ranges of the campaign (listed in results/campaign.md); uniform unless stated.
 RANGES = {
@@ -43,12 +44,6 @@ def _easing(rng) -> float:
     """[s] how long the driver or the controller takes to cut the torque (or release the brake)
     after a slip or slide: the re-adhesion episodes of issue #31."""
     return float(rng.uniform(*RANGES["easing"]))
-
-
-def _peak_mu(model: str, condition: str, speed: float) -> float:
-    from adhesion_sim.adhesion_curves import BlendedCurve, CurveParams
-    params = CurveParams.for_conditions(model, [condition])
-    return float(BlendedCurve(params, params, np.ones(1)).peak(max(speed, 1.0))[1][0])
 
 
 def _stiffness(model: str, conditions: list[str], speed: float) -> float:
@@ -138,7 +133,7 @@ def draw_scenario(seed: int, index: int, overrides: Overrides = NO_OVERRIDES) ->
     if kind == "braking":
         speed = max(speed, 15.0)
     warm = 2.0 if start == "pulling" else 0.0
-    mu_peak = _peak_mu(model, rail, speed)
+    mu_peak = peak_mu(model, rail, speed)
     per_mu = w * 9.81 * vehicle["wheel_radius"] / vehicle["gear_ratio"]   # T_L per mu [N m]
     t0, t1 = warm, warm + DURATION
     share = float(rng.uniform(0.3, 0.8))
@@ -191,7 +186,7 @@ def draw_scenario(seed: int, index: int, overrides: Overrides = NO_OVERRIDES) ->
     if kind in ("ramp_past_peak", "braking"):
         # after the slip or slide the torque rests well below every rail's peak (a wheel
         # under a brake torque beyond adhesion would otherwise be driven backwards)
-        lowest = min(_peak_mu(model, c, speed) for c in conditions)
+        lowest = min(peak_mu(model, c, speed) for c in conditions)
         points[-2][1] = points[-1][1] = float(np.sign(level) * np.sign(points[1][1]) * 0.3
                                              * lowest * per_mu)
     counts = int(rng.choice(RANGES["encoder_counts"]))
