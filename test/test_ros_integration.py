@@ -152,8 +152,9 @@ def _set(node, executor, target, **values):
 def test_a_float_beyond_its_range_fails_configure_not_the_start(rclpy_context, tmp_path,
                                                                 params_file):
     """``adhesion_observer_managed ... -p motor_inertia:=-1.0`` starts; configure fails with
-    the real range; a valid value set then lets configure succeed. The plain node exits 2
-    with the same range."""
+    the real range, said once; ``param get`` reads the refused value; a valid value set then
+    lets configure succeed. The plain node exits 2 with the same range."""
+    from rcl_interfaces.srv import GetParameters
     from test_ros_behaviour import _lifecycle
 
     log = tmp_path / "managed.log"
@@ -163,7 +164,11 @@ def test_a_float_beyond_its_range_fails_configure_not_the_start(rclpy_context, t
     try:
         assert _lifecycle(node, executor, "configure") == (False, "unconfigured")
         assert proc.poll() is None
-        assert "Min: 1e-06" in log.read_text() and "motor_inertia" in log.read_text()
+        said = "configure failed: motor_inertia=-1.0 is below its range [1e-06, 1000000.0]\n"
+        assert said in log.read_text(), log.read_text()
+        got, _ = call(node, executor, GetParameters, "/adhesion_observer/get_parameters",
+                      GetParameters.Request(names=["motor_inertia"]))
+        assert got.values[0].double_value == -1.0, got.values[0]
         assert _set(node, executor, "/adhesion_observer", motor_inertia=40.0).successful
         assert _lifecycle(node, executor, "configure") == (True, "inactive")
     finally:
@@ -172,7 +177,7 @@ def test_a_float_beyond_its_range_fails_configure_not_the_start(rclpy_context, t
     plain = subprocess.run([executable("adhesion_observer"), "--ros-args", "--params-file",
                             str(params_file), "-p", "motor_inertia:=-1.0"],
                            capture_output=True, text=True, env=ros_env(), timeout=60)
-    assert plain.returncode == 2 and "Min: 1e-06" in plain.stderr, plain.stderr
+    assert plain.returncode == 2 and "below its range [1e-06" in plain.stderr, plain.stderr
 
 
 def _diagnostics_until(node, executor, arrays, wanted, timeout=20.0):

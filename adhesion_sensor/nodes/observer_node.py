@@ -83,10 +83,8 @@ class ObserverMixin:
         for spec in SPECS:
             try:
                 self.declare_parameter(spec.name, spec_declared_value(spec), spec_descriptor(spec))
-            except InvalidParameterValueException as exc:
-                self._declaration_errors[spec.name] = exc.args[0] if exc.args else str(exc)
-                self.declare_parameter(spec.name, spec_declared_value(spec), spec_descriptor(spec),
-                                       ignore_override=True)
+            except InvalidParameterValueException:
+                self._declare_refused(spec)
         # a value given for a name the node does not declare (a misspelling) would be
         # dropped by rclpy without a word: it fails the configuration instead
         for name in sorted(self._parameter_overrides):
@@ -110,6 +108,21 @@ class ObserverMixin:
         self.pipeline: AdhesionPipeline | None = None
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._after_set_parameters)
+
+    def _declare_refused(self, spec) -> None:
+        """Declare ``spec`` whose override rclpy refused (a number beyond its range) with that
+        value and no range, so ``ros2 param get`` reads what was refused; the reason, in
+        ``validate_value``'s words, fails the configuration until a valid value is set."""
+        refused = self._parameter_overrides[spec.name].value
+        try:
+            validate_value(spec.name, spec_value(spec, refused))
+            reason = f"{spec.name}={refused!r} is not a valid value"
+        except ValueError as exc:
+            reason = str(exc)
+        self._declaration_errors[spec.name] = reason
+        descriptor = spec_descriptor(spec)
+        descriptor.floating_point_range = []
+        self.declare_parameter(spec.name, refused, descriptor)
 
     def _configure(self) -> None:
         """Validate the parameters and design the gains (ValueError says which and why)."""
