@@ -260,8 +260,9 @@ def test_the_plant_waits_for_a_subscriber_by_default(tmp_path, rclpy_context):
     scenario.write_text("duration: 0.2\nn_axles: 1\npublish_rate: 500\n"
                         "torque: {type: constant, value: 3000}\n")
     log = tmp_path / "plant.log"
+    # the default start_delay (0.5 s) lets the subscriber's side match the plant as well
     proc = start([executable("plant_node"), "--ros-args", "-p", f"scenario:={scenario}",
-                  "-p", "start_delay:=0.0", "-p", "speed_factor:=0.0"], log, ros_env())
+                  "-p", "speed_factor:=0.0"], log, ros_env())
     node = None
     try:
         deadline = time.monotonic() + 30.0
