@@ -185,3 +185,20 @@ def test_a_rate_far_from_expected_rate_is_a_warning(params_file):
     pipeline, _ = running(params_file, expected_rate=200.0, gap_threshold=0.1)
     status = by_name(HealthReporter(pipeline, "n", since=0.0).report(1.0))["input"]
     assert status.level == WARN and "expected_rate" in status.message
+
+
+def test_gains_that_break_the_papers_conditions_are_a_warning(params_file):
+    pipeline, _ = running(params_file, **{"gains.k2": 1.0})
+    status = by_name(HealthReporter(pipeline, "n", since=0.0).report(1.0))["input"]
+    assert status.level == WARN and "gains" in status.message and "(27)" in status.message
+
+
+def test_a_divergence_after_a_parameter_change_names_the_change(params_file):
+    pipeline, _ = running(params_file)
+    reporter = HealthReporter(pipeline, "n", since=0.0)
+    reporter.report(1.0)
+    reporter.last_change, reporter.last_change_at = "gains.k1 0.0 -> 0.5 (at 1.500 s)", 1.5
+    feed(pipeline, 2000, 2300, stuck_from=2000)
+    axle = by_name(reporter.report(2.5))[JOINTS[0]]
+    assert axle.level == ERROR and "diverged" in axle.message
+    assert "1.0 s after the parameter change gains.k1" in axle.message

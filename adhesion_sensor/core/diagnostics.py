@@ -68,6 +68,7 @@ class HealthReporter:
     latency: LatencyHistogram = field(default_factory=LatencyHistogram)
     latency_basis: str = NOT_COMPARABLE
     last_change: str = ""          # the last accepted parameter change, as the node logged it
+    last_change_at: float | None = None   # [s, the node's clock] when it was applied
     _received: int = 0
     _samples: dict = field(default_factory=dict)
     _divergence: dict = field(default_factory=dict)   # joint -> (events seen, time of last)
@@ -75,6 +76,15 @@ class HealthReporter:
     _estimate_at: float | None = None  # [s] when that count last grew (None: at ``since``)
     _received_then: int = 0           # messages received by then
     _counts_then: Counter = field(default_factory=Counter)   # the rejections by then
+
+    def _gain_warnings(self) -> list[str]:
+        """The paper's conditions the gains in use break (``EstimatorConfig.gain_warnings``),
+        worked out again only when the settings change."""
+        settings = self.pipeline.settings
+        if getattr(self, "_warned_for", None) is not settings:
+            self._warned_for = settings
+            self._warnings = settings.estimator.gain_warnings(settings.nominal_period)
+        return self._warnings
 
     def silence(self, now: float) -> float:
         """[s] since the last estimate (or since start) while messages have arrived since; 0
@@ -145,6 +155,10 @@ class HealthReporter:
         if silent > self.pipeline.settings.gate.gap_threshold:
             level, message = ERROR, (f"receiving, but no estimates for {silent:.2f} s: "
                                      f"{self._silence_cause()}")
+        warnings = self._gain_warnings()
+        if warnings and level < WARN:
+            level, message = WARN, (f"receiving; the gains break {len(warnings)} of the paper's "
+                                    f"conditions (gains.* parameters): {warnings[0]}")
         values.append(("seconds_without_estimates", f"{silent:.3f}"))
         statuses = [Status(f"{self.node_name}: input", self.node_name, level, message, values)]
         est = self.pipeline.estimator
@@ -164,6 +178,10 @@ class HealthReporter:
                 level = ERROR
                 message = "observer diverged and was reset" if recent_divergence \
                     else "no samples"
+                if recent_divergence and self.last_change_at is not None and \
+                        0.0 <= at - self.last_change_at <= DIVERGENCE_HOLD:
+                    message += f", {at - self.last_change_at:.1f} s after the parameter " \
+                               f"change {self.last_change}"
             elif not h.converged:
                 level, message = WARN, "converging"
             else:

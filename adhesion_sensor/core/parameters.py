@@ -94,7 +94,8 @@ SPECS: tuple[ParamSpec, ...] = (
               0.0, 1e9),
     ParamSpec("max_load_torque_rate", 0.0, "[N m/s] |dT_L/dt| bound of condition (51); 0: "
               "d(mu)/dt = 5 /s", 0.0, 1e12),
-    ParamSpec("observer_bandwidth", 0.0, "[rad/s] omega_o; 0: min(50, 0.2 / h)", 0.0, 1e5),
+    ParamSpec("observer_bandwidth", 0.0, "[rad/s] omega_o; 0: min(50, 0.2 / h); below 1 rad/s "
+              "the estimates would lag by seconds", 1.0, 1e5),
     ParamSpec("expected_rate", 1000.0, "[Hz] nominal joint_states rate (sample period h of "
               "the gain design)", 1.0, 100_000.0),
     ParamSpec("gap_threshold", 0.1, "[s] silence of a joint that re-initialises it (at least "

@@ -104,6 +104,7 @@ class ObserverMixin:
         self._io = False                        # subscribed and publishing
         self._accepted: tuple | None = None     # validated change awaiting the post-set
         self._last_change = ""
+        self._last_change_at: float | None = None
         self.settings: ObserverSettings | None = None
         self.pipeline: AdhesionPipeline | None = None
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -252,6 +253,7 @@ class ObserverMixin:
                            for name, value in changes.items())
         stamp = self.get_clock().now().nanoseconds * 1e-9
         self._last_change = f"{change} (at {stamp:.3f} s)"
+        self._last_change_at = stamp
         self.get_logger().info(f"parameters applied: {change}")
         self._applied(self.settings)
 
@@ -271,6 +273,7 @@ class ObserverMixin:
         now = self.get_clock().now()
         self.reporter.add_ages(self._ages, self._simulated)
         self.reporter.last_change = self._last_change
+        self.reporter.last_change_at = self._last_change_at
         self._ages.clear()
         self._simulated = self._on_simulated_time()
         array = DiagnosticArray()
