@@ -119,6 +119,8 @@ def test_every_parameter_default_lies_in_its_range():
     for spec in SPECS:
         if not spec.required:
             assert validate_value(spec.name, spec.default) == spec.default
+        if spec.low is not None and not spec.required:   # rclpy declares it with this range
+            assert spec.low <= spec.default <= spec.high, spec.name
     with pytest.raises(ValueError, match=r"peak\.dwell"):
         validate_value("peak.dwell", 5.0)
     with pytest.raises(ValueError, match=r"peak\.stall_time"):

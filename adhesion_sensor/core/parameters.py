@@ -64,6 +64,8 @@ _FLAG_RANGES = {
     "train_accel_margin": (0.0, 0.09), "direction_threshold": (0.007, 0.06),
     "settle_time": (0.1, 0.9), "noise_factor": (0.0, 6.0), "stall_time": (0.017, 0.15),
 }
+#: [rad/s] the slowest observer_bandwidth a user may set (0 asks for the designed one)
+MIN_BANDWIDTH = 1.0
 #: the shortest gap_threshold in nominal sample periods: a shorter one takes the jitter of
 #: ordinary samples for gaps and re-initialises the axles on every few samples
 GAP_PERIODS = 3.0
@@ -94,8 +96,8 @@ SPECS: tuple[ParamSpec, ...] = (
               0.0, 1e9),
     ParamSpec("max_load_torque_rate", 0.0, "[N m/s] |dT_L/dt| bound of condition (51); 0: "
               "d(mu)/dt = 5 /s", 0.0, 1e12),
-    ParamSpec("observer_bandwidth", 0.0, "[rad/s] omega_o; 0: min(50, 0.2 / h); below 1 rad/s "
-              "the estimates would lag by seconds", 1.0, 1e5),
+    ParamSpec("observer_bandwidth", 0.0, "[rad/s] omega_o; 0: min(50, 0.2 / h); else at least "
+              "1 rad/s (slower estimates would lag by seconds)", 0.0, 1e5),
     ParamSpec("expected_rate", 1000.0, "[Hz] nominal joint_states rate (sample period h of "
               "the gain design)", 1.0, 100_000.0),
     ParamSpec("gap_threshold", 0.1, "[s] silence of a joint that re-initialises it (at least "
@@ -232,6 +234,10 @@ def settings_from(values: dict) -> ObserverSettings:
                                  "max_load_torque", "max_load_torque_rate",
                                  "observer_bandwidth", "estimator")
                         or k.startswith(("gains.", "peak."))}
+    if 0.0 < merged["observer_bandwidth"] < MIN_BANDWIDTH:
+        raise ValueError(f"observer_bandwidth={merged['observer_bandwidth']} rad/s is below "
+                         f"{MIN_BANDWIDTH:g} rad/s (0: designed): the estimates would lag by "
+                         f"{1.0 / merged['observer_bandwidth']:.3g} s")
     period = 1.0 / merged["expected_rate"]
     if merged["gap_threshold"] < GAP_PERIODS * period:
         raise ValueError(f"gap_threshold={merged['gap_threshold']} s is shorter than "

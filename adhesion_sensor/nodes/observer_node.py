@@ -84,6 +84,8 @@ class ObserverMixin:
             try:
                 self.declare_parameter(spec.name, spec_declared_value(spec), spec_descriptor(spec))
             except InvalidParameterValueException:
+                if spec.name not in self._parameter_overrides:
+                    raise                           # a default beyond its own range
                 self._declare_refused(spec)
         # a value given for a name the node does not declare (a misspelling) would be
         # dropped by rclpy without a word: it fails the configuration instead
