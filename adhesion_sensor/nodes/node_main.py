@@ -297,12 +297,14 @@ def take_queued(subscription):
 
 
 def serve_stream(executor: SingleThreadedExecutor, stop: threading.Event, context,
-                 subscription: Callable, handle: Callable, burst: int = 200) -> None:
+                 subscription: Callable, handle: Callable, burst: int = 200,
+                 tick: Callable[[], None] | None = None) -> None:
     """Until ``stop``: hand every message of the subscription ``subscription()`` returns
     (None while there is none, e.g. an inactive lifecycle node) to ``handle``, waiting on that
     subscription alone; the node's other callbacks (parameters, timers, lifecycle) are served
-    every SERVE_INTERVAL, and after each burst of messages. Without ``SubscriptionWaiter``
-    the executor serves everything."""
+    every SERVE_INTERVAL, and after each burst of messages, and so is ``tick`` (a check
+    that costs no callback of the executor, which serves one per turn). Without
+    ``SubscriptionWaiter`` the executor serves everything."""
     waiter = None
     served = time.monotonic()
     direct = SubscriptionWaiter.available()
@@ -311,6 +313,8 @@ def serve_stream(executor: SingleThreadedExecutor, stop: threading.Event, contex
         if sub is None:
             waiter = None
             executor.spin_once(timeout_sec=POLL)
+            if tick is not None:
+                tick()
             continue
         if waiter is None or waiter.subscription is not sub:
             waiter = SubscriptionWaiter(sub, context)
@@ -323,6 +327,8 @@ def serve_stream(executor: SingleThreadedExecutor, stop: threading.Event, contex
         now = time.monotonic()
         if now - served >= SERVE_INTERVAL:
             executor.spin_once(timeout_sec=0.0)
+            if tick is not None:
+                tick()
             served = now
 
 

@@ -59,8 +59,6 @@ from adhesion_sensor.nodes.node_main import (
 EFFECTIVE = "effective."  # read-only parameters: the values in use (designed or overridden)
 #: parameters every rclpy node has (given to the observer, they are not misspellings)
 IGNORED_OVERRIDES = ("use_sim_time", "start_type_description_service")
-#: [s] how often the node checks that estimates still come (``_watch_estimates``)
-WATCHDOG_PERIOD = 0.1
 
 HELP = usage(NODE_NAME, "The cascaded sliding-mode adhesion observer (paper eqs. (14)-(53)): "
              "subscribes joint_states,\npublishes adhesion/estimate (mu, d(mu)/dt, peak flag, "
@@ -200,9 +198,9 @@ class ObserverMixin:
         self._ages: list[float] = []
         self._simulated = self._on_simulated_time()
         self.diagnostics_timer = self.create_timer(1.0, self._publish_diagnostics)
-        # "no estimates" is published as soon as it holds, not at the next period
+        # "no estimates" is published as soon as it holds, not at the next period: checked
+        # by the run loop between messages (``serve_stream``'s tick)
         self._silence_reported = False
-        self.watchdog_timer = self.create_timer(WATCHDOG_PERIOD, self._watch_estimates)
         bandwidth = self.get_parameter(EFFECTIVE + "observer_bandwidth").value
         self.get_logger().info(
             f"observing {self.settings.joints or 'the joints of the first message'}; "
@@ -259,9 +257,12 @@ class ObserverMixin:
         self.get_logger().info(f"parameters applied: {change}")
         self._applied(self.settings)
 
-    def _watch_estimates(self) -> None:
+    def watch_estimates(self) -> None:
         """Publish /diagnostics at once when estimates stop for longer than gap_threshold
-        while messages still arrive (``HealthReporter.silence``), once per such stretch."""
+        while messages still arrive (``HealthReporter.silence``), once per such stretch; a
+        no-op while the node does not observe (``_open`` not yet, or closed)."""
+        if not self._io:
+            return
         silent = self.reporter.silence(self.get_clock().now().nanoseconds * 1e-9)
         if silent <= self.settings.gate.gap_threshold:
             self._silence_reported = False
@@ -410,7 +411,6 @@ class ManagedObserverNode(ObserverMixin, LifecycleNode):
         self.destroy_subscription(self.subscription)
         self.destroy_subscription(self.gnss)
         self.destroy_timer(self.diagnostics_timer)
-        self.destroy_timer(self.watchdog_timer)
         self.destroy_lifecycle_publisher(self.publisher)
         self.destroy_publisher(self.diagnostics)
 
@@ -418,7 +418,8 @@ class ManagedObserverNode(ObserverMixin, LifecycleNode):
 def _observe(node: ObserverMixin, executor, stop) -> None:
     """Estimate every joint_states message as it arrives, waiting on that subscription alone;
     parameters, diagnostics and lifecycle transitions in between (``serve_stream``)."""
-    serve_stream(executor, stop, node.context, node.data_subscription, node._on_joint_states)
+    serve_stream(executor, stop, node.context, node.data_subscription, node._on_joint_states,
+                 tick=node.watch_estimates)
 
 
 def main(argv: list[str] | None = None) -> int:
