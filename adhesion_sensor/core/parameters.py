@@ -243,7 +243,8 @@ def settings_from(values: dict) -> ObserverSettings:
         raise ValueError(f"gap_threshold={merged['gap_threshold']} s is shorter than "
                          f"{GAP_PERIODS:g} sample periods at expected_rate="
                          f"{merged['expected_rate']} Hz ({GAP_PERIODS * period:g} s): ordinary "
-                         "samples would count as gaps and re-initialise the axles")
+                         "samples would count as gaps and re-initialise the axles; raise "
+                         "gap_threshold (at most 1 s)")
     gate = GateConfig(gap_threshold=merged["gap_threshold"],
                       time_reset_threshold=merged["time_reset_threshold"],
                       max_abs_torque=merged["max_abs_torque"],
