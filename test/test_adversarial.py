@@ -165,9 +165,6 @@ def test_message_lane_stays_up_and_accounts(stream, estimator):
     messages = build(*stream)
     estimated = taken = 0
     for stamp, names, position, effort in messages:
-        if len(position) != len(names):
-            pipeline.gate.reject("mismatched_arrays")     # what the node's decoder counts
-            continue
         estimate, by_lane = node_path(pipeline, lane, serialised(stamp, names, position,
                                                                  effort))
         estimated += estimate is not None
