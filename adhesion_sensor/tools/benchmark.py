@@ -197,6 +197,15 @@ def main(argv: list[str] | None = None) -> int:
     perf.add_argument("--reliable", action="store_true",
                       help="node sections with reliable QoS on both ends")
     perf.add_argument("--append", action="store_true", help="append to performance.md")
+    flags = sub.add_parser("flag-validation",
+                           help="the peak flag on unseen campaign seeds, family by family, "
+                                "beside the trivial baseline")
+    flags.add_argument("--seeds", type=int, nargs="+", default=None)
+    flags.add_argument("--runs", type=int, default=200)
+    flags.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    flags.add_argument("--cache", type=Path, default=None,
+                       help="keep the simulated runs here and read them from here")
+    flags.add_argument("--out", type=Path, default=Path("results"))
     args = parser.parse_args(argv)
     print(machine(), flush=True)
     if args.what == "accuracy":
@@ -210,6 +219,10 @@ def main(argv: list[str] | None = None) -> int:
     elif args.what == "calibration":
         from adhesion_sensor.tools.calibration_bench import run_calibration
         run_calibration(args.out, args.runs, args.seed, args.workers, args.cache)
+    elif args.what == "flag-validation":
+        from adhesion_sensor.tools.flag_validation import SEEDS, run_validation
+        print(run_validation(args.out, tuple(args.seeds or SEEDS), args.runs, args.workers,
+                             args.cache))
     elif args.what == "survey":
         from adhesion_sensor.tools.survey_benchmark import run_survey_benchmark
         run_survey_benchmark(args.fleet, args.out, args.figures)

@@ -251,15 +251,31 @@ def variant(label: str) -> tuple[str, float, float]:
 
 # ------------------------------------------------------------------------------ running
 
+def sign_label(estimator: str, threshold: float) -> str:
+    """The label of the trivial baseline flag (``sign_flag``) at ``threshold`` [1/s] on
+    ``estimator``'s outputs, e.g. 'smo [sign flag 0.02/s]'."""
+    return f"{estimator} [sign flag {threshold:g}/s]"
+
+
+def rail_conditions(data: dict) -> str:
+    """The rail conditions a drawn run meets, '+'-joined (its rail family)."""
+    rail = data["rail"]
+    return "+".join(sorted({rail["initial"], *(c["condition"] for c in rail["changes"])}))
+
+
 def run_one(seed: int, index: int, estimators: tuple[str, ...] = ("smo",),
             cache: Path | None = None, calibration: Path | None = None,
-            overrides: Overrides = NO_OVERRIDES) -> list[dict]:
+            overrides: Overrides = NO_OVERRIDES,
+            sign_thresholds: tuple[float, ...] = ()) -> list[dict]:
     """Run ``index`` of campaign ``seed`` through every estimator; one record per estimator
     (worst axle, or the total over axles for counts). ``cache``: ``cached_record``;
     ``calibration``: the calibration.csv behind CALIBRATED labels; ``overrides``: what is
-    drawn differently (``draw_scenario``)."""
+    drawn differently (``draw_scenario``); ``sign_thresholds`` [1/s]: also a record per
+    estimator and threshold of the trivial baseline flag on its outputs (``sign_label``)."""
     import time
+    from dataclasses import replace
 
+    from adhesion_sensor.tools.sign_flag import sign_flag
     from adhesion_sim.scenario import parse_scenario
     data = draw_scenario(seed, index, overrides)
     scenario = parse_scenario(data, data["name"])
@@ -276,49 +292,65 @@ def run_one(seed: int, index: int, estimators: tuple[str, ...] = ("smo",),
         t0 = time.perf_counter()
         settings = default_settings(scenario.vehicle, name, seed, index, table,
                                     scenario.joints)
-        axles = [score(r) for r in estimate(recording, settings)]
-
-        def finite(key: str, axles=axles) -> list:
-            return [a[key] for a in axles if a[key] is not None and np.isfinite(a[key])]
-
-        kind = data["name"].split("_", 3)[3][:-len(data["adhesion_model"]) - 1]
-        records.append({
-            "seed": seed, "index": index, "run": data["name"], "estimator": name, "kind": kind,
-            "model": data["adhesion_model"], "rate": data["publish_rate"],
-            "axles": data["n_axles"], "encoder_counts": data["sensors"]["encoder_counts"],
-            "torque_noise": data["sensors"]["torque_noise_relative"],
-            "rail_changes": len(data["rail"]["changes"]), "start": data["description"].split(
-                ", ")[1].split()[0],
-            "mu_rmse": max(finite("mu_rmse"), default=math.nan),
-            "mu_rmse_all": max(finite("mu_rmse_all"), default=math.nan),
-            "mu_dot_mae": max(finite("mu_dot_mae"), default=math.nan),
-            "valid_after": max(finite("valid_after"), default=math.nan),
-            "stable_flagged_share": max(a["stable_flagged_share"] for a in axles),
-            "rises": sum(a["rises"] for a in axles),
-            "false_rises": sum(a["false_rises"] for a in axles),
-            "episodes": sum(a["episodes"] for a in axles),
-            "missed": sum(a["missed"] for a in axles),
-            "never_cleared": sum(a["never_cleared"] for a in axles),
-            "dropped_time": max(a["dropped_time"] for a in axles),
-            "detection_delays": [d for a in axles for d in a["detection_delays"]],
-            "clear_delays": [d for a in axles for d in a["clear_delays"]],
-            "step_overshoots": [d for a in axles for d in a["step_overshoots"]],
-            "step_settlings": [d for a in axles for d in a["step_settlings"]],
-            "samples": int(recording.stamp.size), "simulated_seconds": simulated,
-            "estimate_seconds": time.perf_counter() - t0,
-        })
+        runs = estimate(recording, settings)
+        axles = [score(r) for r in runs]
+        records.append(_record(seed, index, data, name, axles, recording, simulated,
+                               time.perf_counter() - t0))
+        for threshold in sign_thresholds:
+            t0 = time.perf_counter()
+            axles = [score(replace(r, peak=sign_flag(r.stamp, r.mu_est, r.mu_dot_est,
+                                                     r.valid, threshold))) for r in runs]
+            records.append(_record(seed, index, data, sign_label(name, threshold), axles,
+                                   recording, simulated, time.perf_counter() - t0))
     return records
+
+
+def _record(seed: int, index: int, data: dict, name: str, axles: list[dict],
+            recording: Recording, simulated: float, seconds: float) -> dict:
+    """One run's record for one estimator (or flag): the worst axle's figures, counts summed
+    over axles, every episode's delays; the run's drawn classes beside them."""
+    def finite(key: str) -> list:
+        return [a[key] for a in axles if a[key] is not None and np.isfinite(a[key])]
+
+    kind = data["name"].split("_", 3)[3][:-len(data["adhesion_model"]) - 1]
+    return {
+        "seed": seed, "index": index, "run": data["name"], "estimator": name, "kind": kind,
+        "model": data["adhesion_model"], "rate": data["publish_rate"],
+        "axles": data["n_axles"], "encoder_counts": data["sensors"]["encoder_counts"],
+        "torque_noise": data["sensors"]["torque_noise_relative"],
+        "rail_changes": len(data["rail"]["changes"]), "rails": rail_conditions(data),
+        "start": data["description"].split(", ")[1].split()[0],
+        "mu_rmse": max(finite("mu_rmse"), default=math.nan),
+        "mu_rmse_all": max(finite("mu_rmse_all"), default=math.nan),
+        "mu_dot_mae": max(finite("mu_dot_mae"), default=math.nan),
+        "valid_after": max(finite("valid_after"), default=math.nan),
+        "stable_flagged_share": max(a["stable_flagged_share"] for a in axles),
+        "rises": sum(a["rises"] for a in axles),
+        "false_rises": sum(a["false_rises"] for a in axles),
+        "episodes": sum(a["episodes"] for a in axles),
+        "missed": sum(a["missed"] for a in axles),
+        "never_cleared": sum(a["never_cleared"] for a in axles),
+        "dropped_time": max(a["dropped_time"] for a in axles),
+        "detection_delays": [d for a in axles for d in a["detection_delays"]],
+        "clear_delays": [d for a in axles for d in a["clear_delays"]],
+        "step_overshoots": [d for a in axles for d in a["step_overshoots"]],
+        "step_settlings": [d for a in axles for d in a["step_settlings"]],
+        "samples": int(recording.stamp.size), "simulated_seconds": simulated,
+        "estimate_seconds": seconds,
+    }
 
 
 def run_campaign(runs: int, seed: int, estimators: tuple[str, ...] = ("smo",),
                  workers: int = 2, progress=None, cache: Path | None = None,
                  calibration: Path | None = None,
-                 overrides: Overrides = NO_OVERRIDES) -> list[dict]:
-    """Every run of the campaign (in index order), on ``workers`` processes."""
+                 overrides: Overrides = NO_OVERRIDES,
+                 sign_thresholds: tuple[float, ...] = ()) -> list[dict]:
+    """Every run of the campaign (in index order), on ``workers`` processes (``run_one``)."""
     from concurrent.futures import ProcessPoolExecutor
     from functools import partial
     job = partial(_run_indexed, seed=seed, estimators=estimators, cache=cache,
-                  calibration=calibration, overrides=overrides)
+                  calibration=calibration, overrides=overrides,
+                  sign_thresholds=tuple(sign_thresholds))
     records: list[dict] = []
     if workers <= 1:
         results = map(job, range(runs))
@@ -338,8 +370,8 @@ def run_campaign(runs: int, seed: int, estimators: tuple[str, ...] = ("smo",),
 
 def _run_indexed(index: int, seed: int, estimators: tuple[str, ...],
                  cache: Path | None, calibration: Path | None,
-                 overrides: Overrides) -> list[dict]:
-    return run_one(seed, index, estimators, cache, calibration, overrides)
+                 overrides: Overrides, sign_thresholds: tuple[float, ...]) -> list[dict]:
+    return run_one(seed, index, estimators, cache, calibration, overrides, sign_thresholds)
 
 
 def write_bags(seed: int, indices: list[int], directory,
