@@ -162,6 +162,8 @@ def plot(by_seed: dict[int, list[dict]], labels: list[str], path: Path) -> None:
     ax.axvline(100 * BARS["stable p95"], color="k", ls=":", lw=1)
     ax.axhline(1000 * BARS["detection p95 traction"], color="k", ls=":", lw=1)
     ax.set_xscale("symlog", linthresh=0.1)
+    ax.set_xlim(left=0.0)
+    ax.set_yscale("log")
     ax.set_xlabel("flagged stable time p95 [%]")
     ax.set_ylabel("detection delay p95 [ms] (worse of traction, braking)")
     ax.grid(alpha=0.3)
