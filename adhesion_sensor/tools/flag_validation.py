@@ -20,7 +20,7 @@ import numpy as np
 
 from adhesion_sensor.tools import campaign
 from adhesion_sensor.tools.bench_common import machine
-from adhesion_sensor.tools.campaign_report import summarise, write_csv
+from adhesion_sensor.tools.campaign_report import _ms, _pct, summarise, write_csv
 
 #: seeds never used while the flag was designed (it was tuned on 2026 and looked at on 7, 11
 #: and 5196)
@@ -68,14 +68,6 @@ def figures(records: list[dict], label: str) -> dict:
 def met(values: dict) -> list[str]:
     """The BARS ``values`` misses (a figure without data, e.g. no episode, misses none)."""
     return [key for key, bar in BARS.items() if np.isfinite(values[key]) and values[key] > bar]
-
-
-def _ms(v: float) -> str:
-    return "-" if not np.isfinite(v) else f"{1000 * v:.0f} ms"
-
-
-def _pct(v: float) -> str:
-    return "-" if not np.isfinite(v) else f"{100 * v:.2f} %"
 
 
 def row(name: str, f: dict) -> str:
