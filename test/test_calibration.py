@@ -305,3 +305,24 @@ def test_the_replay_reports_a_motor_inertia_the_data_contradict(bag, tmp_path, f
         assert f"motor_inertia {25.0 * factor:g} kg m^2 contradicted" in f["message"]
         value = float(f["message"].split("suggest ")[1].split()[0])
         assert abs(value / 25.0 - 1) < 0.05, f["message"]
+
+
+def test_the_replays_inertia_scan_starts_afresh_where_time_goes_back():
+    """A recording looped twice (its stamps jump back to the start), in blocks: the second
+    pass is scanned as the first (as many windows again, the same J_m), not left out."""
+    from adhesion_sensor.core.parameter_watch import InertiaScan
+    h, inertia = 5e-4, 40.0
+    t = np.arange(0.0, 6.0, h)
+    rng = np.random.default_rng(3)
+    torque = (3000.0 + 500.0 * (np.floor(t / 0.5) % 2))[:, None] \
+        + rng.normal(0.0, 5.0, (t.size, 1))
+    theta = np.cumsum(np.cumsum(torque / inertia * h * h, axis=0), axis=0) + 40.0 * t[:, None]
+    once, twice = InertiaScan(1, inertia, 0.0, 1e6), InertiaScan(1, inertia, 0.0, 1e6)
+    for scan, passes in ((once, 1), (twice, 2)):
+        stamps = np.tile(t, passes)
+        angles, efforts = np.tile(theta, (passes, 1)), np.tile(torque, (passes, 1))
+        for k in range(0, stamps.size, 1000):
+            scan.feed(stamps[k:k + 1000], angles[k:k + 1000], efforts[k:k + 1000])
+    assert len(once.windows[0]) >= 8
+    assert len(twice.windows[0]) == 2 * len(once.windows[0])
+    assert twice.verdict(0)[0].value == pytest.approx(once.verdict(0)[0].value, rel=1e-9)

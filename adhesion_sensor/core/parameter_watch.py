@@ -115,7 +115,8 @@ class InertiaScan:
     samples with the last 2 WINDOW seconds before them, in pieces of CHECK_SPAN seconds as the
     node's ring holds them, searched for the windows of ``inertia_windows``; ``verdict`` as the
     node's. Samples with a non-finite value or an effort beyond ``max_abs_torque`` are not
-    taken; stamps that do not increase are left out."""
+    taken; a repeated stamp is left out, and where the stamps go back the scan starts afresh
+    (``feed``)."""
 
     def __init__(self, n_axles: int, inertia, unwrap_period: float, max_abs_torque: float):
         self.inertia = np.broadcast_to(np.asarray(inertia, float), n_axles).copy()
@@ -128,9 +129,22 @@ class InertiaScan:
 
     def feed(self, stamp: np.ndarray, position: np.ndarray, effort: np.ndarray) -> None:
         """A block of messages of the observed layout: stamps (m,) [s], raw angles and
-        efforts (m, n) [rad, N m]."""
+        efforts (m, n) [rad, N m]. Where the stamps go back (a time reset, a bag replayed in
+        a loop) the scan starts afresh from there, as the node's ring does; the windows found
+        so far are kept."""
+        start = 0
+        for back in [*(np.flatnonzero(np.diff(stamp) < 0) + 1), len(stamp)]:
+            if start < back and self.tail is not None and stamp[start] < self.tail[0][-1]:
+                self.tail = None
+                self.last_centre[:] = -np.inf
+            self._feed_rising(stamp[start:back], position[start:back], effort[start:back])
+            start = back
+
+    def _feed_rising(self, stamp: np.ndarray, position: np.ndarray,
+                     effort: np.ndarray) -> None:
+        """``feed`` of stamps that do not go back (a repeated stamp is left out)."""
         before = -np.inf if self.tail is None else self.tail[0][-1]
-        rising = stamp > np.maximum.accumulate(np.concatenate([[before], stamp[:-1]]))
+        rising = stamp > np.concatenate([[before], stamp[:-1]])
         t, raw, torque = stamp[rising], position[rising], effort[rising]
         if not len(t):
             return
