@@ -76,20 +76,22 @@ class HealthReporter:
     _estimate_at: float | None = None  # [s] when that count last grew (None: at ``since``)
     _received_then: int = 0           # messages received by then
     _counts_then: Counter = field(default_factory=Counter)   # the rejections by then
+    _warned_for: object = None        # the settings ``_warnings`` were worked out for
+    _warnings: list = field(default_factory=list)   # their broken gain conditions
 
     def _gain_warnings(self) -> list[str]:
         """The paper's conditions the gains in use break (``EstimatorConfig.gain_warnings``),
         worked out again only when the settings change."""
         settings = self.pipeline.settings
-        if getattr(self, "_warned_for", None) is not settings:
+        if self._warned_for is not settings:
             self._warned_for = settings
             self._warnings = settings.estimator.gain_warnings(settings.nominal_period)
         return self._warnings
 
     def silence(self, now: float) -> float:
         """[s] since the last estimate (or since start) while messages have arrived since; 0
-        when there is none to miss. Called each period by ``report`` and, more often, by the
-        node's watchdog."""
+        when there is none to miss. Called each period by ``report`` and, between messages,
+        by the node's run loop (``observer_node.watch_estimates``)."""
         p = self.pipeline
         if self._estimate_at is None:
             self._estimate_at = self.since
